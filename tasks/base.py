@@ -44,7 +44,8 @@ it. After a reset every sensor is consistent (``mj_forward``).
 from __future__ import annotations
 
 import abc
-from typing import Any, ClassVar, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -102,7 +103,7 @@ def _forward_without_actuation(model: mujoco.MjModel, data: mujoco.MjData) -> No
         model.opt.disableflags = old
 
 
-def reset_episode(body: "Body", model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+def reset_episode(body: Body, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
     """Start an episode exactly as dm_control's ``Environment.reset`` does (see module doc)."""
     mujoco.mj_resetData(model, data)
     _forward_without_actuation(model, data)
@@ -158,10 +159,6 @@ class Body(abc.ABC):
         model = mujoco.MjModel.from_xml_string(self.mjcf())
         model.opt.timestep = self.dt
         return model
-
-    def kwargs(self) -> dict[str, Any]:
-        """The constructor arguments this body was built with (for specs and ids)."""
-        return dict(getattr(self, "_kwargs", {}))
 
     @abc.abstractmethod
     def observation(self, sensordata: np.ndarray) -> np.ndarray:

@@ -97,6 +97,7 @@ class DoublePendulum(Body):
   <visual><global offwidth="1280" offheight="960"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 .15 .2" width="300" height="300"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1=".4 .6 .8" rgb2="0 0 0" width="64" height="64"/>
     <material name="grid" texture="grid" texrepeat="8 8" reflectance=".2"/>
   </asset>
   <default><geom contype="0" conaffinity="0"/></default>
@@ -104,7 +105,7 @@ class DoublePendulum(Body):
     <light pos="0 -2 4" dir="0 0.4 -1"/>
     <geom name="floor" type="plane" pos="0 0 -0.6" size="{rail + 2} 3 0.1" material="grid"/>
     <geom name="rail" type="capsule" fromto="{-rail} 0 -0.08 {rail} 0 -0.08" size="0.02" rgba=".5 .5 .5 1"/>
-    <camera name="track" mode="trackcom" pos="0 -4.5 0.8" xyaxes="1 0 0 0 0 1"/>
+    <camera name="track" mode="trackcom" pos="0 -3.6 0.6" xyaxes="1 0 0 0 0 1"/>
     <body name="cart" pos="0 0 0">
       <joint name="slider" type="slide" axis="1 0 0"/>
       <geom name="cart" type="box" pos="0 0 -0.08" size="0.2 0.12 0.08" mass="{self.cart_mass}" rgba=".7 .5 .3 1"/>

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import mujoco
@@ -34,7 +34,7 @@ class BodyEnv(gymnasium.Env):
     ``reward_<name>``; they sum to the reward.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, body: str | type[Body], render_mode: str | None = None,
                  render_width: int = 480, render_height: int = 480, **body_kwargs: Any):
@@ -48,7 +48,7 @@ class BodyEnv(gymnasium.Env):
         self.data = mujoco.MjData(self.model)
         self.horizon = int(self.body.horizon)
         self.dt = float(self.body.dt)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.body.obs_dim,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.body.act_dim,), dtype=np.float32)
         self._steps = 0

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib.metadata
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -100,7 +100,7 @@ class DmcGymEnv(gymnasium.Env):
     ``reset(seed=s)`` reseeds the task's RandomState with ``s``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
     def __init__(self, domain: str, task: str, render_mode: str | None = None, width: int = 320,
                  height: int = 240, camera_id: int = 0, task_kwargs: dict | None = None,
@@ -116,7 +116,7 @@ class DmcGymEnv(gymnasium.Env):
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=a.shape, dtype=np.float32)
         self.dt = float(self._env.control_timestep())
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
 
     @staticmethod
     def _flat(observation) -> np.ndarray:
@@ -142,7 +142,7 @@ class DmcGymEnv(gymnasium.Env):
 
     @property
     def horizon(self) -> int:
-        return int(round(self._env._step_limit))
+        return round(self._env._step_limit)
 
 
 # --- resolution ----------------------------------------------------------------------------
@@ -207,7 +207,7 @@ def _dmc_spec(name: str) -> TaskSpec:
                     description=f"dm_control suite {domain}/{task} (reference)")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def get_task(name: str) -> TaskSpec:
     """The spec of a task name (``thesis/...``, ``gym/<id>``, ``dmc/<domain>-<task>``)."""
     if not isinstance(name, str):
@@ -241,4 +241,4 @@ def list_tasks(kind: str | None = None, include_missing: bool = False) -> list[T
     return out
 
 
-__all__ = ["TaskSpec", "DmcGymEnv", "get_task", "list_tasks", "THESIS_TASKS", "REFERENCE_TASKS"]
+__all__ = ["REFERENCE_TASKS", "THESIS_TASKS", "DmcGymEnv", "TaskSpec", "get_task", "list_tasks"]

@@ -9,10 +9,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from typing import Any, Callable  # noqa: E402
+from collections.abc import Callable
+from typing import Any
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
 
 def tracking_camera(model: mujoco.MjModel, body_id: int = 1) -> mujoco.MjvCamera:

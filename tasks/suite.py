@@ -17,7 +17,8 @@ and an action sequence both give bit-identical observations and rewards:
 from __future__ import annotations
 
 import collections
-from typing import Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 from dm_control import mujoco as dm_mujoco
@@ -82,6 +83,10 @@ class BodyEnvironment(control.Environment):
 
     def __init__(self, physics: dm_mujoco.Physics, task: BodyTask, **kwargs: Any):
         body = task.body
+        control_timestep = kwargs.pop("control_timestep", body.dt)
+        if control_timestep != body.dt or kwargs.pop("n_sub_steps", 1) != 1:
+            raise TaskArgumentError(f"environment_kwargs: control_timestep must be the body's dt ({body.dt}) "
+                                    "and n_sub_steps 1 (one physics step per control step)")
         kwargs.setdefault("time_limit", body.horizon * body.dt)
         super().__init__(physics, task, n_sub_steps=1, legacy_step=True, **kwargs)
         self._step_limit = round(kwargs["time_limit"] / body.dt)

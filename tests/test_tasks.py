@@ -8,14 +8,14 @@ import warnings
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import gymnasium
+import mujoco
+import numpy as np
+import pytest
 
-import tasks  # noqa: E402
-from tasks import suite  # noqa: E402
-from tasks.base import TaskArgumentError  # noqa: E402
+import tasks
+from tasks import suite
+from tasks.base import TaskArgumentError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,7 +182,7 @@ def test_reward_is_sum_of_info_terms(case):
     env.reset(seed=0)
     body_terms = None
     for a in _actions(case, 100):
-        obs, r, term, trunc, info = env.step(a)
+        _, r, term, trunc, info = env.step(a)
         terms = [v for k, v in info.items() if k.startswith("reward_")]
         assert terms and r == sum(terms)
         body_terms = set(info)
@@ -362,8 +362,12 @@ def test_reference_tasks_resolve_and_step():
     env = spec.make_env(seed=0)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (5,) and env.action_space.low[0] == -1
-    obs2, r, term, trunc, _ = env.step(np.ones(1, np.float32))
+    obs2, r, _, _, _ = env.step(np.ones(1, np.float32))
     assert obs2.shape == (5,) and 0.0 <= r <= 1.0
+    from gymnasium.utils.env_checker import check_env
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
     # Not in the default list, but it exists upstream.
     assert get_task("gym/Pusher-v5").act_dim == 7
     assert get_task("dmc/acrobot-swingup").act_dim == 1
