@@ -1,5 +1,8 @@
 """Quadruped (5.3) and humanoid (5.4) bodies: layout, reward, termination, obstacles, physics."""
 import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: later test modules render offscreen
 
 import mujoco
 import numpy as np
