@@ -4,9 +4,16 @@ Importing the package registers the Gymnasium ids with lazy string entry
 points (a body module is imported only when its env is made):
 ``locobench/DoublePendulum-v0``, ``locobench/Walker2d-v0``,
 ``locobench/Quadruped-v0``, ``locobench/Humanoid-v0``. Episodes are truncated
-by :class:`tasks.gym_env.BodyEnv` itself at the body's horizon.
+by :class:`tasks.gym_env.BodyEnv` itself at the body's horizon. ``MUJOCO_GL``
+defaults to ``egl`` (set it before importing to choose another backend).
 """
 from __future__ import annotations
+
+import os
+
+# Offscreen rendering needs a headless GL backend chosen before mujoco is first
+# imported; EGL unless the user already picked one (e.g. osmesa or glfw).
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium
 

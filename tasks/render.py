@@ -1,13 +1,9 @@
 """Offscreen RGB rendering of any task, with a camera that tracks the body.
 
-Uses ``mujoco.Renderer`` (set ``MUJOCO_GL=egl`` -- done here if unset -- or
-``osmesa`` on a machine without a GPU driver).
+Uses ``mujoco.Renderer``; ``import tasks`` defaults ``MUJOCO_GL`` to ``egl``
+(``osmesa`` also works headless), which must happen before mujoco is imported.
 """
 from __future__ import annotations
-
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 from collections.abc import Callable
 from typing import Any
