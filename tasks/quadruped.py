@@ -47,7 +47,11 @@ class Quadruped(Body):
     and ``gyro`` 3 (torso), ``rangefinder`` 3 = horizontal rays from the lower
     front of the torso, yawed +12 / 0 / -12 degrees (left, centre, right). A
     ray's reading is the distance to the first geom hit (own legs included);
-    "no hit" (-1) and anything beyond ``max_range`` read ``max_range``.
+    "no hit" (-1) and anything beyond ``max_range`` read ``max_range``. The
+    rays start 0.165 m above the floor at the zero pose (torso centre 0.265 m),
+    below the top of every box with the default sizes (box 0 is 0.2 m tall);
+    a pitching torso sees the floor. With zero torque the knees yield and the
+    torso sinks, but the sprawled legs keep it from tipping.
     Reward-only sensors after these: torso linear velocity in the world frame
     (3) and the torso's up (z) axis in the world frame (3).
 
