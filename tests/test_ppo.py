@@ -1,0 +1,198 @@
+"""PPO (algorithm 2): clipping, bootstrapping, step accounting, determinism, sigma modes, hybrid hooks."""
+import dataclasses
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, evaluate_policy
+from algorithms.policies import NetworkPolicy
+from algorithms.ppo import PPO, ppo_clip_loss, resolve_config
+from algorithms.registry import get_method
+from tasks.registry import get_task
+
+
+class ConstEnv(gym.Env):
+    """Reward 1 per step; ends after ``length`` steps by termination or by a time limit."""
+
+    def __init__(self, length: int = 3, terminate: bool = False):
+        self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float64)
+        self.action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+        self.length, self.terminate = length, terminate
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(2), {}
+
+    def step(self, a):
+        self.t += 1
+        done = self.t >= self.length
+        return np.full(2, 0.1 * self.t), 1.0, done and self.terminate, done and not self.terminate, {}
+
+
+@dataclasses.dataclass
+class TinyTask:
+    terminate: bool = False
+    name: str = "test/const"
+    obs_dim: int = 2
+    act_dim: int = 1
+    horizon: int = 3
+    layers: tuple = (2, 4, 1)
+    max_return: float = 3.0
+
+    def make_env(self, seed=None):
+        return ConstEnv(3, self.terminate)
+
+
+def _run(task, steps, cfg, seed=0, eval_every=None):
+    b = Budget(env_steps=steps, eval_every=eval_every or steps, eval_episodes=1).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
+    pol = get_method("ppo").train(task, b, seed, cfg, log)
+    return b, log, pol
+
+
+FAST = {"traj_per_batch": 2, "n_envs": 1}
+
+
+def test_clip_gradient_zero_outside_trust_region():
+    eps = 0.2
+    ratio = torch.tensor([1.3, 0.7, 1.3, 0.7, 1.1, 0.9], requires_grad=True)
+    adv = torch.tensor([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+    ppo_clip_loss(ratio, adv, eps).backward()
+    g = ratio.grad.numpy()
+    # outside the region in the improving direction: exactly zero
+    assert g[0] == 0.0 and g[1] == 0.0
+    # outside but in the worsening direction, and inside: -A/n (loss = -mean)
+    np.testing.assert_allclose(g[2:], -adv[2:].numpy() / 6, rtol=1e-6)
+
+
+@pytest.mark.parametrize("terminate,expected_last", [(False, 1.0 + 0.5 * 7.0), (True, 1.0)])
+def test_truncation_bootstraps_termination_does_not(terminate, expected_last):
+    task = TinyTask(terminate=terminate)
+    b = Budget(env_steps=100).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, {"traj_per_batch": 1, "n_envs": 1, "gamma": 0.5, "normalize_advantages": False},
+              RunLog(b))
+    with torch.no_grad():   # V == 7 everywhere
+        for m in ppo.value:
+            if isinstance(m, torch.nn.Linear):
+                m.weight.zero_(); m.bias.zero_()
+        ppo.value[-1].bias.fill_(7.0)
+    batch = ppo.collect()
+    ppo.close()
+    assert batch.n == 3 and batch.ends.tolist() == [False, False, True]
+    # G2 = 1 + .5*V(s_T) if truncated else 1; G1 = 1 + .5*G2; G0 = 1 + .5*G1
+    g2 = expected_last
+    np.testing.assert_allclose(batch.targets, [1 + 0.5 * (1 + 0.5 * g2), 1 + 0.5 * g2, g2])
+    np.testing.assert_allclose(batch.advantages, batch.targets - 7.0)
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_step_accounting(n_envs):
+    task = get_task("thesis/double_pendulum")
+    b, log, _ = _run(task, 1500, {"traj_per_batch": 2, "n_envs": n_envs, "subprocess_envs": False})
+    last_batch = log.scalar_rows[-1]["batch_steps"]
+    assert b.meter.count >= 1500 > b.meter.count - last_batch
+    assert sum(r["batch_steps"] for r in log.scalar_rows) == b.meter.count
+
+
+def test_determinism_same_seed_same_curve():
+    task = get_task("thesis/double_pendulum")
+    runs = [_run(task, 3000, {**FAST, "n_envs": 2, "subprocess_envs": False}, seed=3, eval_every=1000)
+            for _ in range(2)]
+    (b1, l1, p1), (b2, l2, p2) = runs
+    assert b1.meter.count == b2.meter.count
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip(l1.curve) == strip(l2.curve) and strip(l1.scalar_rows) == strip(l2.scalar_rows)
+    np.testing.assert_array_equal(p1.to_arrays()["flat"], p2.to_arrays()["flat"])
+    b3, l3, p3 = _run(task, 3000, {**FAST, "n_envs": 2, "subprocess_envs": False}, seed=4)
+    assert not np.array_equal(p1.to_arrays()["flat"], p3.to_arrays()["flat"])
+
+
+@pytest.mark.parametrize("mode", ["decay", "param", "network"])
+def test_sigma_modes_run_and_learn_something(mode):
+    task = get_task("thesis/double_pendulum")
+    b, log, pol = _run(task, 2000, {**FAST, "sigma_mode": mode, "lr": 1e-3})
+    assert isinstance(pol, NetworkPolicy) and pol.spec.layers == (6, 32, 16, 1)
+    assert all(np.isfinite(r["policy_loss"]) and r["approx_kl"] >= 0 for r in log.scalar_rows)
+    if mode == "param":
+        assert log.scalar_rows[-1]["sigma"] != 0.5   # the learned sigma moved
+
+
+def test_decay_schedule_endpoints():
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=10_000).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, FAST, RunLog(b))
+    assert ppo.sigma_at(0) == pytest.approx(0.5)
+    assert ppo.sigma_at(10_000) == pytest.approx(0.2)
+    assert ppo.sigma_at(5_000) == pytest.approx(np.sqrt(0.5 * 0.2))   # exponential: geometric mean halfway
+    ppo._span = (2_000, 4_000)   # the hybrid's span: from learn() start to ``until``
+    assert ppo.sigma_at(2_000) == pytest.approx(0.5) and ppo.sigma_at(4_000) == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("policy", ["ffnn", "rnn"])
+def test_zero_lr_gives_ratio_one(policy):
+    """With frozen weights the recomputed log-probs equal the behaviour policy's: KL 0, nothing clipped."""
+    task = get_task("thesis/double_pendulum")
+    _, log, _ = _run(task, 1500, {**FAST, "policy": policy, "lr": 0.0, "bptt_len": 8})
+    # (batched matmuls of different sizes may differ in the last float32 bit)
+    assert all(abs(r["approx_kl"]) < 1e-9 and r["clip_fraction"] == 0.0 for r in log.scalar_rows)
+
+
+def test_rnn_learns_weights_change():
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=1500).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
+    ppo = PPO(task, b, 0, {**FAST, "policy": "rnn", "lr": 1e-3}, log)
+    before = ppo.mean_flat()
+    ppo.learn(); ppo.close()
+    after = ppo.mean_flat()
+    blocks = ppo.spec.unflatten(after - before)
+    assert np.abs(blocks["rnn.Wh"]).max() > 0   # BPTT reaches the recurrent weights
+
+
+@pytest.mark.parametrize("mode", ["decay", "network"])
+def test_init_from_flat_and_burn_in_keeps_policy(mode):
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=100_000).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
+    ppo = PPO(task, b, 0, {**FAST, "sigma_mode": mode}, log)
+    flat = ppo.spec.xavier(np.random.default_rng(7))
+    ppo.init_mean_from_flat(flat)
+    np.testing.assert_allclose(ppo.mean_flat(), flat, rtol=1e-6, atol=1e-7)   # float32 storage
+    obs = np.linspace(-0.1, 0.1, 6)
+    np.testing.assert_allclose(ppo.deterministic_policy().act(obs, None)[0],
+                               NetworkPolicy(ppo.spec, flat).act(obs, None)[0], atol=1e-5)
+    pol_before = [p.detach().clone() for p in ppo.policy.parameters()]
+    val_before = [p.detach().clone() for p in ppo.value.parameters()]
+    ppo.burn_in(2, sigma=0.8)
+    assert all(torch.equal(a, p) for a, p in zip(pol_before, ppo.policy.parameters()))
+    assert any(not torch.equal(a, p) for a, p in zip(val_before, ppo.value.parameters()))
+    assert [r["sigma"] for r in log.scalar_rows] == [0.8, 0.8]
+    start = b.meter.count
+    ppo.learn(until=start + 500)
+    ppo.close()
+    assert b.meter.count >= start + 500
+    assert np.abs(ppo.mean_flat() - flat).max() > 1e-6   # PPO then moved the policy
+
+
+def test_config_errors_name_the_field():
+    task = get_task("thesis/double_pendulum")
+    with pytest.raises(KeyError, match="lrr"):
+        resolve_config(task, {"lrr": 1})
+    with pytest.raises(ValueError, match="sigma_mode"):
+        resolve_config(task, {"sigma_mode": "fixed"})
+    with pytest.raises(ValueError, match="layers"):
+        resolve_config(task, {"layers": [5, 8, 1]})
+
+
+def test_defaults_follow_appendix_b():
+    dp = resolve_config(get_task("thesis/double_pendulum"), {})
+    assert (dp["lr"], dp["traj_per_batch"], dp["layers"], dp["minibatch"], dp["clip"], dp["gamma"]) == \
+        (1e-4, 16, [6, 32, 16, 1], 64, 0.2, 0.995)
+    wk = resolve_config(get_task("thesis/walker2d"), {})
+    assert (wk["lr"], wk["traj_per_batch"], wk["layers"]) == (5e-5, 32, [21, 64, 32, 32, 6])
+    ref = resolve_config(get_task("gym/Walker2d-v5"), {})
+    assert (ref["lr"], ref["layers"]) == (3e-4, [17, 64, 64, 6])
