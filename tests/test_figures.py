@@ -1,0 +1,57 @@
+"""Every figure function draws from synthetic results, and placeholders when data is missing."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from bench import aggregate, figures
+from bench.synthetic import make_thesis_results
+
+FUNCS = [figures.fig_5_2, figures.fig_5_4, figures.fig_5_5, figures.fig_5_7, figures.fig_5_9,
+         figures.fig_5_10, figures.fig_6_2, figures.fig_niches]
+
+
+@pytest.fixture(scope="module")
+def tables(tmp_path_factory):
+    return aggregate.load_tables(make_thesis_results(tmp_path_factory.mktemp("results"), seeds=3))
+
+
+def _ink(path) -> float:
+    img = imread(path)[..., :3]
+    return float((img.mean(axis=-1) < 0.95).mean())  # fraction of non-white pixels
+
+
+@pytest.mark.parametrize("fn", FUNCS, ids=lambda f: f.__name__)
+def test_figure_writes_a_nonempty_image(tables, tmp_path, fn):
+    out = fn(tables, tmp_path / f"{fn.__name__}.png")
+    assert out.stat().st_size > 5000
+    assert _ink(out) > 0.02
+
+
+@pytest.mark.parametrize("fn", FUNCS, ids=lambda f: f.__name__)
+def test_figure_on_empty_results_is_a_placeholder(tmp_path, fn):
+    empty = aggregate.load_tables(tmp_path / "none")
+    out = fn(empty, tmp_path / "empty.png")
+    assert out.stat().st_size > 1000
+
+
+def test_aggregate_figure(tables, tmp_path):
+    out = figures.fig_aggregates(tables, tmp_path / "agg.png", reps=100)
+    assert out.stat().st_size > 5000 and _ink(out) > 0.02
+
+
+def test_mean_std_panel_draws_seed_mean(tables):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots()
+    n = figures.mean_std_panel(ax, tables, figures.WALKER, "ppo", "PPO", "b")
+    assert n == 3
+    y = ax.lines[0].get_ydata()
+    final = tables.runs[(tables.runs.task == figures.WALKER) & (tables.runs.label == "ppo")].final_return_mean
+    # the grid ends at the shortest run's last step, where every seed's final evaluation sits
+    assert y[-1] == pytest.approx(final.mean(), rel=0.01)
+    plt.close(fig)
+
+
+def test_max_return_from_task_registry(tables):
+    assert figures.max_return_of(tables, figures.DP) == pytest.approx(7200.0)

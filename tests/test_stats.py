@@ -1,0 +1,61 @@
+"""Statistics against hand-computed values."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench import stats
+
+REPS = 200
+
+
+def test_iqm_of_known_array_and_seeded_ci():
+    x = np.arange(8.0).reshape(-1, 1)  # IQM = mean of the middle half {2, 3, 4, 5} = 3.5
+    est = stats.interval_estimates({"a": x}, ("iqm", "mean", "median"), reps=REPS, seed=3).set_index("metric")
+    assert est.loc["iqm", "value"] == pytest.approx(3.5)
+    assert est.loc["mean", "value"] == pytest.approx(3.5)
+    assert est.loc["iqm", "ci_low"] < 3.5 < est.loc["iqm", "ci_high"]
+    again = stats.interval_estimates({"a": x}, ("iqm",), reps=REPS, seed=3)
+    assert again.ci_low.iloc[0] == est.loc["iqm", "ci_low"]  # seeded bootstrap repeats
+    y = np.array([[0.0], [1.0], [2.0], [100.0]])  # IQM drops the outliers: mean(1, 2) = 1.5
+    assert stats.interval_estimates({"y": y}, ("iqm",), reps=REPS).value.iloc[0] == pytest.approx(1.5)
+
+
+def test_normalisation_uses_fixed_file_numbers():
+    table = stats.load_normalization("v1")
+    dp = table["thesis/double_pendulum"]
+    assert dp["reference"] == 7200.0 and dp["random"] < 1000
+    assert stats.normalize(dp["reference"], "thesis/double_pendulum") == pytest.approx(1.0)
+    assert stats.normalize(dp["random"], "thesis/double_pendulum") == pytest.approx(0.0)
+    custom = {"t": {"random": 10.0, "reference": 110.0}}
+    np.testing.assert_allclose(stats.normalize([10.0, 60.0, 210.0], "t", custom), [0.0, 0.5, 2.0])
+    with pytest.raises(KeyError, match="no normalization entry"):
+        stats.normalize(1.0, "nope", custom)
+
+
+def test_probability_of_improvement_known_answers():
+    hi, lo = np.array([3.0, 4.0, 5.0]), np.array([0.0, 1.0, 2.0])
+    assert stats.probability_of_improvement(hi, lo, reps=REPS) == (1.0, 1.0, 1.0)
+    assert stats.probability_of_improvement(lo, hi, reps=REPS) == (0.0, 0.0, 0.0)
+    p, a, b = stats.probability_of_improvement(hi, hi.copy(), reps=REPS)
+    assert p == 0.5 and a < 0.5 < b
+    # interleaved: x = {1, 3}, y = {2}: P(x > y) = 1/2 exactly
+    assert stats.probability_of_improvement(np.array([1.0, 3.0]), np.array([2.0]), reps=REPS)[0] == 0.5
+
+
+def test_adding_a_method_moves_no_earlier_number():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    one = stats.interval_estimates({"a": a}, ("iqm",), reps=REPS, seed=1)
+    two = stats.interval_estimates({"a": a, "b": b}, ("iqm",), reps=REPS, seed=1)
+    assert one.iloc[0].to_dict() == two[two.label == "a"].iloc[0].to_dict()
+
+
+def test_performance_profile_and_sample_efficiency():
+    s = np.array([[0.1], [0.3], [0.6], [0.9]])
+    prof, ci = stats.performance_profile({"a": s}, np.array([0.0, 0.5, 1.0]), reps=REPS)
+    np.testing.assert_allclose(prof["a"], [1.0, 0.5, 0.0])
+    curves = {"a": np.stack([np.linspace(0, 1, 5)] * 4)[:, None, :]}  # 4 identical runs
+    iqm, ci = stats.sample_efficiency(curves, reps=50)
+    np.testing.assert_allclose(iqm["a"], np.linspace(0, 1, 5))
+    np.testing.assert_allclose(ci["a"][0], np.linspace(0, 1, 5))
