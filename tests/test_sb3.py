@@ -1,0 +1,76 @@
+"""SB3 baselines through the contract: metered step accounting, determinism, deterministic policy, learning."""
+import numpy as np
+import pytest
+
+from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, evaluate_policy
+from algorithms.registry import get_method
+from tasks.registry import get_task
+
+TASK = "gym/InvertedDoublePendulum-v5"
+TINY = {
+    "sb3_ppo": {"n_steps": 64, "batch_size": 32, "n_epochs": 1, "net_arch": [16]},
+    "sb3_sac": {"batch_size": 32, "net_arch": [16], "learning_starts": 100},
+    "sb3_td3": {"batch_size": 32, "net_arch": [16], "learning_starts": 100},
+}
+
+
+def _run(name, steps, cfg, seed=0, eval_every=None, episodes=1):
+    task = get_task(TASK)
+    m = get_method(name)
+    b = Budget(env_steps=steps, eval_every=eval_every or steps, eval_episodes=episodes).bind(
+        lambda s: task.make_env(s))
+    seeds = [EVAL_SEED_BASE + i for i in range(episodes)]
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, seeds))
+    pol = m.train(task, b, seed, m.resolve_config(task, cfg), log)
+    return b, log, pol
+
+
+@pytest.mark.parametrize("name,steps,expected", [
+    ("sb3_ppo", 150, 192),    # whole rollouts of 64: the first at or past 150
+    ("sb3_sac", 150, 150),    # one step per call: exact
+    ("sb3_td3", 150, 150),
+])
+def test_step_accounting(name, steps, expected):
+    b, log, pol = _run(name, steps, TINY[name])
+    assert b.meter.count == expected
+    assert log.curve and log.curve[0]["env_steps"] <= 1   # the starting point was evaluated
+    arrays = pol.to_arrays()
+    assert arrays and all(isinstance(v, np.ndarray) and v.dtype == np.float64 for v in arrays.values())
+    obs = get_task(TASK).make_env(0).reset(seed=0)[0]
+    a1, a2 = pol.act(obs, None)[0], pol.act(obs, None)[0]
+    np.testing.assert_array_equal(a1, a2)   # deterministic
+    assert a1.shape == (1,) and np.all(np.abs(a1) <= 1)
+
+
+def test_ppo_vec_envs_step_accounting():
+    b, _, _ = _run("sb3_ppo", 150, {**TINY["sb3_ppo"], "n_envs": 2, "subprocess_envs": False})
+    assert b.meter.count == 256   # rollouts of 2 x 64
+
+
+def test_learning_starts_capped_at_ten_percent():
+    # default learning_starts 10000 -> 10% of a 300-step budget = 30: updates happen
+    _, log, _ = _run("sb3_sac", 300, {"batch_size": 16, "net_arch": [16]})
+    assert log.scalar_rows and log.scalar_rows[-1]["train_n_updates"] >= 260
+
+
+def test_sb3_ppo_determinism():
+    runs = [_run("sb3_ppo", 256, TINY["sb3_ppo"], seed=5, eval_every=64) for _ in range(2)]
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip(runs[0][1].curve) == strip(runs[1][1].curve)
+    a, b = runs[0][2].to_arrays(), runs[1][2].to_arrays()
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_config_errors():
+    m = get_method("sb3_ppo")
+    with pytest.raises(KeyError, match="n_stepz"):
+        m.resolve_config(get_task(TASK), {"n_stepz": 3})
+    with pytest.raises(ValueError, match="policy"):
+        _run("sb3_ppo", 64, {"policy": "rnn"})
+
+
+@pytest.mark.slow
+def test_sb3_ppo_improves_on_inverted_double_pendulum():
+    _, log, _ = _run("sb3_ppo", 60_000, {"n_steps": 1024}, eval_every=10_000, episodes=5)
+    first, best = log.curve[0]["return_mean"], max(r["return_mean"] for r in log.curve)
+    assert best > 3 * first, (first, best)
