@@ -1,0 +1,171 @@
+"""The EA end to end on the double pendulum: Gym-identical fitness, determinism over
+worker counts, step metering, population cap, elitism, budget stop; learning (slow)."""
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from algorithms import ea
+from algorithms.base import Budget, RunLog, evaluate_policy
+from algorithms.niches import NicheConfig, NicheSet
+from algorithms.policies import PolicySpec
+from algorithms.population_eval import PopulationEvaluator, additive_gaussian_noise_std, episode_seed
+from algorithms.registry import get_method
+from tasks.registry import get_task
+
+PENDULUM = get_task("thesis/double_pendulum")
+SHORT = dataclasses.replace(PENDULUM, horizon=150)
+
+
+def _log(budget, task=SHORT):
+    return RunLog(budget, evaluator=lambda pol: evaluate_policy(task.make_env, pol, [1_000_000_000]))
+
+
+def test_registered_with_appendix_b_defaults():
+    m = get_method("ea")
+    cfg = m.resolve_config(PENDULUM, {"policy": "rnn"})
+    assert cfg["population"] == 128 and cfg["max_niches"] == 100 and cfg["r_merge"] == 3 and cfg["r_niche"] == 4
+    assert cfg["p_mutation"] == 0.01 and cfg["sigma"] == 1.0 and cfg["tournament_global"] == 200
+    assert cfg["replacement_start"] == 20 and cfg["extinction_size"] == 10000 and cfg["rnn_units"] == 16
+    with pytest.raises(KeyError, match="unknown config key"):
+        m.resolve_config(PENDULUM, {"populaton": 3})
+    with pytest.raises(ValueError, match="'policy'"):
+        ea.resolve_config(PENDULUM, {"policy": "lstm"})
+
+
+def test_pendulum_motor_noise_fast_path_is_detected():
+    assert additive_gaussian_noise_std(PENDULUM.body()) == 0.001
+
+
+@pytest.mark.parametrize("kind", ["ffnn", "rnn"])
+def test_fitness_equals_gym_env_return(kind):
+    spec = ea.policy_spec(PENDULUM, ea.resolve_config(PENDULUM, {"policy": kind}))
+    flats = spec.xavier(np.random.default_rng(0), 5)
+    flats[1] *= 0.01  # a nearly passive controller lives longer
+    seeds = np.array([episode_seed(3, 2, i) for i in range(5)])
+    with PopulationEvaluator(PENDULUM.body(), spec, PENDULUM.horizon, workers=1) as ev:
+        res = ev.evaluate(flats, seeds)
+    from algorithms.policies import NetworkPolicy
+    for i in range(5):
+        gym = evaluate_policy(PENDULUM.make_env, NetworkPolicy(spec, flats[i]), [int(seeds[i])])
+        assert res.returns[i] == gym.returns[0] and res.lengths[i] == gym.lengths[0]
+    assert res.lengths.max() > res.lengths.min()  # individuals leave the batch at different steps
+
+
+def test_same_seed_same_records_with_one_and_two_workers_and_meter_counts_steps():
+    runs = []
+    for workers in (1, 2):
+        budget = Budget(env_steps=10**9, eval_every=10**9)
+        log = _log(budget)
+        res = ea.run_ea(SHORT, budget, 7, {"workers": workers, "max_generations": 4, "population": 24}, log)
+        runs.append((budget, log, res))
+        assert budget.meter.count == sum(int(r["eval_steps"]) for r in log.scalar_rows)
+    (b1, l1, r1), (b2, l2, r2) = runs
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip(l1.scalar_rows) == strip(l2.scalar_rows)
+    assert l1.extras["niches"] == l2.extras["niches"]
+    assert np.array_equal(r1.state.X, r2.state.X) and b1.meter.count == b2.meter.count
+    assert len(l1.scalar_rows) == 4 and l1.scalar_rows[-1]["population"] > 24  # dynamic population
+
+
+def test_meter_equals_sum_of_episode_lengths():
+    spec = ea.policy_spec(SHORT, ea.resolve_config(SHORT, {}))
+    flats = spec.xavier(np.random.default_rng(1), 9)
+    with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=2) as ev:
+        res = ev.evaluate(flats, np.arange(9))
+    budget = Budget(env_steps=10**9)
+    log = _log(budget)
+    ea.run_ea(SHORT, budget, 0, {"workers": 1, "max_generations": 1, "population": 9}, log)
+    assert log.scalar_rows[0]["eval_steps"] == budget.meter.count
+    assert np.all((res.lengths >= 1) & (res.lengths <= SHORT.horizon))
+    gym = evaluate_policy(PENDULUM.make_env, ea.NetworkPolicy(spec, flats[0]), [0])
+    assert res.lengths[0] == min(gym.lengths[0], SHORT.horizon)
+
+
+def test_population_never_exceeds_cap_and_budget_stops_generations():
+    budget = Budget(env_steps=40_000, eval_every=10**9)
+    log = _log(budget)
+    res = ea.run_ea(SHORT, budget, 1, {"workers": 1, "population": 40, "extinction_size": 60}, log)
+    pops = [r["population"] for r in log.scalar_rows]
+    assert max(pops) <= 60 and pops[-1] == 60
+    # the last generation started before the budget was spent, and none after it
+    steps = [r["env_steps"] for r in log.scalar_rows]
+    assert steps[-1] >= 40_000 and all(s < 40_000 for s in steps[:-1])
+    assert any(r.get("n_dropped", 0) > 0 for r in log.scalar_rows)
+    assert len(log.curve) >= 1 and log.curve[0]["generation"] == 0
+
+
+def _state(rng, spec, sizes):
+    X = rng.normal(size=(sum(sizes), spec.n_params))
+    labels = np.repeat(np.arange(len(sizes)), sizes)
+    ns = NicheSet(NicheConfig())
+    for k in range(len(sizes)):
+        ns._open(X[labels == k].mean(0))
+    return ea.EAState(spec, X, np.zeros_like(X), rng.normal(size=len(X)), labels, ns)
+
+
+def test_elites_are_never_mutated():
+    spec = PolicySpec.make((3, 4, 1))
+    rng = np.random.default_rng(0)
+    st = _state(rng, spec, [30, 6, 1])
+    cfg = ea.resolve_config(PENDULUM, {"p_mutation": 1.0})  # every non-elite gene mutates
+    for _ in range(5):
+        off = ea.breed(st, cfg, rng)
+        for nid in range(3):
+            idx = np.flatnonzero(st.labels == nid)
+            best = idx[np.argsort(-st.fitness[idx])][:4]
+            for b in best:
+                row = np.flatnonzero(off.origin == b)
+                assert row.size == 1 and np.array_equal(off.X[row[0]], st.X[b])
+        others = [r for r in range(len(off.X)) if off.origin[r] >= 0 and
+                  off.origin[r] not in sum((list(np.flatnonzero(st.labels == n)[np.argsort(-st.fitness[st.labels == n])][:4])
+                                            for n in range(3)), [])]
+        assert others and all(not np.array_equal(off.X[r], st.X[off.origin[r]]) for r in others)
+        assert np.all(off.labels[off.origin < 0] == -1) and np.all(np.abs(off.M) < 0.1)
+
+
+def test_breed_counts_follow_the_rules():
+    spec = PolicySpec.make((3, 4, 1))
+    rng = np.random.default_rng(1)
+    st = _state(rng, spec, [40, 10])
+    cfg = ea.resolve_config(PENDULUM, {"p_crossover_niche": 1.0, "p_crossover_between": 1.0,
+                                       "p_crossover_global": 0.0, "n_random_niches": 1})
+    off = ea.breed(st, cfg, rng)
+    # niche 0 (40) loses ranks >= 20 with prob (r-19)/20; survivors >= 20
+    surv0 = int(np.sum(st.labels[off.origin[off.origin >= 0]] == 0))
+    assert 20 <= surv0 < 40 and np.sum(st.labels[off.origin[off.origin >= 0]] == 1) == 10
+    assert off.counts["cross_niche"] == surv0 // 2 + 5 and off.counts["cross_between"] == 2
+    assert off.counts["killed"] == 40 - surv0 and len(off.X) == surv0 + 10 + off.counts["children"]
+
+
+def test_niche_elites_for_the_hybrid():
+    budget = Budget(env_steps=10**9, eval_every=10**9)
+    res = ea.run_ea(SHORT, budget, 2, {"workers": 1, "max_generations": 3, "population": 20}, _log(budget))
+    summaries = ea.niche_elites(res.state, k=3)
+    assert [s.rank for s in summaries] == [0, 1, 2]
+    assert summaries[0].best_fitness == res.state.fitness.max() == res.policy.meta["fitness"]
+    assert np.array_equal(summaries[0].elite_flats[0], res.policy.flat)
+    assert all(s.elite_flats.shape[1] == res.state.spec.n_params and len(s.elite_flats) <= 4 for s in summaries)
+    assert all(np.all(np.diff(s.elite_fitness) <= 0) for s in summaries)
+    assert [s.niche_id for s in res.niches[:3]] == [s.niche_id for s in summaries]
+
+
+def test_safe_mutation_runs_and_records_observations():
+    budget = Budget(env_steps=10**9, eval_every=10**9)
+    res = ea.run_ea(SHORT, budget, 3, {"workers": 1, "max_generations": 2, "population": 8, "safe_mutation": True,
+                                       "policy": "rnn", "sm_samples": 5}, _log(budget))
+    obs = res.state.observations
+    assert len(obs) == len(res.state.X) and all(1 <= len(o) <= 5 and o.shape[1] == 6 for o in obs)
+
+
+@pytest.mark.slow
+def test_learns_double_pendulum_within_20_generations():
+    budget = Budget(env_steps=10**10, eval_every=10**10)
+    log = _log(budget, PENDULUM)
+    t0 = time.time()
+    res = ea.run_ea(PENDULUM, budget, 0, {"max_generations": 20}, log)
+    best = [r["best"] for r in log.scalar_rows]
+    print(f"EA double pendulum: best per generation {np.round(best)}; {time.time() - t0:.0f} s, "
+          f"{budget.meter.count} steps")
+    assert max(best) >= 0.95 * PENDULUM.max_return
