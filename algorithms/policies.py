@@ -98,6 +98,16 @@ class PolicySpec:
         return out
 
 
+def _bmv(W: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Per-individual matrix-vector products (P, o, i) x (P, i) -> (P, o).
+
+    ``np.matmul`` on stacked matrices: about twice as fast as ``einsum`` here, and
+    each row's result does not depend on the other rows (the EA relies on this
+    for worker-count-independent, Gym-identical fitness).
+    """
+    return np.matmul(W, x[..., None])[..., 0]
+
+
 def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarray,
                   h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """One step for P individuals: ``params`` from ``unflatten((P, n))``, ``obs`` (P, in).
@@ -109,11 +119,10 @@ def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarr
     if spec.recurrent:
         if h is None:
             h = np.zeros((obs.shape[0], spec.recurrent))
-        u = (np.einsum("pri,pi->pr", params["rnn.Wx"], x) + np.einsum("prj,pj->pr", params["rnn.Wh"], h)
-             + params["rnn.b"])
+        u = _bmv(params["rnn.Wx"], x) + _bmv(params["rnn.Wh"], h) + params["rnn.b"]
         x = h_new = np.tanh(u)
     for i in range(len(spec.layers) - 1):
-        x = np.tanh(np.einsum("poi,pi->po", params[f"l{i}.W"], x) + params[f"l{i}.b"])
+        x = np.tanh(_bmv(params[f"l{i}.W"], x) + params[f"l{i}.b"])
     return np.clip(x, -1.0, 1.0), h_new
 
 
