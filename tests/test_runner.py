@@ -1,0 +1,278 @@
+"""The matrix runner: records, failures, kill -9 + resume, corrupt records, backends.
+
+The methods here are tiny and cheap (random search over linear policies on
+gym/InvertedPendulum-v5); they use ``budget.make_env`` and ``log.maybe_evaluate``
+like the real ones, and are referenced as ``tests.test_runner:<name>`` paths.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from algorithms.base import Method, TrainingDiverged  # noqa: E402
+from bench import runner, store  # noqa: E402
+from bench.spec import parse_experiment  # noqa: E402
+
+TASK = "gym/InvertedPendulum-v5"
+
+
+class LinearPolicy:
+    def __init__(self, w: np.ndarray) -> None:
+        self.w = np.asarray(w, np.float64)
+
+    def initial_state(self):
+        return None
+
+    def act(self, obs, state):
+        return np.clip(np.array([float(self.w @ obs)], np.float32), -3.0, 3.0), state
+
+    def to_arrays(self):
+        return {"w": self.w.copy()}
+
+
+def _search(task, budget, seed, config, log):
+    rng = np.random.default_rng(seed)
+    env = budget.make_env(seed)
+    best_w, best_r = np.zeros(task.obs_dim), -np.inf
+    episode = 0
+    while not budget.spent():
+        w = best_w + config["step"] * rng.standard_normal(task.obs_dim)
+        obs, _ = env.reset(seed=seed * 10_000 + episode)
+        episode += 1
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(LinearPolicy(w).act(obs, None)[0])
+            total += r
+            done = term or trunc
+        if total > best_r:
+            best_w, best_r = w, total
+        log.scalars(best=best_r, episode=episode)
+        log.maybe_evaluate(LinearPolicy(best_w), episode=episode)
+    log.extra("history", {"episode": episode, "best": best_r})
+    return LinearPolicy(best_w)
+
+
+tiny = Method(name="tiny", train=_search, default_config=lambda task: {"step": 0.5}, version="1")
+
+
+def _boom(task, budget, seed, config, log):
+    budget.make_env(seed).reset(seed=seed)
+    raise RuntimeError("boom from the tiny method")
+
+
+boom = Method(name="boom", train=_boom)
+
+
+def _nan(task, budget, seed, config, log):
+    log.scalars(loss=1.0)
+    log.scalars(loss=float("nan"))
+    return LinearPolicy(np.zeros(task.obs_dim))
+
+
+nan_method = Method(name="nan", train=_nan)
+
+
+def experiment(tmp: Path, methods=None, seeds=2, env_steps=1500, name="tiny") -> Path:
+    doc = {
+        "name": name, "description": "runner test matrix", "tasks": [TASK],
+        "methods": methods or [{"method": "tests.test_runner:tiny", "label": "tiny"},
+                               {"method": "tests.test_runner:tiny", "label": "tiny_big", "config": {"step": 1.0}}],
+        "seeds": seeds,
+        "profiles": {"smoke": {"budget": {"env_steps": env_steps, "eval_every": 500, "eval_episodes": 2}}},
+    }
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def curves(results: Path, exp: Path) -> dict[str, pd.DataFrame]:
+    out = {}
+    for s in runner.expand(exp, "smoke"):
+        df = pd.read_parquet(store.run_dir(results, s.experiment, "smoke", s.run_id) / "curve.parquet")
+        out[s.run_id] = df.drop(columns=["wall_s"]).reset_index(drop=True)
+    return out
+
+
+def cli(*args: str, **kw) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "bench.cli", *args], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=300, **kw)
+
+
+def test_inline_run_writes_the_contract_layout(tmp_path):
+    exp = experiment(tmp_path, seeds=1)
+    res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="inline", progress=False)
+    assert res.ok and len(res.executed) == 2
+    for s in runner.expand(exp, "smoke"):
+        rd = store.run_dir(tmp_path / "r", "tiny", "smoke", s.run_id)
+        assert store.read_state(rd) == "done"
+        spec = json.loads((rd / "spec.json").read_text())
+        assert spec["run_id"] == s.run_id == rd.name and spec["label"] == s.label
+        assert set(spec["budget"]) == {"env_steps", "wall_s", "eval_every", "eval_episodes"}
+        assert set(spec["versions"]) == {"locobench", "mujoco", "task", "method"}
+        status = json.loads((rd / "status.json").read_text())
+        curve = pd.read_parquet(rd / "curve.parquet")
+        main = curve[curve.curve == "main"]
+        assert main.iloc[-1].return_mean == pytest.approx(status["final_return_mean"])
+        assert main.env_steps.is_monotonic_increasing and main.iloc[0].env_steps < 500
+        assert len(main) >= 4  # start, every 500 steps up to 1500, final
+        scal = pd.read_parquet(rd / "scalars.parquet")
+        assert {"env_steps", "wall_s", "best", "episode"} <= set(scal.columns) and len(scal) > 5
+        assert pd.read_parquet(rd / "extras" / "history.parquet").episode.iloc[0] == scal.episode.iloc[-1]
+        with np.load(rd / "policy.npz", allow_pickle=False) as z:
+            assert z["w"].shape == (4,)
+        prov = json.loads((rd / "provenance.json").read_text())
+        assert prov["env_steps"] >= 1500 and prov["steps_per_s"] == pytest.approx(prov["env_steps"] / prov["wall_s"])
+        assert prov["packages"]["numpy"] == np.__version__ and prov["host"]["cpu"]
+        assert "commit" in prov["git"] and prov["start"] <= prov["end"]
+    # a second invocation skips everything
+    again = runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="inline", progress=False)
+    assert again.executed == [] and set(again.states.values()) == {"done"}
+
+
+def test_failures_are_recorded_and_do_not_stop_the_matrix(tmp_path):
+    exp = experiment(tmp_path, seeds=1, methods=[
+        {"method": "tests.test_runner:boom", "label": "boom"},
+        {"method": "tests.test_runner:nan_method", "label": "nan"},
+        {"method": "tests.test_runner:tiny", "label": "tiny"}])
+    out = cli("run", str(exp), "--profile", "smoke", "--results", str(tmp_path / "r"), "--jobs", "2",
+              "--no-progress")
+    assert out.returncode == 1, out.stderr
+    by_label = {s.label: store.run_dir(tmp_path / "r", "tiny", "smoke", s.run_id) for s in runner.expand(exp, "smoke")}
+    assert store.read_state(by_label["tiny"]) == "done"
+    b = json.loads((by_label["boom"] / "status.json").read_text())
+    assert b["state"] == "failed" and "boom from the tiny method" in b["error"]
+    assert "RuntimeError" in b["traceback"] and "_boom" in b["traceback"]
+    n = json.loads((by_label["nan"] / "status.json").read_text())
+    assert n["state"] == "failed" and n["diverged"] is True and "TrainingDiverged" in n["error"] and "nan" in n["error"]
+    assert store.read_state(by_label["boom"]) == "failed"
+    assert "FAILED" in out.stderr
+
+
+def test_kill_9_mid_matrix_then_resume_matches_uninterrupted(tmp_path):
+    exp = experiment(tmp_path, seeds=3, env_steps=2000)
+    specs = runner.expand(exp, "smoke")
+    res_k, res_ref = tmp_path / "killed", tmp_path / "ref"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", str(exp), "--profile", "smoke",
+                             "--results", str(res_k), "--jobs", "1", "--no-progress"], cwd=REPO, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    runs = res_k / "tiny" / "smoke" / "runs"
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(runs.glob("*/status.json")):
+        time.sleep(0.05)
+    time.sleep(0.3)  # into the next run
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_done = sum(store.read_state(d) == "done" for d in runs.iterdir())
+    assert 1 <= n_done < len(specs), "the kill must land mid-matrix"
+    time.sleep(1.5)  # the orphaned worker notices its parent died and exits
+    out = cli("run", str(exp), "--profile", "smoke", "--results", str(res_k), "--jobs", "2", "--no-progress")
+    assert out.returncode == 0, out.stderr
+    assert sorted(d.name for d in runs.iterdir()) == sorted(s.run_id for s in specs)
+    assert all(store.read_state(d) == "done" for d in runs.iterdir())
+    assert not [p for p in runs.rglob("*.tmp")]
+    runner.run_matrix(exp, "smoke", results=res_ref, backend="inline", progress=False)
+    a, b = curves(res_k, exp), curves(res_ref, exp)
+    assert a.keys() == b.keys()
+    for k in a:
+        pd.testing.assert_frame_equal(a[k], b[k])
+
+
+@pytest.mark.parametrize("damage", ["truncate_parquet", "delete_status", "garbage_status", "bad_npz"])
+def test_corrupt_record_is_detected_and_redone(tmp_path, damage):
+    exp = experiment(tmp_path, seeds=1)
+    results = tmp_path / "r"
+    runner.run_matrix(exp, "smoke", results=results, backend="inline", progress=False)
+    before = curves(results, exp)
+    victim = runner.expand(exp, "smoke")[0]
+    rd = store.run_dir(results, "tiny", "smoke", victim.run_id)
+    if damage == "truncate_parquet":
+        p = rd / "curve.parquet"
+        p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    elif damage == "delete_status":
+        (rd / "status.json").unlink()
+    elif damage == "garbage_status":
+        (rd / "status.json").write_text("{not json")
+    else:
+        (rd / "policy.npz").write_bytes(b"PK\x03\x04garbage")
+    assert store.read_state(rd) == "corrupt"
+    res = runner.run_matrix(exp, "smoke", results=results, backend="inline", progress=False)
+    assert res.executed == [victim.run_id]
+    assert store.read_state(rd) == "done"
+    after = curves(results, exp)
+    for k in before:
+        pd.testing.assert_frame_equal(before[k], after[k])
+
+
+def test_locked_run_shows_running_and_is_not_taken(tmp_path):
+    exp = experiment(tmp_path, seeds=1)
+    spec = runner.expand(exp, "smoke")[0]
+    rd = store.run_dir(tmp_path / "r", "tiny", "smoke", spec.run_id)
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; sys.path.insert(0, %r); from bench.store import RunLock; "
+        "from pathlib import Path; lock = RunLock(Path(%r)).acquire(); print('locked', flush=True); time.sleep(60)")
+        % (str(REPO), str(rd))], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="inline", progress=False)
+        assert res.skipped_running == [spec.run_id] and len(res.executed) == 1
+        out = cli("status", str(exp), "--profile", "smoke", "--results", str(tmp_path / "r"), "--json")
+        st = json.loads(out.stdout)
+        assert st["counts"]["running"] == 1 and st["counts"]["done"] == 1
+        assert {r["run_id"]: r["state"] for r in st["runs"]}[spec.run_id] == "running"
+    finally:
+        holder.kill()
+        holder.wait()
+    assert store.read_state(rd) == "pending"  # the dead holder's lock is gone
+
+
+def test_dry_run_and_status_table(tmp_path):
+    exp = experiment(tmp_path, seeds=2)
+    results = tmp_path / "r"
+    out = cli("run", str(exp), "--profile", "smoke", "--results", str(results), "--dry-run")
+    assert out.returncode == 0, out.stderr
+    specs = runner.expand(exp, "smoke")
+    for s in specs:
+        assert s.run_id in out.stdout
+    assert "4 pending" in out.stdout and not results.exists()
+    runner.run_matrix(exp, "smoke", results=results, backend="inline", progress=False, only_method=["tiny_big"])
+    out = cli("status", str(exp), "--profile", "smoke", "--results", str(results))
+    assert out.returncode == 0, out.stderr
+    rows = {tuple(line.split()[:2]): line.split()[2:] for line in out.stdout.splitlines()[2:]}
+    assert rows[(TASK, "tiny_big")][:5] == ["2", "0", "0", "0", "0"]
+    assert rows[(TASK, "tiny")][:5] == ["0", "0", "0", "2", "0"]
+    with pytest.raises(Exception, match="only-method='nope'"):
+        runner.run_matrix(exp, "smoke", results=results, backend="inline", progress=False, only_method=["nope"])
+
+
+def test_ray_backend_matches_local(tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    exp = experiment(tmp_path, seeds=1)
+    runner.run_matrix(exp, "smoke", results=tmp_path / "local", backend="local", jobs=2, progress=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}})
+    try:
+        res = runner.run_matrix(exp, "smoke", results=tmp_path / "ray", backend="ray", jobs=2, progress=False)
+    finally:
+        ray.shutdown()
+    assert res.ok and len(res.executed) == 2
+    a, b = curves(tmp_path / "local", exp), curves(tmp_path / "ray", exp)
+    for k in a:
+        pd.testing.assert_frame_equal(a[k], b[k])
