@@ -214,6 +214,8 @@ class RunLog:
             raise RuntimeError("RunLog has no evaluator")
         res = self.evaluator(policy)
         row = {"curve": curve, **self._stamp(), **res.summary(), **tags}
+        every = int(self.budget.eval_every)
+        self._next_eval[curve] = (row["env_steps"] // every + 1) * every
         if not math.isfinite(row["return_mean"]):
             raise TrainingDiverged(f"evaluation return is {row['return_mean']} at env_steps={row['env_steps']}")
         self.curve.append(row)
@@ -230,8 +232,6 @@ class RunLog:
         nxt = self._next_eval.get(curve)
         if nxt is not None and step < nxt:
             return None
-        every = int(self.budget.eval_every)
-        self._next_eval[curve] = (step // every + 1) * every
         return self.evaluate(policy, curve=curve, **tags)
 
 
