@@ -49,7 +49,7 @@ import numpy as np
 
 from algorithms.advantages import estimate
 from algorithms.base import Budget, Method, RunLog, TrainingDiverged
-from algorithms.policies import NetworkPolicy, PolicySpec, make_torch_policy
+from algorithms.policies import NetworkPolicy, PolicySpec, forward_batch, make_torch_policy
 from algorithms.registry import register
 
 VERSION = "1"
@@ -82,6 +82,7 @@ CONFIG_DOC: dict[str, str] = {
     "bptt_len": "RNN only: truncated-BPTT chunk length in steps",
     "n_envs": "parallel rollout envs (default: CPU cores; changes the numbers, so fix it in experiments)",
     "subprocess_envs": "run envs in subprocesses (null = when n_envs > 1 and > 1 core)",
+    "dtype": "torch dtype of the nets: 'float32' (fast) or 'float64' (bit-matches the EA's numpy policy)",
 }
 
 SIGMA_MODES = ("decay", "param", "network")
@@ -104,7 +105,7 @@ def default_config(task: Any) -> dict:
         "advantage": "mc", "gae_lambda": 0.95, "normalize_advantages": True,
         "sigma_mode": "decay", "sigma_start": 0.5, "sigma_end": 0.2, "sigma_min": 0.05, "sigma_max": 1.0,
         "ent_coef": 0.0, "max_grad_norm": None, "bptt_len": 16,
-        "n_envs": int(os.cpu_count() or 1), "subprocess_envs": None,
+        "n_envs": int(os.cpu_count() or 1), "subprocess_envs": None, "dtype": "float32",
     }
 
 
@@ -119,6 +120,8 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         raise ValueError(f"config 'sigma_mode'={cfg['sigma_mode']!r} is not allowed; allowed values: {list(SIGMA_MODES)}")
     if cfg["advantage"] not in ("mc", "gae"):
         raise ValueError(f"config 'advantage'={cfg['advantage']!r} is not allowed; allowed values: ['mc', 'gae']")
+    if cfg["dtype"] not in ("float32", "float64"):
+        raise ValueError(f"config 'dtype'={cfg['dtype']!r} is not allowed; allowed values: ['float32', 'float64']")
     for k in ("traj_per_batch", "minibatch", "epochs", "n_envs", "bptt_len"):
         if int(cfg[k]) < 1:
             raise ValueError(f"config {k!r}={cfg[k]!r} must be an integer >= 1")
@@ -160,11 +163,13 @@ class PPO:
 
     ``init_flat`` (the mean network's flat vector, :class:`PolicySpec` layout)
     replaces the Xavier init; ``curve`` names the curve ``maybe_evaluate`` writes;
-    ``env_seed`` seeds the rollout envs (default ``1000 * seed``).
+    ``env_seed`` seeds the rollout envs (default ``1000 * seed``); ``eval_tags`` are added
+    to every curve point this learner logs (e.g. the hybrid's ``niche_id``).
     """
 
     def __init__(self, task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog,
-                 init_flat: np.ndarray | None = None, curve: str = "main", env_seed: int | None = None) -> None:
+                 init_flat: np.ndarray | None = None, curve: str = "main", env_seed: int | None = None,
+                 eval_tags: dict | None = None) -> None:
         import torch
 
         self.torch = torch
@@ -178,9 +183,11 @@ class PPO:
         self.spec = PolicySpec.make(cfg["layers"], cfg["policy"], int(cfg["rnn_units"]))
         out = self.act_dim * (2 if self.sigma_mode == "network" else 1)
         self.net_spec = PolicySpec(tuple(self.spec.layers[:-1]) + (out,), self.spec.recurrent)
-        self.policy = make_torch_policy(self.net_spec, self.net_spec.xavier(self.rng))
-        self.value = _make_value_net(torch, list(self.spec.layers[:-1]) + [1], self.rng)
-        self.log_sigma = torch.nn.Parameter(torch.full((self.act_dim,), math.log(cfg["sigma_start"])))
+        self.dtype = getattr(torch, cfg["dtype"])
+        self.policy = make_torch_policy(self.net_spec, self.net_spec.xavier(self.rng), dtype=self.dtype)
+        self.value = _make_value_net(torch, list(self.spec.layers[:-1]) + [1], self.rng).to(self.dtype)
+        self.log_sigma = torch.nn.Parameter(torch.full((self.act_dim,), math.log(cfg["sigma_start"]),
+                                                       dtype=self.dtype))
         if self.sigma_mode == "network":
             self._init_sigma_rows()
         if init_flat is not None:
@@ -189,6 +196,7 @@ class PPO:
         self._sync_numpy()
         self.venv = None
         self.env_seed = 1000 * self.seed if env_seed is None else int(env_seed)
+        self.eval_tags = dict(eval_tags or {})
         self.iteration = 0
         self._span: tuple[int, int] | None = None
 
@@ -254,12 +262,10 @@ class PPO:
 
     # -- rollouts ---------------------------------------------------------------
     def _np_forward(self, obs: np.ndarray, h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        p, spec, x, h_new = self._np, self.net_spec, obs, None
-        if spec.recurrent:
-            x = h_new = np.tanh(x @ p["rnn.Wx"].T + h @ p["rnn.Wh"].T + p["rnn.b"])
-        for i in range(len(spec.layers) - 1):
-            x = np.tanh(x @ p[f"l{i}.W"].T + p[f"l{i}.b"])
-        return np.clip(x, -1.0, 1.0), h_new
+        """The policy net on (n, obs) in numpy: :func:`forward_batch` on broadcast views (bit-matches NetworkPolicy)."""
+        n = obs.shape[0]
+        params = {k: np.broadcast_to(v, (n,) + v.shape) for k, v in self._np.items()}
+        return forward_batch(self.net_spec, params, obs, h)
 
     def _ensure_env(self) -> None:
         if self.venv is None:
@@ -334,7 +340,7 @@ class PPO:
 
     def _values(self, obs: np.ndarray) -> np.ndarray:
         with self.torch.no_grad():
-            return self.value(self.torch.as_tensor(obs, dtype=self.torch.float32)).squeeze(-1).double().numpy()
+            return self.value(self.torch.as_tensor(obs, dtype=self.dtype)).squeeze(-1).double().numpy()
 
     # -- update -----------------------------------------------------------------
     def _chunks(self, batch: Batch) -> np.ndarray:
@@ -377,14 +383,15 @@ class PPO:
         """Shuffle, then per minibatch one value step and (if ``policy``) one clipped-surrogate step."""
         torch, cfg = self.torch, self.cfg
         self._batch_sigma = batch.sigma
-        obs_t = torch.as_tensor(batch.obs, dtype=torch.float32)
-        act_t = torch.as_tensor(batch.actions, dtype=torch.float32)
-        h_t = torch.as_tensor(batch.hidden, dtype=torch.float32) if batch.hidden is not None else None
-        adv_t = torch.as_tensor(batch.advantages, dtype=torch.float32)
-        tgt_t = torch.as_tensor(batch.targets, dtype=torch.float32)
+        dt = self.dtype
+        obs_t = torch.as_tensor(batch.obs, dtype=dt)
+        act_t = torch.as_tensor(batch.actions, dtype=dt)
+        h_t = torch.as_tensor(batch.hidden, dtype=dt) if batch.hidden is not None else None
+        adv_t = torch.as_tensor(batch.advantages, dtype=dt)
+        tgt_t = torch.as_tensor(batch.targets, dtype=dt)
         chunks = self._chunks(batch)
         with torch.no_grad():
-            old_logp_all = torch.zeros(batch.n)
+            old_logp_all = torch.zeros(batch.n, dtype=dt)
             if policy:
                 lp, _, ix = self._log_prob(chunks, batch, obs_t, act_t, h_t)
                 old_logp_all[torch.as_tensor(ix)] = lp
@@ -456,7 +463,8 @@ class PPO:
             self.log.scalars(iteration=self.iteration, burn_in=1.0, sigma=float(sigma), batch_steps=batch.n,
                              episodes=len(batch.episode_returns), **stats,
                              **_ret_stats(batch))
-            self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, phase="burn_in")
+            self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, phase="burn_in",
+                                  **self.eval_tags)
 
     def learn(self, until: int | None = None) -> NetworkPolicy:
         """PPO iterations until the meter reaches ``until`` (default: the budget) or the budget is spent.
@@ -465,7 +473,8 @@ class PPO:
         """
         if self._span is None:
             self._span = (int(self.budget.meter.count), int(until if until is not None else self.budget.env_steps))
-        self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration)
+        self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration,
+                                **self.eval_tags)
         while not self.budget.spent() and (until is None or self.budget.meter.count < until):
             sigma = self.current_sigma()
             batch = self.collect()
@@ -474,7 +483,8 @@ class PPO:
             row = {"sigma": sigma} if math.isfinite(sigma) else {}
             self.log.scalars(iteration=self.iteration, batch_steps=batch.n, episodes=len(batch.episode_returns),
                              **row, **stats, **_ret_stats(batch))
-            self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration)
+            self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration,
+                                **self.eval_tags)
         return self.deterministic_policy()
 
     def close(self) -> None:

@@ -196,3 +196,22 @@ def test_defaults_follow_appendix_b():
     assert (wk["lr"], wk["traj_per_batch"], wk["layers"]) == (5e-5, 32, [21, 64, 32, 32, 6])
     ref = resolve_config(get_task("gym/Walker2d-v5"), {})
     assert (ref["lr"], ref["layers"]) == (3e-4, [17, 64, 64, 6])
+
+
+@pytest.mark.slow
+def test_ppo_balances_double_pendulum():
+    """Thesis task 5.1: >= 95% of max_return (7200).
+
+    Budget 6M env steps with lr 1e-3 (appendix B's 1e-4 learns ~10x slower per step here);
+    measured partial curve (1 env, ~4k steps/s): return 270 at 0, 740 at 1.0M, 1160 at 1.16M steps.
+    """
+    task = get_task("thesis/double_pendulum")
+    t0 = time.time()
+    b = Budget(env_steps=6_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
+                                                          [EVAL_SEED_BASE + i for i in range(3)]))
+    ppo = PPO(task, b, 0, {"lr": 1e-3, "n_envs": 2}, log)
+    pol = ppo.learn(); ppo.close()
+    final = log.evaluate(pol)
+    print(f"double pendulum: {final['return_mean']:.0f} after {b.meter.count} steps, {time.time() - t0:.0f} s")
+    assert max(r["return_mean"] for r in log.curve) >= 0.95 * task.max_return
