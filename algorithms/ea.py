@@ -47,7 +47,9 @@ def default_config(task: Any = None) -> dict:
         "split_merge_factor": 0.5,    # merge radius of the two halves of a split (chosen)
         "radius_growth": 0.01,        # r_niche, r_merge *= 1.01 per generation (chosen)
         "p_mutation": 0.01,           # per gene
-        "sigma": 1.0,                 # creep mutation std (eq 2.4)
+        "sigma": 1.0,                 # initial creep mutation std (eq 2.4, appendix B "initial sigma_j")
+        "sigma_decay": 1.0,           # sigma_g = max(sigma * sigma_decay^g, sigma_min) (1.0: constant)
+        "sigma_min": 0.0,
         "momentum_decay": 0.9,        # gamma of eq 2.5 (chosen)
         "momentum_gain": 0.1,         # eta of eq 2.5 (chosen)
         "momentum_max_frac": 0.1,     # |m| < momentum_max_frac * sigma (appendix B: sigma/10)
@@ -70,6 +72,7 @@ def default_config(task: Any = None) -> dict:
         "rnn_units": 16,
         "hidden": [64, 64],           # hidden sizes for tasks without appendix B layers
         "workers": None,              # evaluation processes (None = all cores)
+        "lockstep_batch": 48,         # individuals stepped together per worker (refilled as episodes end)
         "episodes_per_eval": 1,
         "max_generations": None,
     }
@@ -145,10 +148,13 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         cfg[key] = value
     checks = {"population": 2, "max_niches": 1, "tournament_niche": 1, "tournament_global": 1, "elitism": 0,
               "n_parents": 1, "replacement_start": 1, "extinction_size": 2, "episodes_per_eval": 1,
-              "n_random_niches": 0, "split_size": 2, "rnn_units": 1, "sm_samples": 1, "sm_stride": 1}
+              "n_random_niches": 0, "split_size": 2, "lockstep_batch": 1, "rnn_units": 1, "sm_samples": 1, "sm_stride": 1}
     for key, low in checks.items():
         if int(cfg[key]) != cfg[key] or cfg[key] < low:
             raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be an integer >= {low}")
+    if not 0.0 < float(cfg["sigma_decay"]) <= 1.0 or float(cfg["sigma_min"]) < 0:
+        raise ValueError(f"ea: config 'sigma_decay'={cfg['sigma_decay']!r} must be in (0, 1] and "
+                         f"'sigma_min'={cfg['sigma_min']!r} >= 0")
     for key in ("p_mutation", "p_crossover_niche", "p_crossover_between", "p_crossover_global", "p_tour",
                 "momentum_decay"):
         if not 0.0 <= float(cfg[key]) <= 1.0:
@@ -176,6 +182,11 @@ def niche_config(cfg: dict) -> NicheConfig:
                        r_niche=float(cfg["r_niche"]), split_size=int(cfg["split_size"]),
                        split_merge_factor=float(cfg["split_merge_factor"]),
                        radius_growth=float(cfg["radius_growth"]))
+
+
+def current_sigma(cfg: dict, generation: int) -> float:
+    """Creep-mutation std used when breeding from ``generation``: ``max(sigma decay^g, sigma_min)``."""
+    return max(float(cfg["sigma"]) * float(cfg["sigma_decay"]) ** generation, float(cfg["sigma_min"]))
 
 
 # --- breeding --------------------------------------------------------------------------
@@ -211,8 +222,13 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
     kids_x, kids_m, kids_parent = [], [], []
     counts = {"killed": int(killed.sum()), "cross_niche": 0, "cross_between": 0, "cross_global": 0}
 
-    def pick(idx: np.ndarray, size: int, exclude: list[int] | None = None) -> int:
-        return int(idx[ops.tournament_select(f[idx], size, p_tour, rng, exclude=exclude)])
+    def pick(idx: np.ndarray, size: int) -> int:
+        return int(idx[ops.tournament_select(f[idx], size, p_tour, rng)])
+
+    def add_child(x: np.ndarray, m: np.ndarray, first_parent: int) -> None:
+        kids_x.append(x)
+        kids_m.append(m)
+        kids_parent.append(first_parent)
 
     # directional crossover inside each niche (eq 2.2): floor(n/2) trials with p_crossover_niche
     for nid, idx in groups.items():
@@ -224,8 +240,7 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
             i = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng)
             j = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng, exclude=[i])
             a, b = int(idx[i]), int(idx[j])
-            x, m, _ = ops.directional_crossover(X[a], X[b], rng, M[a], M[b])
-            kids_x.append(x), kids_m.append(m), kids_parent.append(a)
+            add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
             counts["cross_niche"] += 1
     # directional crossover with random other niches
     ids = list(groups)
@@ -238,8 +253,7 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
                     continue
                 a = pick(groups[nid], cfg["tournament_niche"])
                 b = pick(groups[others[int(c)]], cfg["tournament_niche"])
-                x, m, _ = ops.directional_crossover(X[a], X[b], rng, M[a], M[b])
-                kids_x.append(x), kids_m.append(m), kids_parent.append(a)
+                add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
                 counts["cross_between"] += 1
     # weighted multi-parent crossover over the whole population (eq 2.3), global tournament
     n_global = int(rng.binomial(alive.size, cfg["p_crossover_global"]))
@@ -250,9 +264,7 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
             chosen.append(ops.tournament_select(f[alive], cfg["tournament_global"], p_tour, rng, exclude=chosen))
         par = alive[chosen]
         alpha = ops.simplex_weights(k_par, rng)
-        kids_x.append(ops.multi_parent_crossover(X[par], alpha))
-        kids_m.append(alpha @ M[par])
-        kids_parent.append(int(par[0]))
+        add_child(ops.multi_parent_crossover(X[par], alpha), alpha @ M[par], int(par[0]))
         counts["cross_global"] += 1
 
     # population cap: drop random children beyond extinction_size
@@ -274,7 +286,7 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
     elite = np.zeros(P, dtype=bool)
     for idx in groups.values():
         elite[idx[:int(cfg["elitism"])]] = True
-    sigma = float(cfg["sigma"])
+    sigma = current_sigma(cfg, state.generation)
     m_max = ops.momentum_bound(sigma, float(cfg["momentum_max_frac"]))
     n_mut = 0
     for row in range(len(newX)):
@@ -340,7 +352,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     labels = np.full(len(X), -1, dtype=np.int64)
     counts: dict[str, int] = {}
     g = 0
-    with PopulationEvaluator(body, spec, task.horizon, cfg["workers"]) as evaluator:
+    with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
         while True:
             # evaluate
             seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in range(len(X))])
@@ -359,7 +371,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             # records
             log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
                         mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
-                        mean_length=float(res.lengths.mean() / episodes), eval_steps=int(res.lengths.sum()),
+                        mean_length=float(res.lengths.mean() / episodes), sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
                         **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
             log.extra("niches", niche_rows(state, budget.meter.count))
             log.maybe_evaluate(best_policy(state), generation=g)

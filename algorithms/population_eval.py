@@ -34,7 +34,7 @@ import numpy as np
 from algorithms.policies import PolicySpec, forward_batch
 from tasks.base import Body, make_rng, reset_episode
 
-_NOISE_BLOCK = 256
+_NOISE_BLOCK = 256  # motor-noise draws per block (any block size gives the same numbers)
 
 
 def episode_seed(seed: int, generation: int, index: int, episode: int = 0) -> int:
@@ -68,110 +68,151 @@ class ChunkResult:
 
 
 class LockstepRunner:
-    """Runs whole episodes for a chunk of individuals in lockstep (one process)."""
+    """Runs whole episodes for a chunk of individuals in lockstep (one process).
 
-    def __init__(self, body: Body, spec: PolicySpec, horizon: int, max_batch: int = 512) -> None:
+    ``batch`` slots step together; when an individual's episode ends, the next
+    waiting one is reset into its slot, so the batch stays full until the queue
+    is empty (the per-step Python cost is shared by ``batch`` individuals).
+    """
+
+    def __init__(self, body: Body, spec: PolicySpec, horizon: int, batch: int = 48) -> None:
         self.body, self.spec, self.horizon = body, spec, int(horizon)
-        self.max_batch = int(max_batch)
+        self.batch = int(batch)
+        if self.batch < 1:
+            raise ValueError(f"lockstep 'batch'={batch!r} must be >= 1")
         self.model = body.make_model()
         self.datas: list[mujoco.MjData] = []
         self.noise_std = additive_gaussian_noise_std(body)
         self.plain_clip = type(body).ctrl_from_action is Body.ctrl_from_action
-
-    def _ensure(self, k: int) -> None:
-        while len(self.datas) < k:
-            self.datas.append(mujoco.MjData(self.model))
+        #: perf only: keep (episode seed, applied controls) of every episode of the last run
+        self.log_ctrl = False
+        self.ctrl_log: list[tuple[int, np.ndarray]] = []
 
     def run(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None) -> ChunkResult:
         """``flats`` (k, n_params); ``seeds`` (k, episodes). ``record`` = (max samples, stride)."""
         flats = np.asarray(flats, dtype=np.float64)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(len(flats), -1)
-        k = len(flats)
-        returns, lengths = np.zeros(k), np.zeros(k, dtype=np.int64)
-        observations: list[np.ndarray] | None = [] if record is not None else None
-        for lo in range(0, k, self.max_batch):  # bounded MjData count per process
-            sl = slice(lo, min(k, lo + self.max_batch))
-            for e in range(seeds.shape[1]):
-                r, n, obs = self._episodes(flats[sl], seeds[sl, e], record if e == 0 else None)
-                returns[sl] += r
-                lengths[sl] += n
-                if e == 0 and observations is not None:
-                    observations.extend(obs)
+        k, episodes = seeds.shape
+        # job j = episode j // k of individual j % k (first episodes first: they record inputs)
+        ind = np.tile(np.arange(k), episodes)
+        job_seeds = seeds.T.reshape(-1)
+        r, n, rec = self._jobs(flats, ind, job_seeds, record)
+        returns = np.bincount(ind, weights=r, minlength=k)
+        lengths = np.bincount(ind, weights=n, minlength=k).astype(np.int64)
+        observations = None if rec is None else [np.asarray(rec[j]).reshape(len(rec[j]), -1) for j in range(k)]
         return ChunkResult(returns, lengths, observations)
 
-    def _episodes(self, flats, seeds, record):
+    def _jobs(self, flats, ind, job_seeds, record):
         body, model, spec, T = self.body, self.model, self.spec, self.horizon
-        k = len(flats)
-        self._ensure(k)
-        datas = self.datas[:k]
-        rngs = [make_rng(int(s)) for s in seeds]
-        for d, rng in zip(datas, rngs):
-            reset_episode(body, model, d, rng)
+        J = len(ind)
+        B = min(self.batch, J)
+        while len(self.datas) < B:
+            self.datas.append(mujoco.MjData(model))
+        datas = self.datas[:B]
         ctrl_views = [d.ctrl for d in datas]
         sd_views = [d.sensordata for d in datas]
+        sdbuf = np.empty((B, model.nsensordata))
+        ctrl_log = None if not self.log_ctrl else [[] for _ in range(J)]
         step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        obs = body.observation(np.stack(sd_views))
-        returns, lengths = np.zeros(k), np.zeros(k, dtype=np.int64)
+        act_dim, std, block = body.act_dim, self.noise_std, _NOISE_BLOCK
+        returns, lengths = np.zeros(J), np.zeros(J, dtype=np.int64)
         rec = None
         if record is not None:
             rec_n, rec_stride = int(record[0]), max(1, int(record[1]))
-            rec = [[] for _ in range(k)]
-        noise = None
-        if self.noise_std is not None:
-            noise = [rng.normal(0.0, self.noise_std, size=(_NOISE_BLOCK, body.act_dim)) for rng in rngs]
+            rec = [[] for _ in range(J)]
+        blocks = spec.unflatten(flats)
+        params = {name: np.zeros((B,) + v.shape[1:]) for name, v in blocks.items()}
+        obs = np.zeros((B, body.obs_dim))
+        h = np.zeros((B, spec.recurrent)) if spec.recurrent else None
+        slot_job = np.full(B, -1, dtype=np.int64)
+        slot_t = np.zeros(B, dtype=np.int64)
+        rngs: list[Any] = [None] * B
+        noise = np.zeros((B, block, act_dim)) if std is not None else None
+        next_job = 0
 
-        batch = np.arange(k)                  # individual of each batch row
-        params = {n: np.ascontiguousarray(v) for n, v in spec.unflatten(flats).items()}  # rows = batch
-        live = np.arange(k)                   # live batch rows
-        h = np.zeros((k, spec.recurrent)) if spec.recurrent else None
-        t = 0
-        while live.size and t < T:
-            if rec is not None and t % rec_stride == 0:
-                for row in live:
-                    lst = rec[batch[row]]
+        def start(slot: int) -> None:
+            nonlocal next_job
+            if next_job >= J:
+                slot_job[slot] = -1
+                return
+            j = next_job
+            next_job += 1
+            rng = make_rng(int(job_seeds[j]))
+            reset_episode(body, model, datas[slot], rng)
+            for name, v in blocks.items():
+                params[name][slot] = v[ind[j]]
+            obs[slot] = body.observation(sd_views[slot])
+            if h is not None:
+                h[slot] = 0.0
+            slot_job[slot], slot_t[slot], rngs[slot] = j, 0, rng
+            if std is not None:
+                noise[slot] = rng.normal(0.0, std, size=(block, act_dim))
+
+        for slot in range(B):
+            start(slot)
+        live = np.flatnonzero(slot_job >= 0)
+        while live.size:
+            if rec is not None:
+                for sl in live[slot_t[live] % rec_stride == 0]:
+                    lst = rec[slot_job[sl]]
                     if len(lst) < rec_n:
-                        lst.append(obs[row].copy())
-            act, h_new = forward_batch(spec, params, obs, h)
-            ids = batch[live]
+                        lst.append(obs[sl].copy())
+            if live.size == B:
+                act, h_new = forward_batch(spec, params, obs, h)
+            else:  # queue empty: only the live slots
+                act, h_new = forward_batch(spec, {n: v[live] for n, v in params.items()}, obs[live],
+                                           None if h is None else h[live])
+                full = np.zeros((B, act.shape[1]))
+                full[live] = act
+                act = full
+                if h is not None:
+                    hf = np.zeros_like(h)
+                    hf[live] = h_new
+                    h_new = hf
             a = np.clip(act[live], -1.0, 1.0)
+            lv = live.tolist()
             if self.plain_clip:
                 ctrl = a
-            elif noise is not None:
-                j = t % _NOISE_BLOCK
-                if j == 0 and t > 0:
-                    for i in ids:
-                        noise[i] = rngs[i].normal(0.0, self.noise_std, size=(_NOISE_BLOCK, body.act_dim))
-                ctrl = a + np.stack([noise[i][j] for i in ids])
+            elif std is not None:
+                jj = slot_t[live] % block
+                for sl in live[(jj == 0) & (slot_t[live] > 0)].tolist():  # next block of this episode's draws
+                    noise[sl] = rngs[sl].normal(0.0, std, size=(block, act_dim))
+                ctrl = a + noise[live, jj]
             else:
-                ctrl = np.stack([np.asarray(body.ctrl_from_action(a[r], rngs[i]), dtype=np.float64).reshape(-1)
-                                 for r, i in enumerate(ids)])
-            for r, i in enumerate(ids.tolist()):
-                ctrl_views[i][:] = ctrl[r]
-                d = datas[i]
+                ctrl = np.stack([np.asarray(body.ctrl_from_action(a[r], rngs[sl]), dtype=np.float64).reshape(-1)
+                                 for r, sl in enumerate(lv)])
+            if ctrl_log is not None:
+                for r, sl in enumerate(lv):
+                    ctrl_log[slot_job[sl]].append(ctrl[r].copy())
+            for r, sl in enumerate(lv):  # the only per-individual Python: set ctrl, step2, step1, read sensors
+                ctrl_views[sl][:] = ctrl[r]
+                d = datas[sl]
                 step2(model, d)
                 step1(model, d)
-            sd = np.stack([sd_views[i] for i in ids.tolist()])
+                sdbuf[r] = sd_views[sl]
+            sd = sdbuf[:len(lv)]
             rew = body.reward(sd, a)
             term = np.asarray(body.terminated(sd), dtype=bool).reshape(-1)
-            returns[ids] += rew
-            lengths[ids] += 1
-            t += 1
+            jobs = slot_job[live]
+            returns[jobs] += rew
+            lengths[jobs] += 1
+            slot_t[live] += 1
             obs[live] = body.observation(sd)
             if h is not None:
                 h[live] = h_new[live]
-            live = live[~(term | (t >= T))]
-            if live.size and live.size < 0.75 * len(batch):  # compact the batch
-                batch, obs = batch[live], obs[live]
-                params = {name: v[live] for name, v in params.items()}
-                h = None if h is None else h[live]
-                live = np.arange(len(batch))
-        observations = None if rec is None else [np.asarray(r).reshape(len(r), -1) for r in rec]
-        return returns, lengths, observations
+            done = live[term | (slot_t[live] >= T)]
+            for sl in done.tolist():
+                start(sl)
+            if done.size:
+                live = np.flatnonzero(slot_job >= 0)
+        if ctrl_log is not None:
+            self.ctrl_log = [(int(job_seeds[j]), np.asarray(c).reshape(len(c), -1)) for j, c in enumerate(ctrl_log)]
+        return returns, lengths, rec
 
 
-def _worker_main(conn, body: Body, spec: PolicySpec, horizon: int) -> None:
+def _worker_main(conn, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
     try:
-        runner = LockstepRunner(body, spec, horizon)
+        runner = LockstepRunner(body, spec, horizon, batch)
     except Exception:
         conn.send(("error", traceback.format_exc()))
         return
@@ -199,7 +240,8 @@ class PopulationEvaluator:
     Individual ``i`` goes to worker ``i % workers``; use as a context manager or call :meth:`close`.
     """
 
-    def __init__(self, body: Body, spec: PolicySpec, horizon: int, workers: int | None = None) -> None:
+    def __init__(self, body: Body, spec: PolicySpec, horizon: int, workers: int | None = None,
+                 batch: int = 48) -> None:
         self.body, self.spec, self.horizon = body, spec, int(horizon)
         self.workers = default_workers() if workers is None else int(workers)
         if self.workers < 1:
@@ -208,13 +250,13 @@ class PopulationEvaluator:
         self._procs: list[Any] = []
         self._conns: list[Any] = []
         if self.workers == 1:
-            self._local = LockstepRunner(body, spec, horizon)
+            self._local = LockstepRunner(body, spec, horizon, batch)
         else:
             # fork: no re-import of the caller's __main__ and nothing to pickle; spawn elsewhere
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
             for _ in range(self.workers):
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(child, body, spec, horizon), daemon=True)
+                p = ctx.Process(target=_worker_main, args=(child, body, spec, horizon, batch), daemon=True)
                 p.start()
                 self._procs.append(p)
                 self._conns.append(parent)

@@ -169,3 +169,17 @@ def test_learns_double_pendulum_within_20_generations():
     print(f"EA double pendulum: best per generation {np.round(best)}; {time.time() - t0:.0f} s, "
           f"{budget.meter.count} steps")
     assert max(best) >= 0.95 * PENDULUM.max_return
+
+
+def test_perf_ea_reports_rates_and_ratio():
+    import argparse
+
+    from bench import perf
+    parser = argparse.ArgumentParser()
+    perf.add_arguments(parser)
+    args = parser.parse_args(["ea", "--task", "thesis/double_pendulum", "--population", "16", "--seconds", "0.5",
+                              "--workers", "2", "--json"])
+    out = perf.run_ea_perf(args)
+    assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0
+    assert out["limit_steps_per_s"] > 0 and out["steps_per_s"] > 0
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)

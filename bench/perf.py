@@ -1,0 +1,146 @@
+"""``locobench perf {ea,ppo}``: throughput against a baseline measured in the same run.
+
+``ea``: (b) the EA's lockstep population evaluation with policy inference
+(:class:`algorithms.population_eval.PopulationEvaluator`, Xavier populations,
+a fresh seed set per generation) on ``--workers`` processes, then (a) the raw
+MuJoCo limit of the same model: one process per worker, each replaying the
+episodes of (b)'s last generation -- the same reset states and the same applied
+controls, so the same physics -- with plain ``mj_step`` in C (``mujoco.rollout``:
+no Python per step, no policy). Prints
+``limit_steps_per_s`` (summed over processes), ``steps_per_s`` and ``ratio``.
+
+``ppo``: dispatched to :func:`bench.perf_ppo.run` (ours vs Stable-Baselines3).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from typing import Any
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="which", metavar="which", required=True)
+    p = sub.add_parser("ea", help="EA population evaluation vs the raw MuJoCo rate on all cores")
+    p.add_argument("--task", default="thesis/walker2d", help="thesis task name (needs a Body)")
+    p.add_argument("--population", type=int, default=256, help="individuals per generation")
+    p.add_argument("--seconds", type=float, default=10.0, help="seconds for each of the two measurements")
+    p.add_argument("--generations", type=int, default=None,
+                   help="evaluate this many generations instead of --seconds (the limit still runs --seconds)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--batch", type=int, default=None, help="lockstep slots per worker (default: the EA's)")
+    p.add_argument("--policy", choices=["ffnn", "rnn"], default="ffnn", help="policy kind")
+    p.add_argument("--json", action="store_true", help="print only the JSON object")
+    q = sub.add_parser("ppo", help="this PPO vs Stable-Baselines3 PPO, same settings")
+    try:
+        from bench import perf_ppo
+        perf_ppo.add_arguments(q)
+    except ModuleNotFoundError as e:  # written by another helper
+        if e.name != "bench.perf_ppo":
+            raise
+        q.add_argument("--json", action="store_true")
+
+
+def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, queue: Any) -> None:
+    """Replay episodes (reset seed, applied controls) with mujoco.rollout for ``seconds``; put (steps, s)."""
+    import mujoco
+    import numpy as np
+    from mujoco import rollout
+
+    from tasks.base import make_rng, reset_episode
+
+    model = body.make_model()
+    data = mujoco.MjData(model)
+    kind = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    starts = []
+    for seed, _ in episodes:  # reset states prepared outside the timed loop
+        reset_episode(body, model, data, make_rng(seed))
+        st = np.empty(mujoco.mj_stateSize(model, kind))
+        mujoco.mj_getState(model, data, st, kind)
+        starts.append(st[None])
+    ctrls = [c[None] for _, c in episodes]
+    steps, i, t0 = 0, 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        k = i % len(ctrls)
+        rollout.rollout(model, data, starts[k], ctrls[k])
+        steps += ctrls[k].shape[1]
+        i += 1
+    queue.put((steps, time.perf_counter() - t0))
+
+
+def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, workers: int) -> float:
+    """Raw MuJoCo steps/s replaying ``episodes`` on ``workers`` processes (each cycles through its share)."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_limit_worker, args=(body, episodes[w::workers] or episodes, seconds, queue))
+             for w in range(workers)]
+    for p in procs:
+        p.start()
+    results = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return float(sum(steps / dt for steps, dt in results))
+
+
+def run_ea_perf(args: Any) -> dict:
+    import os
+
+    import numpy as np
+
+    from algorithms import ea
+    from algorithms.population_eval import LockstepRunner, PopulationEvaluator, default_workers, episode_seed
+    from tasks.registry import get_task
+
+    task = get_task(args.task)
+    body = task.body()
+    if body is None:
+        raise SystemExit(f"locobench perf ea: --task {args.task!r} has no Body; use a thesis/* task")
+    workers = args.workers or default_workers()
+    cfg = ea.resolve_config(task, {"policy": args.policy})
+    batch = int(args.batch or cfg["lockstep_batch"])
+    spec = ea.policy_spec(task, cfg)
+    rng = np.random.default_rng(0)
+    load = os.getloadavg()[0]
+    with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
+        evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
+        steps, gens, t0 = 0, 0, time.perf_counter()
+        while True:
+            X = spec.xavier(rng, args.population)
+            seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
+            res = evaluator.evaluate(X, seeds)
+            steps += int(res.lengths.sum())
+            gens += 1
+            elapsed = time.perf_counter() - t0
+            if (args.generations is not None and gens >= args.generations) or \
+                    (args.generations is None and elapsed >= args.seconds):
+                break
+    rate = steps / elapsed
+    # the limit replays the last generation's own episodes (same reset states, same applied controls)
+    runner = LockstepRunner(body, spec, task.horizon, batch)
+    runner.log_ctrl = True
+    runner.run(X, seeds)
+    limit = measure_limit(body, runner.ctrl_log, args.seconds, workers)
+    lengths = [len(c) for _, c in runner.ctrl_log]
+    return {"task": task.name, "workers": workers, "population": args.population, "policy": args.policy,
+            "batch": batch, "generations": gens, "env_steps": steps,
+            "mean_episode_length": round(float(np.mean(lengths)), 1), "load_average_before": round(load, 2),
+            "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3)}
+
+
+def main(args: Any) -> int:
+    if args.which == "ppo":
+        from bench import perf_ppo
+        perf_ppo.run(args)
+        return 0
+    out = run_ea_perf(args)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"EA population evaluation on {out['task']} ({out['workers']} workers, population "
+              f"{out['population']}, {out['policy']}, {out['generations']} generations, mean episode "
+              f"{out['mean_episode_length']} steps)")
+        print(f"  EA evaluation with policy inference: {out['steps_per_s']:,.0f} steps/s")
+        print(f"  raw MuJoCo mj_step limit, same episodes' lengths: {out['limit_steps_per_s']:,.0f} steps/s")
+        print(f"  ratio: {out['ratio']:.2f}")
+    return 0
