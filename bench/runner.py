@@ -191,9 +191,11 @@ def compute_record(spec_d: dict) -> dict:
         task = get_task(spec.task)
         method = get_method(spec.method)
         config = method.resolve_config(task, spec.overrides)
-        if canonical(config) != spec.config:
-            raise RuntimeError(f"config resolved here {canonical(config)} differs from the spec's {spec.config} "
-                               "(code changed between expansion and execution?)")
+        here = canonical(config)
+        if here != spec.config:
+            diff = sorted(k for k in set(here) | set(spec.config) if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
+            raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
+                               f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
         budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
         eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
         log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))

@@ -73,7 +73,7 @@ class ProfileModel(_Strict):
     budget: BudgetModel
     #: task -> fields overriding ``budget`` for that task
     task_budgets: dict[str, BudgetOverride] = {}
-    #: label -> factor on ``env_steps`` (and ``wall_s``) for that method row
+    #: label -> factor on ``env_steps``, ``eval_every`` and ``wall_s`` for that method row
     method_scale: dict[str, PosFloat] = {}
     #: restrict this profile to these tasks / labels / seeds (default: all)
     tasks: list[Name] | None = None
@@ -283,16 +283,21 @@ def check_experiment(exp: Experiment) -> list[str]:
 
 
 def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
-    """The resolved budget of one cell: default, then task fields, then the label's scale."""
+    """The resolved budget of one cell: default, then task fields, then the label's scale.
+
+    The scale multiplies ``env_steps``, ``eval_every`` (so every row gets the same
+    number of evaluation points) and ``wall_s``.
+    """
     b = profile.budget.model_dump()
     over = profile.task_budgets.get(task)
     if over is not None:
         b.update({k: v for k, v in over.model_dump().items() if v is not None})
     scale = profile.method_scale.get(label)
     if scale is not None and scale != 1.0:
-        b["env_steps"] = int(round(b["env_steps"] * scale))
-        if b["env_steps"] <= 0:
-            raise ValueError(f"method_scale {scale!r} makes env_steps {b['env_steps']}; must stay > 0")
+        for key in ("env_steps", "eval_every"):  # same number of evaluation points for every row
+            b[key] = int(round(b[key] * scale))
+            if b[key] <= 0:
+                raise ValueError(f"method_scale {scale!r} makes {key} {b[key]}; must stay > 0")
         if b["wall_s"] is not None:
             b["wall_s"] = float(b["wall_s"]) * scale
     return BudgetModel(**b).model_dump()

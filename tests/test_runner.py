@@ -276,3 +276,32 @@ def test_ray_backend_matches_local(tmp_path):
     a, b = curves(tmp_path / "local", exp), curves(tmp_path / "ray", exp)
     for k in a:
         pd.testing.assert_frame_equal(a[k], b[k])
+
+
+def test_real_methods_smoke_matrix(tmp_path):
+    """The built-in methods through the runner on the cheapest thesis task (skips rows not written yet)."""
+    from algorithms.registry import list_methods
+
+    have = {n for n, _, _ in list_methods()}
+    rows = [{"method": m, "label": m} for m in ("ea", "ppo", "hybrid", "sb3_ppo") if m in have]
+    if "sb3_sac" in have:
+        rows.append({"method": "sb3_sac", "label": "sb3_sac", "config": {"learning_starts": 100}})
+    if not rows:
+        pytest.skip("no built-in methods registered yet")
+    doc = {"name": "real", "tasks": ["thesis/double_pendulum"], "methods": rows, "seeds": 1,
+           "profiles": {"smoke": {"budget": {"env_steps": 3000, "eval_every": 1500, "eval_episodes": 1},
+                                  "method_scale": {"sb3_sac": 0.2} if "sb3_sac" in have else {}}}}
+    exp = tmp_path / "real.yaml"
+    exp.write_text(yaml.safe_dump(doc))
+    res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=2, progress=False)
+    errors = {r: store.read_status(store.run_dir(tmp_path / "r", "real", "smoke", r)).get("error")
+              for r in res.failed}
+    assert res.ok, errors
+    for s in runner.expand(exp, "smoke"):
+        rd = store.run_dir(tmp_path / "r", "real", "smoke", s.run_id)
+        prov = json.loads((rd / "provenance.json").read_text())
+        assert prov["env_steps"] >= s.budget["env_steps"], s.label
+        curve = pd.read_parquet(rd / "curve.parquet")
+        assert (curve.curve == "main").sum() >= 2, s.label
+        if s.method == "ea":
+            assert (rd / "extras" / "niches.parquet").exists()

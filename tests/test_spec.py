@@ -69,7 +69,7 @@ BAD = [
     ("task budget for unknown task", mutate("profiles.smoke.task_budgets", {"gym/Ant-v5": {"env_steps": 5}}),
      ["task_budgets", "gym/Ant-v5"]),
     ("scale of unknown label", mutate("profiles.smoke.method_scale", {"zz": 2.0}), ["method_scale", "zz", "'a'"]),
-    ("scale to zero steps", mutate("profiles.smoke.method_scale", {"a": 0.0001}), ["method_scale", "env_steps"]),
+    ("scale to zero steps", mutate("profiles.smoke.method_scale", {"a": 0.0001}), ["method_scale", "makes env_steps 0"]),
     ("method tasks outside experiment", mutate("methods.1.tasks", ["gym/Hopper-v5"]),
      ["methods[1].tasks", "gym/Hopper-v5"]),
     ("profile restricts to unknown label", mutate("profiles.quick.methods", ["c"]), ["profiles.quick.methods", "'c'"]),
@@ -114,7 +114,8 @@ def test_good_experiment_expands_with_budgets_scales_and_subsets():
         ("gym/Pendulum-v1", "a", 0, 2000), ("gym/Pendulum-v1", "a", 1, 2000),
         ("gym/Pendulum-v1", "b", 0, 1000), ("gym/Pendulum-v1", "b", 1, 1000)])
     assert [s.seed for s in smoke][:3] == [0, 0, 0]  # seed-major
-    assert all(s.budget["eval_every"] == 500 and s.budget["wall_s"] is None for s in smoke)
+    assert all(s.budget["eval_every"] == (250 if s.label == "b" else 500) and s.budget["wall_s"] is None
+               for s in smoke)
     b = [s for s in smoke if s.label == "b"][0]
     assert b.config == {"step": 1.0} and b.overrides == {"step": 1.0} and b.method == TINY
     quick = runner.expand(exp, "quick")
@@ -144,7 +145,7 @@ def test_run_id_changes_with_config_seed_budget_only():
     assert {k for k in seeds if k in base and seeds[k] == base[k]} == {k for k in base if k[2] == 0}
     assert {k for k in seeds if k[2] == 5}
     # Pendulum's env_steps comes from task_budgets, so only the other task's runs change with the default
-    for field, value in (("env_steps", 1001), ("eval_every", 499), ("eval_episodes", 3), ("wall_s", 100)):
+    for field, value in (("env_steps", 1001), ("eval_every", 490), ("eval_episodes", 3), ("wall_s", 100)):
         changed = _ids(mutate(f"profiles.smoke.budget.{field}", value))
         assert {k for k in base if changed[k] != base[k]} == {k for k in base if k[0] == "gym/InvertedPendulum-v5"
                                                                or field != "env_steps"}, field
