@@ -7,7 +7,17 @@ crossover inside each niche and with random other niches (tournament selection);
 weighted multi-parent crossover over the whole population (global tournament);
 creep mutation with momentum (optionally SM-G-SUM safe) of everyone except each
 niche's ``elitism`` best; offspring join the population (and a niche at the next
-update). The loop stops before a new generation once ``budget.spent()``.
+update). Every individual, survivors included, is re-evaluated each generation
+on fresh episode seeds (``episode_seed(seed, generation, index)``). The budget
+is checked between generations: no new generation starts once
+``budget.spent()``, so the count may pass ``env_steps`` by one generation.
+
+Choices where the thesis gives no number (config fields): momentum decay 0.9
+and gain 0.1 (eq 2.5), |m| clipped just below sigma/10; each niche crosses with
+``n_random_niches`` = 1 random other niche per generation (prob 0.6); a child's
+momentum is the same convex combination of its parents' momenta; multi-parent
+weights ``u_i / sum u``, ``u ~ U(0, 1)``; sigma constant by default
+(``sigma_decay`` = 1); niche rules in :mod:`algorithms.niches`.
 
 Dynamic population. Offspring do not replace parents: in a niche of n members
 there are floor(n/2) crossover trials, each giving one child with

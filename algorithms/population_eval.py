@@ -4,9 +4,10 @@ Per control step there is one batched :func:`~algorithms.policies.forward_batch`
 for every live individual of a chunk, MuJoCo stepping in C (``mj_step2`` then
 ``mj_step1``, :func:`tasks.base.physics_step`'s order), and the Body's
 vectorised ``observation/reward/terminated`` over the stacked ``sensordata``.
-Individuals that terminate leave the batch (the batch is compacted when a
-quarter of it is dead). Persistent worker processes each hold MjData for their
-chunk and run whole episodes, so there is one message per chunk per generation.
+An individual that terminates leaves the batch and the next waiting one is
+reset into its slot (so the batch stays full until the queue is empty).
+Persistent worker processes each hold ``batch`` MjData and run whole episodes
+for their chunk, so there is one message per worker per generation.
 
 Episode ``e`` of individual ``i`` in generation ``g`` of a run with seed ``s``
 uses the Gym seed :func:`episode_seed` ``(s, g, i, e)``: its return is exactly
@@ -169,7 +170,7 @@ class LockstepRunner:
                     hf = np.zeros_like(h)
                     hf[live] = h_new
                     h_new = hf
-            a = np.clip(act[live], -1.0, 1.0)
+            a = act if live.size == B else act[live]  # forward_batch output is already clipped to [-1, 1]
             lv = live.tolist()
             if self.plain_clip:
                 ctrl = a
