@@ -84,6 +84,7 @@ def default_config(task: Any = None) -> dict:
         "workers": None,              # evaluation processes (None = all cores)
         "lockstep_batch": 48,         # individuals stepped together per worker (refilled as episodes end)
         "episodes_per_eval": 1,
+        "reevaluate": True,           # re-evaluate unchanged survivors each generation (False: keep their fitness)
         "max_generations": None,
     }
 
@@ -210,6 +211,7 @@ class Offspring:
     labels: np.ndarray
     origin: np.ndarray
     parent: np.ndarray          # first parent (children) or self (survivors), old indices
+    changed: np.ndarray         # genome differs from last generation's (children, mutated survivors)
     counts: dict[str, int]
 
 
@@ -299,6 +301,7 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
     sigma = current_sigma(cfg, state.generation)
     m_max = ops.momentum_bound(sigma, float(cfg["momentum_max_frac"]))
     n_mut = 0
+    changed = origin < 0
     for row in range(len(newX)):
         if origin[row] >= 0 and elite[origin[row]]:
             continue
@@ -311,9 +314,10 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
             newX[row], newM[row], rng, p_mutation=float(cfg["p_mutation"]), sigma=sigma,
             decay=float(cfg["momentum_decay"]), gain=float(cfg["momentum_gain"]), m_max=m_max, sensitivity=s)
         n_mut += bool(mask.any())
+        changed[row] |= bool(mask.any())
     counts["mutated"] = n_mut
     counts["children"] = int(keep_kids.size)
-    return Offspring(newX, newM, new_labels, origin, parent, counts)
+    return Offspring(newX, newM, new_labels, origin, parent, changed, counts)
 
 
 # --- records ---------------------------------------------------------------------------
@@ -361,14 +365,27 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     M = np.zeros_like(X)
     labels = np.full(len(X), -1, dtype=np.int64)
     counts: dict[str, int] = {}
+    off: Offspring | None = None
     g = 0
     with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
         while True:
             # evaluate
-            seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in range(len(X))])
-            res = evaluator.evaluate(X, seeds, record)
+            todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
+            seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
+            res = evaluator.evaluate(X[todo], seeds.reshape(len(todo), episodes), record)
             budget.meter.add(int(res.lengths.sum()))
-            fitness = _fitness_from(res.returns, episodes)
+            fitness = np.empty(len(X))
+            observations = [None] * len(X) if record is not None else None
+            if off is not None and not cfg["reevaluate"]:  # unchanged survivors keep their fitness
+                keep = np.flatnonzero(~off.changed)
+                fitness[keep] = state.fitness[off.origin[keep]]
+                if observations is not None:
+                    for i in keep:
+                        observations[i] = state.observations[off.origin[i]]
+            fitness[todo] = _fitness_from(res.returns, episodes)
+            if observations is not None:
+                for j, i in enumerate(todo):
+                    observations[i] = res.observations[j]
             # update niches
             if g == 0:
                 labels = niches.init_each(X)
@@ -377,11 +394,12 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
                 labels, niche_counts["merges"] = niches.merge(X, fitness, labels)
             else:
                 labels, niche_counts = niches.update(X, fitness, labels, rng)
-            state = EAState(spec, X, M, fitness, labels, niches, g, res.observations)
+            state = EAState(spec, X, M, fitness, labels, niches, g, observations)
             # records
             log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
                         mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
-                        mean_length=float(res.lengths.mean() / episodes), sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
+                        evaluated=len(todo), mean_length=float(res.lengths.mean() / episodes) if len(todo) else 0.0,
+                        sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
                         **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
             log.extra("niches", niche_rows(state, budget.meter.count))
             log.maybe_evaluate(best_policy(state), generation=g)

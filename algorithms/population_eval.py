@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 import os
+import time
 import traceback
 from typing import Any
 
@@ -66,6 +67,7 @@ class ChunkResult:
     returns: np.ndarray            # (k,) summed over episodes
     lengths: np.ndarray            # (k,) steps summed over episodes
     observations: list[np.ndarray] | None  # per individual, recorded inputs of its first episode
+    cpu_s: float = 0.0             # CPU seconds the evaluating process(es) spent
 
 
 class LockstepRunner:
@@ -94,6 +96,7 @@ class LockstepRunner:
         flats = np.asarray(flats, dtype=np.float64)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(len(flats), -1)
         k, episodes = seeds.shape
+        cpu0 = time.process_time()
         # job j = episode j // k of individual j % k (first episodes first: they record inputs)
         ind = np.tile(np.arange(k), episodes)
         job_seeds = seeds.T.reshape(-1)
@@ -101,7 +104,7 @@ class LockstepRunner:
         returns = np.bincount(ind, weights=r, minlength=k)
         lengths = np.bincount(ind, weights=n, minlength=k).astype(np.int64)
         observations = None if rec is None else [np.asarray(rec[j]).reshape(len(rec[j]), -1) for j in range(k)]
-        return ChunkResult(returns, lengths, observations)
+        return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
 
     def _jobs(self, flats, ind, job_seeds, record):
         body, model, spec, T = self.body, self.model, self.spec, self.horizon
@@ -285,13 +288,15 @@ class PopulationEvaluator:
             self._conns[w].send((flats[idx], seeds[idx], record))
         returns, lengths = np.zeros(P), np.zeros(P, dtype=np.int64)
         obs: list[np.ndarray | None] = [None] * P
+        cpu = 0.0
         for w, idx in active:
             res: ChunkResult = self._check(self._conns[w].recv())
             returns[idx], lengths[idx] = res.returns, res.lengths
+            cpu += res.cpu_s
             if res.observations is not None:
                 for j, i in enumerate(idx):
                     obs[i] = res.observations[j]
-        return ChunkResult(returns, lengths, obs if record is not None else None)
+        return ChunkResult(returns, lengths, obs if record is not None else None, cpu)
 
     def close(self) -> None:
         for c in self._conns:

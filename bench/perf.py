@@ -7,7 +7,9 @@ MuJoCo limit of the same model: one process per worker, each replaying the
 episodes of (b)'s last generation -- the same reset states and the same applied
 controls, so the same physics -- with plain ``mj_step`` in C (``mujoco.rollout``:
 no Python per step, no policy). Prints
-``limit_steps_per_s`` (summed over processes), ``steps_per_s`` and ``ratio``.
+``limit_steps_per_s`` (summed over processes), ``steps_per_s`` and ``ratio``
+(wall clock), and the same per CPU-second (``cpu_ratio``), which other load on
+the machine disturbs less.
 
 ``ppo``: dispatched to :func:`bench.perf_ppo.run` (ours vs Stable-Baselines3).
 """
@@ -60,17 +62,18 @@ def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, qu
         mujoco.mj_getState(model, data, st, kind)
         starts.append(st[None])
     ctrls = [c[None] for _, c in episodes]
-    steps, i, t0 = 0, 0, time.perf_counter()
+    steps, i, t0, c0 = 0, 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - t0 < seconds:
         k = i % len(ctrls)
         rollout.rollout(model, data, starts[k], ctrls[k])
         steps += ctrls[k].shape[1]
         i += 1
-    queue.put((steps, time.perf_counter() - t0))
+    queue.put((steps, time.perf_counter() - t0, time.process_time() - c0))
 
 
-def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, workers: int) -> float:
-    """Raw MuJoCo steps/s replaying ``episodes`` on ``workers`` processes (each cycles through its share)."""
+def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, workers: int) -> tuple[float, float]:
+    """Raw MuJoCo steps/s replaying ``episodes`` on ``workers`` processes (each cycles through its share),
+    and steps per CPU-second of one process."""
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     queue = ctx.Queue()
     procs = [ctx.Process(target=_limit_worker, args=(body, episodes[w::workers] or episodes, seconds, queue))
@@ -80,7 +83,8 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, wo
     results = [queue.get() for _ in procs]
     for p in procs:
         p.join()
-    return float(sum(steps / dt for steps, dt in results))
+    return (float(sum(steps / dt for steps, dt, _ in results)),
+            float(sum(r[0] for r in results) / sum(r[2] for r in results)))
 
 
 def run_ea_perf(args: Any) -> dict:
@@ -104,28 +108,33 @@ def run_ea_perf(args: Any) -> dict:
     load = os.getloadavg()[0]
     with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
         evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
-        steps, gens, t0 = 0, 0, time.perf_counter()
+        steps, gens, cpu, t0, c0 = 0, 0, 0.0, time.perf_counter(), time.process_time()
         while True:
             X = spec.xavier(rng, args.population)
             seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
             res = evaluator.evaluate(X, seeds)
             steps += int(res.lengths.sum())
+            cpu += res.cpu_s
             gens += 1
             elapsed = time.perf_counter() - t0
             if (args.generations is not None and gens >= args.generations) or \
                     (args.generations is None and elapsed >= args.seconds):
                 break
+    cpu += time.process_time() - c0  # the main process's share (seeds, pickling, waiting)
     rate = steps / elapsed
     # the limit replays the last generation's own episodes (same reset states, same applied controls)
     runner = LockstepRunner(body, spec, task.horizon, batch)
     runner.log_ctrl = True
     runner.run(X, seeds)
-    limit = measure_limit(body, runner.ctrl_log, args.seconds, workers)
+    limit, limit_per_cpu_s = measure_limit(body, runner.ctrl_log, args.seconds, workers)
     lengths = [len(c) for _, c in runner.ctrl_log]
     return {"task": task.name, "workers": workers, "population": args.population, "policy": args.policy,
             "batch": batch, "generations": gens, "env_steps": steps,
             "mean_episode_length": round(float(np.mean(lengths)), 1), "load_average_before": round(load, 2),
-            "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3)}
+            "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3),
+            # contention-robust view: steps per CPU-second (EA: workers + main process)
+            "steps_per_cpu_s": round(steps / cpu, 1), "limit_steps_per_cpu_s": round(limit_per_cpu_s, 1),
+            "cpu_ratio": round((steps / cpu) / limit_per_cpu_s, 3)}
 
 
 def main(args: Any) -> int:
@@ -142,5 +151,6 @@ def main(args: Any) -> int:
               f"{out['mean_episode_length']} steps)")
         print(f"  EA evaluation with policy inference: {out['steps_per_s']:,.0f} steps/s")
         print(f"  raw MuJoCo mj_step limit, same episodes' lengths: {out['limit_steps_per_s']:,.0f} steps/s")
-        print(f"  ratio: {out['ratio']:.2f}")
+        print(f"  ratio: {out['ratio']:.2f}   (per CPU-second: {out['steps_per_cpu_s']:,.0f} vs "
+              f"{out['limit_steps_per_cpu_s']:,.0f}, ratio {out['cpu_ratio']:.2f})")
     return 0

@@ -183,3 +183,16 @@ def test_perf_ea_reports_rates_and_ratio():
     assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0
     assert out["limit_steps_per_s"] > 0 and out["steps_per_s"] > 0
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
+    assert 0 < out["cpu_ratio"] and out["steps_per_cpu_s"] > 0
+
+
+def test_without_reevaluation_unchanged_survivors_keep_fitness():
+    budget = Budget(env_steps=10**9, eval_every=10**9)
+    log = _log(budget)
+    ea.run_ea(SHORT, budget, 4, {"workers": 1, "max_generations": 5, "population": 30, "reevaluate": False}, log)
+    rows = log.scalar_rows
+    assert rows[0]["evaluated"] == 30
+    assert all(r["evaluated"] < r["population"] for r in rows[1:])
+    assert budget.meter.count == sum(int(r["eval_steps"]) for r in rows)
+    best = [r["best"] for r in rows]
+    assert all(b2 >= b1 for b1, b2 in zip(best, best[1:]))  # the elite is never mutated, killed or re-drawn
