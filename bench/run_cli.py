@@ -53,6 +53,10 @@ def main(args: argparse.Namespace) -> int:
     except (ExperimentError, RuntimeError, ValueError) as e:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("locobench run: interrupted; finished runs are kept, run the same command again to resume",
+              file=sys.stderr)
+        return 130
     n_done = sum(v == "done" for v in res.states.values())
     print(f"{exp.name}/{args.profile}: {n_done}/{len(specs)} done, {len(res.executed)} executed now, "
           f"{len(res.failed)} failed, {len(res.skipped_running)} running elsewhere", file=sys.stderr)

@@ -193,7 +193,8 @@ def compute_record(spec_d: dict) -> dict:
         config = method.resolve_config(task, spec.overrides)
         here = canonical(config)
         if here != spec.config:
-            diff = sorted(k for k in set(here) | set(spec.config) if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
+            diff = sorted(k for k in set(here) | set(spec.config)
+                          if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
             raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
                                f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
         budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
@@ -336,8 +337,8 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
     while queue:
         inflight: dict[Any, RunSpec] = {}
         broken = False
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1,
-                                 initializer=worker_init) as pool:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1, initializer=worker_init)
+        try:
             while (queue or inflight) and not broken:
                 while queue and len(inflight) < jobs:
                     spec = queue.pop(0)
@@ -364,11 +365,15 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                     except Exception as e:
                         record = crashed_record(spec, f"{type(e).__name__}: {e}")
                     drv.finish(spec, record)
-            if broken:  # every in-flight future of a broken pool is lost: requeue them
-                for fut, spec in inflight.items():
-                    drv.locks.pop(spec.run_id).release()
-                    drv.started.pop(spec.run_id, None)
-                    queue.insert(0, spec)
+        except BaseException:  # Ctrl-C: drop queued work; in-flight records stay incomplete and are redone
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        if broken:  # every in-flight future of a broken pool is lost: requeue them
+            for fut, spec in inflight.items():
+                drv.locks.pop(spec.run_id).release()
+                drv.started.pop(spec.run_id, None)
+                queue.insert(0, spec)
 
 
 def _import_ray():

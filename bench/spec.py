@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 EXPERIMENTS_DIR = Path(__file__).resolve().parent / "experiments"
 PROFILES = ("smoke", "quick", "thesis")
@@ -49,6 +49,15 @@ class _Strict(BaseModel):
         return data
 
 
+def _seeds_shape(v: Any) -> Any:
+    """Seeds are a positive count or a list of integers; one clear message otherwise."""
+    ok = (isinstance(v, int) and not isinstance(v, bool) and v > 0) or (
+        isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool) for x in v))
+    if v is not None and not ok:
+        raise ValueError("must be a positive integer (a count: seeds 0..n-1) or a non-empty list of integers")
+    return v
+
+
 class BudgetModel(_Strict):
     """A run budget (see :class:`algorithms.base.Budget`)."""
 
@@ -80,6 +89,8 @@ class ProfileModel(_Strict):
     methods: list[Name] | None = None
     seeds: list[Annotated[int, Field(strict=True)]] | PosInt | None = None
 
+    _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
+
 
 class MethodEntry(_Strict):
     """One leaderboard row: a method (registry name or ``module:object``) with overrides."""
@@ -103,6 +114,8 @@ class Experiment(_Strict):
     methods: Annotated[list[MethodEntry], Field(min_length=1)]
     seeds: Annotated[list[Annotated[int, Field(strict=True)]], Field(min_length=1)] | PosInt
     profiles: dict[Literal["smoke", "quick", "thesis"], ProfileModel]
+
+    _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
 
     @property
     def seed_list(self) -> list[int]:
@@ -229,7 +242,7 @@ def check_experiment(exp: Experiment) -> list[str]:
             problems.append(f"field 'methods[{i}].method'={m.method!r}: {msg}")
             continue
         sub = m.tasks if m.tasks is not None else exp.tasks
-        for d in _dupes(sub):
+        for d in _dupes(m.tasks or []):
             problems.append(f"field 'methods[{i}].tasks': duplicate task {d!r}")
         for t in sub:
             if t not in exp.tasks:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from bench.store import STATES
 
@@ -29,7 +30,12 @@ def status(experiment: str, profile: str, results: str) -> dict:
     for r in runs:
         c = cells.setdefault((r["task"], r["label"]), {k: 0 for k in STATES})
         c[r["state"]] += 1
+    known = {r["run_id"] for r in runs}
+    runs_root = Path(results) / exp.name / profile / "runs"
+    other = sorted(p.name for p in runs_root.iterdir() if p.is_dir() and p.name not in known) \
+        if runs_root.is_dir() else []
     return {"experiment": exp.name, "profile": profile, "runs": runs,
+            "other_run_ids": other,  # records of specs no longer in the experiment (old configs/versions)
             "counts": {k: sum(r["state"] == k for r in runs) for k in STATES},
             "cells": [{"task": t, "label": lab, **c} for (t, lab), c in cells.items()]}
 
@@ -53,4 +59,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"{c['task']:<{wt}}  {c['label']:<{wl}}  " + "  ".join(f"{c[k]:>7}" for k in STATES))
     tot = out["counts"]
     print(f"{'total':<{wt}}  {'':<{wl}}  " + "  ".join(f"{tot[k]:>7}" for k in STATES))
+    if out["other_run_ids"]:
+        print(f"({len(out['other_run_ids'])} other run records in the results dir are not part of this "
+              "experiment/profile any more: older configs or versions)")
     return 0

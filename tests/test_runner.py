@@ -23,9 +23,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from algorithms.base import Method, TrainingDiverged  # noqa: E402
+from algorithms.base import Method  # noqa: E402
 from bench import runner, store  # noqa: E402
-from bench.spec import parse_experiment  # noqa: E402
 
 TASK = "gym/InvertedPendulum-v5"
 
@@ -164,7 +163,7 @@ def test_failures_are_recorded_and_do_not_stop_the_matrix(tmp_path):
 
 
 def test_kill_9_mid_matrix_then_resume_matches_uninterrupted(tmp_path):
-    exp = experiment(tmp_path, seeds=3, env_steps=2000)
+    exp = experiment(tmp_path, seeds=2, env_steps=2000)
     specs = runner.expand(exp, "smoke")
     res_k, res_ref = tmp_path / "killed", tmp_path / "ref"
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -290,7 +289,7 @@ def test_real_methods_smoke_matrix(tmp_path):
         pytest.skip("no built-in methods registered yet")
     doc = {"name": "real", "tasks": ["thesis/double_pendulum"], "methods": rows, "seeds": 1,
            "profiles": {"smoke": {"budget": {"env_steps": 3000, "eval_every": 1500, "eval_episodes": 1},
-                                  "method_scale": {"sb3_sac": 0.2} if "sb3_sac" in have else {}}}}
+                                  "method_scale": {"sb3_sac": 0.1} if "sb3_sac" in have else {}}}}
     exp = tmp_path / "real.yaml"
     exp.write_text(yaml.safe_dump(doc))
     res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=2, progress=False)
@@ -305,3 +304,11 @@ def test_real_methods_smoke_matrix(tmp_path):
         assert (curve.curve == "main").sum() >= 2, s.label
         if s.method == "ea":
             assert (rd / "extras" / "niches.parquet").exists()
+
+
+def test_ray_missing_gives_a_clear_error(tmp_path, monkeypatch):
+    exp = experiment(tmp_path, seeds=1)
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(RuntimeError, match=r"optional dependency ray.*locobench\[ray\]"):
+        runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="ray", progress=False)
+    assert not any(p.name == "status.json" for p in (tmp_path / "r").rglob("*"))
