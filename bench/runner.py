@@ -323,6 +323,7 @@ class _Driver:
 
 
 def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
+    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone."""
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -332,18 +333,20 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
         ctx.set_forkserver_preload(PRELOAD)  # failing imports are skipped by the forkserver
     else:
         ctx = mp.get_context("spawn")
-    queue = list(todo)
-    attempts: dict[str, int] = {}
-    while queue:
+    queue, suspects = list(todo), []
+    while queue or suspects:
+        # After a worker died, each run that was in flight is retried alone: a crash then is its own.
+        solo = bool(suspects)
+        batch = [suspects.pop(0)] if solo else queue
         inflight: dict[Any, RunSpec] = {}
         broken = False
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, max_tasks_per_child=1, initializer=worker_init)
+        pool = ProcessPoolExecutor(max_workers=1 if solo else jobs, mp_context=ctx, max_tasks_per_child=1,
+                                   initializer=worker_init)
         try:
-            while (queue or inflight) and not broken:
-                while queue and len(inflight) < jobs:
-                    spec = queue.pop(0)
+            while (batch or inflight) and not broken:
+                while batch and len(inflight) < (1 if solo else jobs):
+                    spec = batch.pop(0)
                     if drv.claim(spec):
-                        attempts[spec.run_id] = attempts.get(spec.run_id, 0) + 1
                         inflight[pool.submit(compute_record, spec.to_dict())] = spec
                 if not inflight:
                     continue
@@ -355,13 +358,11 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                         record = fut.result()
                     except BrokenProcessPool:
                         broken = True
-                        if attempts[spec.run_id] >= 2:
-                            record = crashed_record(spec, "worker process died twice (crash or killed)")
-                        else:  # maybe another run's worker crashed: retry on a fresh pool
-                            drv.locks.pop(spec.run_id).release()
-                            drv.started.pop(spec.run_id, None)
-                            queue.insert(0, spec)
+                        if not solo:
+                            inflight[fut] = spec  # requeued below with the others
                             continue
+                        record = crashed_record(spec, "the run's worker process died (segfault, or killed, "
+                                                      "e.g. out of memory)")
                     except Exception as e:
                         record = crashed_record(spec, f"{type(e).__name__}: {e}")
                     drv.finish(spec, record)
@@ -369,11 +370,10 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
-        if broken:  # every in-flight future of a broken pool is lost: requeue them
-            for fut, spec in inflight.items():
-                drv.locks.pop(spec.run_id).release()
-                drv.started.pop(spec.run_id, None)
-                queue.insert(0, spec)
+        for spec in inflight.values():  # lost with a broken pool
+            drv.locks.pop(spec.run_id).release()
+            drv.started.pop(spec.run_id, None)
+            suspects.append(spec)
 
 
 def _import_ray():

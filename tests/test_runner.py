@@ -85,6 +85,13 @@ def _nan(task, budget, seed, config, log):
 nan_method = Method(name="nan", train=_nan)
 
 
+def _crash(task, budget, seed, config, log):
+    os.kill(os.getpid(), signal.SIGKILL)  # a segfault / OOM kill of the run's process
+
+
+crash = Method(name="crash", train=_crash)
+
+
 def experiment(tmp: Path, methods=None, seeds=2, env_steps=1500, name="tiny") -> Path:
     doc = {
         "name": name, "description": "runner test matrix", "tasks": [TASK],
@@ -160,6 +167,17 @@ def test_failures_are_recorded_and_do_not_stop_the_matrix(tmp_path):
     assert n["state"] == "failed" and n["diverged"] is True and "TrainingDiverged" in n["error"] and "nan" in n["error"]
     assert store.read_state(by_label["boom"]) == "failed"
     assert "FAILED" in out.stderr
+
+
+def test_a_dying_worker_is_recorded_as_failed_and_the_rest_finish(tmp_path):
+    exp = experiment(tmp_path, seeds=1, methods=[{"method": "tests.test_runner:crash", "label": "crash"},
+                                                 {"method": "tests.test_runner:tiny", "label": "tiny"}])
+    res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=2, progress=False)
+    by_label = {s.label: s.run_id for s in runner.expand(exp, "smoke")}
+    assert res.failed == [by_label["crash"]] and res.states[by_label["tiny"]] == "done"
+    st = store.read_status(store.run_dir(tmp_path / "r", "tiny", "smoke", by_label["crash"]))
+    assert st["state"] == "failed" and "worker process died" in st["error"]
+    assert len(res.executed) == 2
 
 
 def test_kill_9_mid_matrix_then_resume_matches_uninterrupted(tmp_path):
