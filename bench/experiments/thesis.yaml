@@ -71,13 +71,17 @@ profiles:
   # start-up ~2 s x 63. Total ~6000 s < 7200 s (2 h), ~15% headroom. Runs are
   # measured one at a time on the whole machine, so the sum holds with --jobs 1
   # or 2 alike. Re-measure with `locobench perf` and adjust B or the scales here.
+  # The budgets below are 0.6x the B above (150k, 150k, 120k, 90k): ~1030 s
+  # per seed by the same arithmetic, ~3100 s for 3 seeds plus evaluation, so
+  # `make reproduce` leaves room for the report and a busy machine. The wall
+  # time measured for `make reproduce` is in the README.
   quick:
     seeds: 3
-    budget: {env_steps: 250_000, eval_every: 50_000, eval_episodes: 5}
+    budget: {env_steps: 150_000, eval_every: 30_000, eval_episodes: 5}
     task_budgets:
       thesis/double_pendulum: {eval_episodes: 3}
-      thesis/quadruped: {env_steps: 200_000, eval_every: 40_000}
-      thesis/humanoid: {env_steps: 150_000, eval_every: 30_000}
+      thesis/quadruped: {env_steps: 120_000, eval_every: 24_000}
+      thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
     method_scale: {ea: 6, ea_rnn: 6, sb3_ppo: 0.25, sb3_sac: 0.015}
 
   # ---------------------------------------------------------------------------
