@@ -161,14 +161,17 @@ def test_safe_mutation_runs_and_records_observations():
 
 @pytest.mark.slow
 def test_learns_double_pendulum_within_20_generations():
+    """Appendix B defaults, seed 0: the initial population (generation 0) plus 20 generations of breeding.
+    Measured: best 7164 / 7200 at generation 20 (about 4 min and 14M steps on 2 busy cores)."""
     budget = Budget(env_steps=10**10, eval_every=10**10)
     log = _log(budget, PENDULUM)
     t0 = time.time()
-    res = ea.run_ea(PENDULUM, budget, 0, {"max_generations": 20}, log)
+    res = ea.run_ea(PENDULUM, budget, 0, {"max_generations": 21}, log)
     best = [r["best"] for r in log.scalar_rows]
     print(f"EA double pendulum: best per generation {np.round(best)}; {time.time() - t0:.0f} s, "
           f"{budget.meter.count} steps")
     assert max(best) >= 0.95 * PENDULUM.max_return
+    assert res.policy.meta["fitness"] == best[-1]
 
 
 def test_perf_ea_reports_rates_and_ratio():
