@@ -16,6 +16,7 @@ tanh (appendix B); outputs are then clipped to [-1, 1].
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Sequence
 
 import numpy as np
@@ -99,7 +100,7 @@ class PolicySpec:
 
 
 def _bmv(W: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Per-individual matrix-vector products (P, o, i) x (P, i) -> (P, o).
+    """Per-individual matrix-vector products (P, o, i) x (P, i) -> (P, o), a fresh contiguous array.
 
     ``np.matmul`` on stacked matrices: about twice as fast as ``einsum`` here, and
     each row's result does not depend on the other rows (the EA relies on this
@@ -108,22 +109,35 @@ def _bmv(W: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.matmul(W, x[..., None])[..., 0]
 
 
+@functools.lru_cache(maxsize=None)
+def _layer_names(spec: PolicySpec) -> tuple[tuple[str, str], ...]:
+    return tuple((f"l{i}.W", f"l{i}.b") for i in range(len(spec.layers) - 1))
+
+
 def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarray,
                   h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """One step for P individuals: ``params`` from ``unflatten((P, n))``, ``obs`` (P, in).
 
     Returns actions (P, out) clipped to [-1, 1] and the new recurrent state (P, R) or None.
+    Each layer is ``tanh((W x) + b)`` computed in place on the product (no other temporaries).
     """
     x = obs
     h_new = None
     if spec.recurrent:
         if h is None:
             h = np.zeros((obs.shape[0], spec.recurrent))
-        u = _bmv(params["rnn.Wx"], x) + _bmv(params["rnn.Wh"], h) + params["rnn.b"]
-        x = h_new = np.tanh(u)
-    for i in range(len(spec.layers) - 1):
-        x = np.tanh(_bmv(params[f"l{i}.W"], x) + params[f"l{i}.b"])
-    return np.clip(x, -1.0, 1.0), h_new
+        u = _bmv(params["rnn.Wx"], x)
+        u += _bmv(params["rnn.Wh"], h)
+        u += params["rnn.b"]
+        x = h_new = np.tanh(u, out=u)
+    for w, b in _layer_names(spec):
+        y = _bmv(params[w], x)
+        y += params[b]
+        x = np.tanh(y, out=y)
+    # = np.clip(x, -1, 1) bit for bit (NaN and -0.0 included), without np.clip's overhead; tanh is in
+    # [-1, 1] already, so this only guards the documented output range
+    np.minimum(x, 1.0, out=x)
+    return np.maximum(x, -1.0, out=x), h_new
 
 
 class NetworkPolicy:

@@ -32,11 +32,14 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from mujoco import batch as mjbatch
 
 from algorithms.policies import PolicySpec, forward_batch
 from tasks.base import Body, make_rng, reset_episode
 
 _NOISE_BLOCK = 256  # motor-noise draws per block (any block size gives the same numbers)
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 
 
 def episode_seed(seed: int, generation: int, index: int, episode: int = 0) -> int:
@@ -73,9 +76,14 @@ class ChunkResult:
 class LockstepRunner:
     """Runs whole episodes for a chunk of individuals in lockstep (one process).
 
-    ``batch`` slots step together; when an individual's episode ends, the next
-    waiting one is reset into its slot, so the batch stays full until the queue
-    is empty (the per-step Python cost is shared by ``batch`` individuals).
+    ``batch`` slots step together in one persistent :class:`mujoco.batch.Batch`
+    on this thread: ``step(stage=mjSTAGE_VEL)`` is, for every slot in C, the
+    ``mj_step2`` then ``mj_step1`` of :func:`tasks.base.physics_step` (the
+    batch continues each step from the stages the last one computed, and its
+    results are bit-identical to a loop over one MjData per simulation). When an
+    episode ends, the next waiting one is reset into its slot; once the queue is
+    empty, the last live slot moves into the hole, so the live slots are always
+    ``0..n-1`` and every per-step operation works on prefix views.
     """
 
     def __init__(self, body: Body, spec: PolicySpec, horizon: int, batch: int = 48) -> None:
@@ -84,7 +92,10 @@ class LockstepRunner:
         if self.batch < 1:
             raise ValueError(f"lockstep 'batch'={batch!r} must be >= 1")
         self.model = body.make_model()
-        self.datas: list[mujoco.MjData] = []
+        self.scratch = mujoco.MjData(self.model)  # resets run here; the state is then copied into a slot
+        self.sim = mjbatch.Batch(self.model, self.batch, nthread=1, persistent=True)
+        self.ctrl, self.sensordata = self.sim.bind("ctrl"), self.sim.bind("sensordata")
+        self.ids = np.arange(self.batch, dtype=np.int32)
         self.noise_std = additive_gaussian_noise_std(body)
         self.plain_clip = type(body).ctrl_from_action is Body.ctrl_from_action
         #: perf only: keep (episode seed, applied controls) of every episode of the last run
@@ -100,118 +111,128 @@ class LockstepRunner:
         # job j = episode j // k of individual j % k (first episodes first: they record inputs)
         ind = np.tile(np.arange(k), episodes)
         job_seeds = seeds.T.reshape(-1)
-        r, n, rec = self._jobs(flats, ind, job_seeds, record)
-        returns = np.bincount(ind, weights=r, minlength=k)
-        lengths = np.bincount(ind, weights=n, minlength=k).astype(np.int64)
+        jobs = _Jobs(self, flats, ind, job_seeds, record)
+        jobs.run()
+        if jobs.ctrl_log is not None:
+            self.ctrl_log = [(int(job_seeds[j]), np.asarray(c).reshape(len(c), -1)) for j, c in enumerate(jobs.ctrl_log)]
+        returns = np.bincount(ind, weights=jobs.returns, minlength=k)
+        lengths = np.bincount(ind, weights=jobs.lengths, minlength=k).astype(np.int64)
+        rec = jobs.rec
         observations = None if rec is None else [np.asarray(rec[j]).reshape(len(rec[j]), -1) for j in range(k)]
         return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
 
-    def _jobs(self, flats, ind, job_seeds, record):
-        body, model, spec, T = self.body, self.model, self.spec, self.horizon
-        J = len(ind)
-        B = min(self.batch, J)
-        while len(self.datas) < B:
-            self.datas.append(mujoco.MjData(model))
-        datas = self.datas[:B]
-        ctrl_views = [d.ctrl for d in datas]
-        sd_views = [d.sensordata for d in datas]
-        sdbuf = np.empty((B, model.nsensordata))
-        ctrl_log = None if not self.log_ctrl else [[] for _ in range(J)]
-        step1, step2 = mujoco.mj_step1, mujoco.mj_step2
-        act_dim, std, block = body.act_dim, self.noise_std, _NOISE_BLOCK
-        returns, lengths = np.zeros(J), np.zeros(J, dtype=np.int64)
-        rec = None
-        if record is not None:
-            rec_n, rec_stride = int(record[0]), max(1, int(record[1]))
-            rec = [[] for _ in range(J)]
-        blocks = spec.unflatten(flats)
-        params = {name: np.zeros((B,) + v.shape[1:]) for name, v in blocks.items()}
-        obs = np.zeros((B, body.obs_dim))
-        h = np.zeros((B, spec.recurrent)) if spec.recurrent else None
-        slot_job = np.full(B, -1, dtype=np.int64)
-        slot_t = np.zeros(B, dtype=np.int64)
-        rngs: list[Any] = [None] * B
-        noise = np.zeros((B, block, act_dim)) if std is not None else None
-        next_job = 0
 
-        def start(slot: int) -> None:
-            nonlocal next_job
-            if next_job >= J:
-                slot_job[slot] = -1
-                return
-            j = next_job
-            next_job += 1
-            rng = make_rng(int(job_seeds[j]))
-            reset_episode(body, model, datas[slot], rng)
-            for name, v in blocks.items():
-                params[name][slot] = v[ind[j]]
-            obs[slot] = body.observation(sd_views[slot])
-            if h is not None:
-                h[slot] = 0.0
-            slot_job[slot], slot_t[slot], rngs[slot] = j, 0, rng
-            if std is not None:
-                noise[slot] = rng.normal(0.0, std, size=(block, act_dim))
+class _Jobs:
+    """One :meth:`LockstepRunner.run`: the episode queue and the per-slot arrays (row = slot)."""
 
-        for slot in range(B):
-            start(slot)
-        live = np.flatnonzero(slot_job >= 0)
-        while live.size:
-            if rec is not None:
-                for sl in live[slot_t[live] % rec_stride == 0]:
-                    lst = rec[slot_job[sl]]
-                    if len(lst) < rec_n:
+    def __init__(self, runner: LockstepRunner, flats: np.ndarray, ind: np.ndarray, job_seeds: np.ndarray,
+                 record: tuple[int, int] | None) -> None:
+        body, spec = runner.body, runner.spec
+        self.runner, self.ind, self.job_seeds = runner, ind, job_seeds
+        self.B = B = min(runner.batch, len(ind))
+        self.blocks = spec.unflatten(flats)
+        self.params = {name: np.zeros((B,) + v.shape[1:]) for name, v in self.blocks.items()}
+        self.obs = np.zeros((B, body.obs_dim))
+        self.h = np.zeros((B, spec.recurrent)) if spec.recurrent else None
+        self.job = np.full(B, -1, dtype=np.int64)  # the job (episode) in each slot
+        self.t = np.zeros(B, dtype=np.int64)       # steps taken in it
+        self.ret = np.zeros(B)                     # its return so far, summed step by step as the Gym loop does
+        self.rngs: list[Any] = [None] * B
+        self.noise = None if runner.noise_std is None else np.zeros((B, _NOISE_BLOCK, body.act_dim))
+        self.returns, self.lengths = np.zeros(len(ind)), np.zeros(len(ind), dtype=np.int64)
+        self.rec = None if record is None else [[] for _ in ind]
+        self.rec_n, self.rec_stride = (0, 1) if record is None else (int(record[0]), max(1, int(record[1])))
+        self.ctrl_log = [[] for _ in ind] if runner.log_ctrl else None
+        self.next_job = 0
+
+    def start(self, slot: int) -> bool:
+        """Reset the next waiting episode into ``slot`` (False if none is left)."""
+        if self.next_job >= len(self.ind):
+            return False
+        r, j = self.runner, self.next_job
+        self.next_job += 1
+        rng = make_rng(int(self.job_seeds[j]))
+        reset_episode(r.body, r.model, r.scratch, rng)
+        mujoco.mj_getState(r.model, r.scratch, r.sim.state[slot], _INTEGRATION)
+        for name, v in self.blocks.items():
+            self.params[name][slot] = v[self.ind[j]]
+        self.obs[slot] = r.body.observation(r.scratch.sensordata)
+        if self.h is not None:
+            self.h[slot] = 0.0
+        self.job[slot], self.t[slot], self.ret[slot], self.rngs[slot] = j, 0, 0.0, rng
+        if self.noise is not None:
+            self.noise[slot] = rng.normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
+        return True
+
+    def move(self, src: int, dst: int) -> None:
+        """Move the episode in slot ``src`` to slot ``dst``, physics state included."""
+        state = self.runner.sim.state
+        state[dst] = state[src]
+        for arr in (self.obs, self.h, self.noise, self.job, self.t, self.ret, *self.params.values()):
+            if arr is not None:
+                arr[dst] = arr[src]
+        self.rngs[dst] = self.rngs[src]
+
+    def controls(self, a: np.ndarray, n: int) -> np.ndarray:
+        """``data.ctrl`` of slots ``0..n-1`` from their clipped actions (module doc: motor noise)."""
+        r = self.runner
+        if r.plain_clip:
+            return a
+        if self.noise is not None:
+            t = self.t[:n]
+            jj = t % _NOISE_BLOCK
+            for sl in np.flatnonzero((jj == 0) & (t > 0)).tolist():  # next block of this episode's draws
+                self.noise[sl] = self.rngs[sl].normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
+            return a + self.noise[np.arange(n), jj]
+        return np.stack([np.asarray(r.body.ctrl_from_action(a[sl], self.rngs[sl]), dtype=np.float64).reshape(-1)
+                         for sl in range(n)])
+
+    def end(self, ended: np.ndarray, n: int) -> int:
+        """Book the episodes in slots ``ended``, refill or compact; returns the new live count."""
+        for sl in ended.tolist():
+            j = self.job[sl]
+            self.returns[j], self.lengths[j] = self.ret[sl], self.t[sl]
+        holes = [sl for sl in ended.tolist() if not self.start(sl)]
+        if holes:
+            live = np.ones(n, dtype=bool)
+            live[holes] = False
+            n -= len(holes)
+            for dst, src in zip([s for s in holes if s < n], np.flatnonzero(live[n:]) + n):
+                self.move(int(src), dst)
+        return n
+
+    def run(self) -> None:
+        r = self.runner
+        body, spec, T, sim = r.body, r.spec, r.horizon, r.sim
+        n = sum(self.start(slot) for slot in range(self.B))
+        size = -1
+        while n:
+            if n != size:  # prefix views of the live slots, remade only when the live count changes
+                size = n
+                params = {k: v[:n] for k, v in self.params.items()}
+                obs, t, ret, ctrl_out, sd = self.obs[:n], self.t[:n], self.ret[:n], r.ctrl[:n], r.sensordata[:n]
+                h = None if self.h is None else self.h[:n]
+                ids = None if n == sim.nsim else r.ids[:n]
+            if self.rec is not None:
+                for sl in np.flatnonzero(t % self.rec_stride == 0).tolist():
+                    lst = self.rec[self.job[sl]]
+                    if len(lst) < self.rec_n:
                         lst.append(obs[sl].copy())
-            if live.size == B:
-                act, h_new = forward_batch(spec, params, obs, h)
-            else:  # queue empty: only the live slots
-                act, h_new = forward_batch(spec, {n: v[live] for n, v in params.items()}, obs[live],
-                                           None if h is None else h[live])
-                full = np.zeros((B, act.shape[1]))
-                full[live] = act
-                act = full
-                if h is not None:
-                    hf = np.zeros_like(h)
-                    hf[live] = h_new
-                    h_new = hf
-            a = act if live.size == B else act[live]  # forward_batch output is already clipped to [-1, 1]
-            lv = live.tolist()
-            if self.plain_clip:
-                ctrl = a
-            elif std is not None:
-                jj = slot_t[live] % block
-                for sl in live[(jj == 0) & (slot_t[live] > 0)].tolist():  # next block of this episode's draws
-                    noise[sl] = rngs[sl].normal(0.0, std, size=(block, act_dim))
-                ctrl = a + noise[live, jj]
-            else:
-                ctrl = np.stack([np.asarray(body.ctrl_from_action(a[r], rngs[sl]), dtype=np.float64).reshape(-1)
-                                 for r, sl in enumerate(lv)])
-            if ctrl_log is not None:
-                for r, sl in enumerate(lv):
-                    ctrl_log[slot_job[sl]].append(ctrl[r].copy())
-            for r, sl in enumerate(lv):  # the only per-individual Python: set ctrl, step2, step1, read sensors
-                ctrl_views[sl][:] = ctrl[r]
-                d = datas[sl]
-                step2(model, d)
-                step1(model, d)
-                sdbuf[r] = sd_views[sl]
-            sd = sdbuf[:len(lv)]
-            rew = body.reward(sd, a)
-            term = np.asarray(body.terminated(sd), dtype=bool).reshape(-1)
-            jobs = slot_job[live]
-            returns[jobs] += rew
-            lengths[jobs] += 1
-            slot_t[live] += 1
-            obs[live] = body.observation(sd)
+            a, h_new = forward_batch(spec, params, obs, h)
+            ctrl = self.controls(a, n)  # forward_batch output is already clipped to [-1, 1]
+            if self.ctrl_log is not None:
+                for sl in range(n):
+                    self.ctrl_log[self.job[sl]].append(ctrl[sl].copy())
+            ctrl_out[:] = ctrl
+            sim.step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
+            ret += body.reward(sd, a)
+            t += 1
+            obs[:] = body.observation(sd)
             if h is not None:
-                h[live] = h_new[live]
-            done = live[term | (slot_t[live] >= T)]
-            for sl in done.tolist():
-                start(sl)
-            if done.size:
-                live = np.flatnonzero(slot_job >= 0)
-        if ctrl_log is not None:
-            self.ctrl_log = [(int(job_seeds[j]), np.asarray(c).reshape(len(c), -1)) for j, c in enumerate(ctrl_log)]
-        return returns, lengths, rec
+                h[:] = h_new
+            ended = np.flatnonzero(np.asarray(body.terminated(sd), dtype=bool).reshape(-1) | (t >= T))
+            if ended.size:
+                n = self.end(ended, n)
 
 
 def _worker_main(conn, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
