@@ -1,13 +1,14 @@
 """Lockstep batched evaluation of a population on a thesis :class:`~tasks.base.Body`.
 
 Per control step there is one batched :func:`~algorithms.policies.forward_batch`
-for every live individual of a chunk, MuJoCo stepping in C (``mj_step2`` then
-``mj_step1``, :func:`tasks.base.physics_step`'s order), and the Body's
-vectorised ``observation/reward/terminated`` over the stacked ``sensordata``.
+for every live individual of a chunk, one ``mujoco.batch.Batch.step`` that runs
+``mj_step2`` then ``mj_step1`` (:func:`tasks.base.physics_step`'s order) for
+all of them in C, and the Body's vectorised ``observation/reward/terminated``
+over the batch's stacked ``sensordata``; there is no Python per individual.
 An individual that terminates leaves the batch and the next waiting one is
 reset into its slot (so the batch stays full until the queue is empty).
-Persistent worker processes each hold ``batch`` MjData and run whole episodes
-for their chunk, so there is one message per worker per generation.
+Persistent worker processes each hold one ``batch``-slot Batch and run whole
+episodes for their chunk, so there is one message per worker per generation.
 
 Episode ``e`` of individual ``i`` in generation ``g`` of a run with seed ``s``
 uses the Gym seed :func:`episode_seed` ``(s, g, i, e)``: its return is exactly

@@ -114,7 +114,8 @@ def run_ea_perf(args: Any) -> dict:
             seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
             res = evaluator.evaluate(X, seeds)
             steps += int(res.lengths.sum())
-            cpu += res.cpu_s
+            if workers > 1:  # with one worker the evaluation runs in this process: counted below
+                cpu += res.cpu_s
             gens += 1
             elapsed = time.perf_counter() - t0
             if (args.generations is not None and gens >= args.generations) or \

@@ -199,3 +199,31 @@ def test_without_reevaluation_unchanged_survivors_keep_fitness():
     assert budget.meter.count == sum(int(r["eval_steps"]) for r in rows)
     best = [r["best"] for r in rows]
     assert all(b2 >= b1 for b1, b2 in zip(best, best[1:]))  # the elite is never mutated, killed or re-drawn
+
+
+def test_walker_fitness_equals_gym_env_return_with_refill_and_compaction():
+    """Batch 4 for 11 individuals x 2 episodes: slots are refilled and then compacted (moved) as episodes end."""
+    from algorithms.policies import NetworkPolicy
+    task = get_task("thesis/walker2d")
+    spec = ea.policy_spec(task, ea.resolve_config(task, {"policy": "rnn"}))
+    flats = spec.xavier(np.random.default_rng(5), 11)
+    flats[::4] *= 0.02  # nearly passive controllers stand longer
+    seeds = np.array([[episode_seed(1, 0, i, e) for e in range(2)] for i in range(11)])
+    with PopulationEvaluator(task.body(), spec, task.horizon, workers=1, batch=4) as ev:
+        res = ev.evaluate(flats, seeds)
+    for i in range(11):
+        gym = evaluate_policy(task.make_env, NetworkPolicy(spec, flats[i]), [int(s) for s in seeds[i]])
+        assert res.returns[i] == sum(gym.returns) and res.lengths[i] == sum(gym.lengths)
+    assert res.lengths.max() > res.lengths.min()
+
+
+def test_perf_ea_single_worker_counts_cpu_once():
+    import argparse
+
+    from bench import perf
+    parser = argparse.ArgumentParser()
+    perf.add_arguments(parser)
+    out = perf.run_ea_perf(parser.parse_args(["ea", "--task", "thesis/double_pendulum", "--population", "8",
+                                              "--seconds", "0.3", "--workers", "1", "--json"]))
+    # one process: CPU seconds <= wall seconds (counting the evaluation twice would halve the rate)
+    assert out["steps_per_cpu_s"] > 0.9 * out["steps_per_s"]
