@@ -40,6 +40,27 @@ class Tables:
         return self.runs.empty
 
 
+#: experiment name -> the file it was read from, for experiments named by path (see resolve_experiment).
+_SOURCES: dict[str, str] = {}
+
+
+def resolve_experiment(arg: str) -> str:
+    """An experiment given as a name or as a path to its YAML file -> its name.
+
+    A path is remembered, so :func:`expected_matrix` can expand experiments that
+    live outside ``bench/experiments/`` (e.g. ``examples/cem-vs-ea.yaml``).
+    """
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        import yaml
+
+        data = yaml.safe_load(p.read_text()) or {}
+        name = str(data.get("name") or p.stem) if isinstance(data, dict) else p.stem
+        _SOURCES[name] = str(p)
+        return name
+    return arg
+
+
 def results_dir(results_root: str | Path, experiment: str, profile: str) -> Path:
     """``<results_root>/<experiment>/<profile>``."""
     return Path(results_root) / experiment / profile
@@ -269,7 +290,7 @@ def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None,
     except Exception as e:  # ImportError or an error inside a half-written runner
         return None, f"bench.runner.expand is not importable ({type(e).__name__}); completeness is judged from what is on disk"
     try:
-        items = list(expand(experiment, profile))
+        items = list(expand(_SOURCES.get(experiment, experiment), profile))
     except Exception as e:
         return None, f"bench.runner.expand({experiment!r}, {profile!r}) failed: {e}; completeness is judged from what is on disk"
     rows = []

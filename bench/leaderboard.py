@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from bench import stats
-from bench.aggregate import Tables, load_tables, results_dir
+from bench.aggregate import Tables, load_tables, resolve_experiment, results_dir
 
 FORMATS = ("md", "csv", "html")
 
@@ -106,7 +106,7 @@ def render(df: pd.DataFrame, fmt: str, notes: list[str] | None = None) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="experiment name (results/<experiment>/<profile>)")
+    p.add_argument("experiment", help="experiment name or YAML path (reads results/<name>/<profile>)")
     p.add_argument("--profile", required=True, help="profile: smoke, quick or thesis")
     p.add_argument("--results", default="results", help="results root directory (default: results)")
     p.add_argument("--format", default="md", choices=FORMATS, help="output format (default: md)")
@@ -116,6 +116,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    args.experiment = resolve_experiment(args.experiment)
     path = results_dir(args.results, args.experiment, args.profile)
     tables = load_tables(path, args.experiment, args.profile)
     df, notes = leaderboard_table(tables, reps=args.reps)

@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
 
 from bench import claims, figures, leaderboard, stats  # noqa: E402
-from bench.aggregate import Tables, completeness, expected_matrix, load_tables, results_dir  # noqa: E402
+from bench.aggregate import Tables, completeness, expected_matrix, load_tables, resolve_experiment, results_dir  # noqa: E402
 
 matplotlib.rcParams["pdf.fonttype"] = 42  # TrueType text: searchable and extractable
 
@@ -55,7 +55,7 @@ def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]
     lines = [f"experiment: {experiment}    profile: {profile}    results: {tables.results_dir}", ""]
     if not tables.provenance:
         return lines + ["No finished runs: no provenance to show."]
-    prov = pd.DataFrame(tables.provenance)
+    prov = pd.DataFrame([_flat_provenance(p) for p in tables.provenance])
 
     def uniq(col: str) -> str:
         if col not in prov:
@@ -68,7 +68,7 @@ def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]
         for k, x in (v or {}).items():
             versions.setdefault(k, set()).add(str(x))
     lines += [f"git commit: {uniq('git_commit')}    dirty: {uniq('git_dirty')}",
-              f"host: {uniq('host')}", f"cpu: {uniq('cpu')}", ""]
+              f"host: {uniq('host')}", f"cpu: {uniq('cpu')} x {uniq('cpu_count')} cores", ""]
     lines += ["versions:"] + [f"  {k}: {', '.join(sorted(v))}" for k, v in sorted(versions.items())] + [""]
     r = tables.runs
     wall = pd.to_numeric(prov.get("wall_s"), errors="coerce") if "wall_s" in prov else pd.Series(dtype=float)
@@ -80,6 +80,18 @@ def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]
     b = r.groupby(["task", "label"]).agg(budget_env_steps=("budget_env_steps", "max"), seeds=("seed", "nunique"),
                                          mean_wall_s=("wall_s", "mean")).reset_index()
     return lines + ["  " + x for x in _table_lines(b)]
+
+
+def _flat_provenance(p: dict) -> dict:
+    """provenance.json (bench/provenance.py: nested git/host/packages) -> flat fields for the report."""
+    git, host = p.get("git") or {}, p.get("host") or {}
+    versions = dict(p.get("packages") or p.get("versions") or {})
+    if p.get("python"):
+        versions["python"] = p["python"]
+    return {**p, "git_commit": git.get("commit", p.get("git_commit")), "git_dirty": git.get("dirty", p.get("git_dirty")),
+            "host": host.get("hostname", host) if isinstance(host, dict) else host,
+            "cpu": (host.get("cpu") if isinstance(host, dict) else None) or p.get("cpu"),
+            "cpu_count": host.get("cpu_count") if isinstance(host, dict) else None, "versions": versions}
 
 
 def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[str]:
@@ -190,7 +202,7 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="experiment name (results/<experiment>/<profile>)")
+    p.add_argument("experiment", help="experiment name or YAML path (reads results/<name>/<profile>)")
     p.add_argument("--profile", required=True, help="profile: smoke, quick or thesis")
     p.add_argument("--results", default="results", help="results root directory (default: results)")
     p.add_argument("--out", default=None, help="PDF path (default: reports/<experiment>-<profile>.pdf)")
@@ -200,6 +212,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    args.experiment = resolve_experiment(args.experiment)
     tables = load_tables(results_dir(args.results, args.experiment, args.profile), args.experiment, args.profile)
     out = Path(args.out) if args.out else Path(args.reports) / f"{args.experiment}-{args.profile}.pdf"
     write_report(tables, out, args.experiment, args.profile, reps=args.reps, filmstrips=not args.no_filmstrips,
