@@ -51,6 +51,15 @@ import mujoco
 import numpy as np
 
 
+#: Offscreen buffer size, skybox and checker floor material shared by every body's MJCF.
+SCENE_ASSETS = """  <visual><global offwidth="1280" offheight="960"/></visual>
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1=".4 .6 .8" rgb2="0 0 0" width="64" height="64"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 .15 .2" width="300" height="300"/>
+    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance=".2"/>
+  </asset>"""
+
+
 class TaskArgumentError(ValueError):
     """A bad constructor argument or task name; the message names it and what is allowed."""
 

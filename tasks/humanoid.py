@@ -4,7 +4,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tasks.base import Body, check_arg
+from tasks.base import SCENE_ASSETS, Body, check_arg
 
 # Fixed anatomy (metres); reward/termination constants are constructor arguments.
 _PELVIS_Z = 0.965          # root height at the zero pose: soles 5 mm above the floor
@@ -192,12 +192,7 @@ class Humanoid(Body):
         return f"""<mujoco model="locobench_humanoid">
   <compiler angle="radian"/>
   <option timestep="{self.dt}" integrator="implicitfast"/>
-  <visual><global offwidth="1280" offheight="960"/></visual>
-  <asset>
-    <texture name="sky" type="skybox" builtin="gradient" rgb1=".4 .6 .8" rgb2="0 0 0" width="64" height="64"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 .15 .2" width="300" height="300"/>
-    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance=".2"/>
-  </asset>
+{SCENE_ASSETS}
   <default>
     <joint type="hinge" damping="2" armature="0.02" limited="true"/>
     <geom friction="1 0.1 0.1" rgba="0.8 0.6 0.4 1"/>

@@ -6,7 +6,7 @@ import math
 import mujoco
 import numpy as np
 
-from tasks.base import Body, TaskArgumentError, check_arg
+from tasks.base import SCENE_ASSETS, Body, TaskArgumentError, check_arg
 
 # Fixed geometry of the robot (metres / radians); the obstacle layout and all
 # reward/termination constants are constructor arguments instead.
@@ -167,12 +167,7 @@ class Quadruped(Body):
         return f"""<mujoco model="locobench_quadruped">
   <compiler angle="radian"/>
   <option timestep="{self.dt}" integrator="implicitfast"/>
-  <visual><global offwidth="1280" offheight="960"/></visual>
-  <asset>
-    <texture name="sky" type="skybox" builtin="gradient" rgb1=".4 .6 .8" rgb2="0 0 0" width="64" height="64"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 .15 .2" width="300" height="300"/>
-    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance=".2"/>
-  </asset>
+{SCENE_ASSETS}
   <default>
     <joint damping="0.5" armature="0.01" limited="true"/>
     <geom friction="1 0.1 0.1" rgba="0.8 0.6 0.4 1"/>

@@ -6,7 +6,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from tasks.base import Body, check_arg
+from tasks.base import SCENE_ASSETS, Body, check_arg
 
 _LEGS = ("right", "left")
 _JOINTS = ("hip", "knee", "ankle")
@@ -104,12 +104,7 @@ class Walker2d(Body):
         return f"""
 <mujoco model="locobench_walker2d">
   <option timestep="{self.dt}" integrator="Euler"/>
-  <visual><global offwidth="1280" offheight="960"/></visual>
-  <asset>
-    <texture name="sky" type="skybox" builtin="gradient" rgb1=".4 .6 .8" rgb2="0 0 0" width="64" height="64"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 .15 .2" width="300" height="300"/>
-    <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance=".2"/>
-  </asset>
+{SCENE_ASSETS}
   <default>
     <joint type="hinge" limited="true" armature="0.01" damping="0.1"/>
     <geom type="capsule" contype="1" conaffinity="0" condim="3" friction="0.9 0.1 0.1" density="1000"/>
