@@ -413,8 +413,15 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
 
 
 def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> NetworkPolicy:
-    """The registry's train contract: the best individual of the last generation."""
-    return run_ea(task, budget, seed, config, log).policy
+    """The registry's train contract: the best individual of the last generation.
+
+    The best individual of each of the 5 best niches rides along as
+    ``policy.extra_policies`` (saved as ``policy-niche-<id>.npz``, for per-niche gait filmstrips).
+    """
+    res = run_ea(task, budget, seed, config, log)
+    res.policy.extra_policies = {f"niche-{n.niche_id}": NetworkPolicy(res.state.spec, n.elite_flats[0])
+                                 for n in res.niches[:5]}
+    return res.policy
 
 
 METHOD = register(Method(name="ea", train=train, default_config=default_config,

@@ -125,6 +125,7 @@ def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: R
     # 2. candidates from distinct niches
     cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
     rows: list[dict] = []
+    finals: dict[str, NetworkPolicy] = {}
     start = int(budget.meter.count)
     share = max(1, (total - start) // max(1, len(cands)))
     pcfg = _ppo_config(cfg, task)
@@ -155,11 +156,13 @@ def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: R
                      "ea_fitness": c.ea_fitness, "handoff_return": handoff["return_mean"],
                      "final_return": final["return_mean"], "curve": curve,
                      "env_steps_start": handoff["env_steps"], "env_steps_end": final["env_steps"]})
+        finals[f"candidate-{c.index}-niche-{c.niche_id}"] = policy
         if final["return_mean"] > best_return:
             best_return, best_policy = final["return_mean"], policy
         log.evaluate(best_policy, curve="main", phase=f"after-candidate-{c.index}")
     log.extra("candidates", rows)
     best_policy.meta.update({"method": "hybrid"})
+    best_policy.extra_policies = finals  # saved as policy-candidate-<k>-niche-<id>.npz (filmstrips)
     return best_policy, rows
 
 

@@ -203,11 +203,15 @@ def compute_record(spec_d: dict) -> dict:
         policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
         final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
         files["policy.npz"] = store.npz_bytes(policy.to_arrays())
+        # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
+        for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
+            files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
         status.update(state="done", final_return_mean=float(final["return_mean"]))
     except Exception as e:  # a failed run is recorded, the matrix goes on
         status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
                       diverged=isinstance(e, TrainingDiverged))
-        files.pop("policy.npz", None)
+        for k in [k for k in files if k.endswith(".npz")]:
+            files.pop(k)
     clock.stop()
     if log is not None:
         try:
@@ -216,7 +220,7 @@ def compute_record(spec_d: dict) -> dict:
             for name, rows in log.extras.items():
                 files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
         except Exception as e:
-            for k in [k for k in files if k.endswith(".parquet") or k == "policy.npz"]:
+            for k in [k for k in files if k.endswith(".parquet") or k.endswith(".npz")]:
                 files.pop(k)
             status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
                           traceback=traceback.format_exc(), final_return_mean=None)
