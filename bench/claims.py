@@ -23,6 +23,10 @@ REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inco
 REACH_FRACTION = 0.95
 #: A "no difference" claim needs at least this many seeds per method to mean anything.
 MIN_SEEDS_FOR_NULL = 3
+#: Appendix B's step budget per task (PPO iterations x trajectories per batch x horizon; thesis.yaml).
+THESIS_BUDGETS = {DP: 5000 * 16 * 6000, WALKER: 15000 * 32 * 2000, QUAD: 12000 * 32 * 2500, HUMANOID: 40000 * 32 * 2000}
+#: Below this fraction of the thesis budget a negative result only says "inconclusive at this budget".
+MIN_BUDGET_FRACTION = 0.5
 
 
 @dataclasses.dataclass
@@ -221,13 +225,36 @@ CLAIMS: list[Callable[[Tables, int, int], Claim]] = [
 ]
 
 
-def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED) -> pd.DataFrame:
-    """One row per thesis claim: claim, source, statistic, value, ci_low, ci_high, verdict, reason."""
+CLAIM_TASKS = {claim_dp_max: DP, claim_dp_ea_faster: DP, claim_walker_ppo_beats_ea: WALKER,
+               claim_walker_hybrid_beats_ppo: WALKER, claim_quadruped_alike: QUAD,
+               claim_humanoid_hybrid_nothing: HUMANOID, claim_rnn_beats_ffnn: WALKER}
+
+
+def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
+                 min_budget_fraction: float = MIN_BUDGET_FRACTION) -> pd.DataFrame:
+    """One row per thesis claim: claim, source, statistic, value, ci_low, ci_high, verdict, reason.
+
+    A "not reproduced" from runs with less than ``min_budget_fraction`` of the thesis's
+    step budget on the claim's task becomes "inconclusive" (at this budget), with the reason.
+    """
     rows = []
     for fn in CLAIMS:
         try:
             c = fn(tables, reps, seed)
         except Exception as e:  # one claim's bad data must not hide the others
             c = Claim(fn.__doc__ or fn.__name__, "", fn.__name__, reason=f"error: {type(e).__name__}: {e}")
+        if c.verdict == NOT_REPRODUCED:
+            _budget_check(c, tables, CLAIM_TASKS.get(fn), min_budget_fraction)
         rows.append(dataclasses.asdict(c))
     return pd.DataFrame(rows)
+
+
+def _budget_check(c: Claim, tables: Tables, task: str | None, min_fraction: float) -> None:
+    """A claim about the thesis's budgets cannot be refuted far below them: downgrade to inconclusive."""
+    if task is None or task not in THESIS_BUDGETS or tables.runs.empty or min_fraction <= 0:
+        return
+    b = pd.to_numeric(tables.runs.loc[tables.runs.task == task, "budget_env_steps"], errors="coerce").max()
+    if pd.notna(b) and b < min_fraction * THESIS_BUDGETS[task]:
+        c.verdict = INCONCLUSIVE
+        c.reason = (f"not reproduced at {int(b):,} env steps per run = {100 * b / THESIS_BUDGETS[task]:.3g}% of "
+                    f"the thesis budget ({THESIS_BUDGETS[task]:,}): inconclusive at this budget; " + c.reason)

@@ -10,8 +10,10 @@ REPS = 200
 DP, W, Q, H = "thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid"
 
 
-def _check(tmp_path, runs):
-    return claims.check_claims(aggregate.load_tables(write_runs(tmp_path, runs)), reps=REPS).set_index("claim")
+def _check(tmp_path, runs, min_budget_fraction=0.0):
+    """Synthetic runs are tiny; min_budget_fraction=0 judges them as if they had the thesis's budgets."""
+    return claims.check_claims(aggregate.load_tables(write_runs(tmp_path, runs)), reps=REPS,
+                               min_budget_fraction=min_budget_fraction).set_index("claim")
 
 
 @pytest.fixture(scope="module")
@@ -38,6 +40,10 @@ def test_opposite_data_is_not_reproduced(tmp_path):
                  SynthRun(H, "ppo", s, 100.0 + s), SynthRun(H, "hybrid", s, 900.0 + s)]
     v = _check(tmp_path, runs).verdict
     assert set(v) == {claims.NOT_REPRODUCED}, v
+    # the same data at 100k steps per run (far below appendix B's budgets) refutes nothing
+    small = _check(tmp_path / "again", runs, min_budget_fraction=claims.MIN_BUDGET_FRACTION)
+    assert set(small.verdict) == {claims.INCONCLUSIVE}, small.verdict
+    assert all("inconclusive at this budget" in r and "100,000 env steps" in r for r in small.reason), small.reason
 
 
 def test_missing_or_overlapping_data_is_inconclusive(tmp_path):
