@@ -75,6 +75,11 @@ profiles:
   # per seed by the same arithmetic, ~3100 s for 3 seeds plus evaluation, so
   # `make reproduce` leaves room for the report and a busy machine. The wall
   # time measured for `make reproduce` is in the README.
+  # Every thesis method (ea, ea_rnn, ppo, hybrid) gets the same env-step budget on
+  # a task, as in the thesis's figures; only the SB3 baselines (not in the
+  # thesis) are scaled down, and the report labels every row's budget. Measured
+  # run time at these budgets: 2440 s of runs with the EA rows at 6x (20 min with
+  # --jobs 2); with the EA at 1x the EA rows take ~60 s instead of ~370 s.
   quick:
     seeds: 3
     budget: {env_steps: 150_000, eval_every: 30_000, eval_episodes: 5}
@@ -82,7 +87,7 @@ profiles:
       thesis/double_pendulum: {eval_episodes: 3}
       thesis/quadruped: {env_steps: 120_000, eval_every: 24_000}
       thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
-    method_scale: {ea: 6, ea_rnn: 6, sb3_ppo: 0.25, sb3_sac: 0.015}
+    method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015}
 
   # ---------------------------------------------------------------------------
   # smoke: CI, a few minutes: 2 tasks x 4 methods x 2 seeds = 16 runs at 20k steps
