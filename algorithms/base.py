@@ -235,6 +235,16 @@ class RunLog:
         return self.evaluate(policy, curve=curve, **tags)
 
 
+def merge_config(method: str, defaults: Mapping[str, Any], overrides: Mapping[str, Any] | None) -> dict:
+    """``defaults`` with ``overrides`` on top; a key not in the defaults is refused, naming the allowed ones."""
+    cfg = dict(defaults)
+    for k, v in (overrides or {}).items():
+        if k not in cfg:
+            raise KeyError(f"{method}: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
+        cfg[k] = v
+    return cfg
+
+
 TrainFn = Callable[[Any, Budget, int, dict, RunLog], TrainedPolicy]
 
 
@@ -255,9 +265,7 @@ class Method:
     version: str = "0"
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
-        cfg = dict(self.default_config(task))
-        for k, v in (overrides or {}).items():
-            if cfg and k not in cfg:
-                raise KeyError(f"method {self.name!r}: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
-            cfg[k] = v
-        return cfg
+        defaults = self.default_config(task)
+        if not defaults:  # a method without declared defaults takes any keys
+            return dict(overrides or {})
+        return merge_config(f"method {self.name!r}", defaults, overrides)

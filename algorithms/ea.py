@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from algorithms import operators as ops
-from algorithms.base import Budget, Method, RunLog
+from algorithms.base import Budget, Method, RunLog, merge_config
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
 from algorithms.policies import NetworkPolicy, PolicySpec
 from algorithms.population_eval import PopulationEvaluator, episode_seed
@@ -152,11 +152,7 @@ def best_policy(state: EAState) -> NetworkPolicy:
 # --- config ----------------------------------------------------------------------------
 
 def resolve_config(task: Any, config: dict | None) -> dict:
-    cfg = default_config(task)
-    for key, value in (config or {}).items():
-        if key not in cfg:
-            raise KeyError(f"ea: unknown config key {key!r}; allowed keys: {sorted(cfg)}")
-        cfg[key] = value
+    cfg = merge_config("ea", default_config(task), config)
     checks = {"population": 2, "max_niches": 1, "tournament_niche": 1, "tournament_global": 1, "elitism": 0,
               "n_parents": 1, "replacement_start": 1, "extinction_size": 2, "episodes_per_eval": 1,
               "n_random_niches": 0, "split_size": 2, "lockstep_batch": 1, "rnn_units": 1, "sm_samples": 1, "sm_stride": 1}

@@ -24,7 +24,7 @@ import numpy as np
 
 from algorithms import ea as ea_mod
 from algorithms import ppo as ppo_mod
-from algorithms.base import Budget, Method, RunLog
+from algorithms.base import Budget, Method, RunLog, merge_config
 from algorithms.policies import NetworkPolicy
 from algorithms.registry import register
 
@@ -53,11 +53,7 @@ def default_config(task: Any) -> dict:
 
 
 def resolve_config(task: Any, config: dict | None) -> dict:
-    cfg = default_config(task)
-    for k, v in (config or {}).items():
-        if k not in cfg:
-            raise KeyError(f"hybrid: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
-        cfg[k] = v
+    cfg = merge_config("hybrid", default_config(task), config)
     if not 0.0 < float(cfg["ea_fraction"]) < 1.0:
         raise ValueError(f"config 'ea_fraction'={cfg['ea_fraction']!r} must lie in (0, 1)")
     if int(cfg["n_candidates"]) < 1:

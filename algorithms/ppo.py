@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 
 from algorithms.advantages import estimate
-from algorithms.base import Budget, Method, RunLog, TrainingDiverged
+from algorithms.base import Budget, Method, RunLog, TrainingDiverged, merge_config
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_batch, make_torch_policy
 from algorithms.registry import register
 
@@ -111,11 +111,7 @@ def default_config(task: Any) -> dict:
 
 def resolve_config(task: Any, config: dict | None) -> dict:
     """Defaults for ``task`` with ``config`` on top; unknown keys and bad values are refused."""
-    cfg = default_config(task)
-    for k, v in (config or {}).items():
-        if k not in cfg:
-            raise KeyError(f"ppo: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
-        cfg[k] = v
+    cfg = merge_config("ppo", default_config(task), config)
     if cfg["sigma_mode"] not in SIGMA_MODES:
         raise ValueError(f"config 'sigma_mode'={cfg['sigma_mode']!r} is not allowed; allowed values: {list(SIGMA_MODES)}")
     if cfg["advantage"] not in ("mc", "gae"):
