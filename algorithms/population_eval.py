@@ -8,13 +8,17 @@ over the batch's stacked ``sensordata``; there is no Python per individual.
 An individual that terminates leaves the batch and the next waiting one is
 reset into its slot (so the batch stays full until the queue is empty).
 Persistent worker processes each hold one ``batch``-slot Batch and run whole
-episodes for their chunk, so there is one message per worker per generation.
+episodes. With several workers the population's weights and seeds go into one
+shared-memory block (nothing is pickled) and the workers take episodes from a
+shared counter as their slots free up, so they finish together whatever the
+episode lengths; returns and lengths come back through the same block. There is
+one short message per worker per generation.
 
 Episode ``e`` of individual ``i`` in generation ``g`` of a run with seed ``s``
 uses the Gym seed :func:`episode_seed` ``(s, g, i, e)``: its return is exactly
 the return ``tasks.gym_env.BodyEnv`` gives that policy after ``reset(seed=...)``,
-for any number of workers (chunks are strided and each row's arithmetic is
-independent of the batch it is in).
+for any number of workers (each row's arithmetic is independent of the batch it
+is in and of which worker runs it).
 
 Motor noise: a body that keeps the default ``ctrl_from_action`` (clip) is
 clipped in one vectorised call; a body whose ``ctrl_from_action`` is verified
@@ -25,10 +29,13 @@ sequence); any other body is called per individual with its own generator.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import multiprocessing as mp
 import os
 import time
 import traceback
+from collections.abc import Callable
+from multiprocessing import resource_tracker, shared_memory
 from typing import Any
 
 import mujoco
@@ -109,28 +116,48 @@ class LockstepRunner:
         seeds = np.asarray(seeds, dtype=np.int64).reshape(len(flats), -1)
         k, episodes = seeds.shape
         cpu0 = time.process_time()
-        # job j = episode j // k of individual j % k (first episodes first: they record inputs)
-        ind = np.tile(np.arange(k), episodes)
-        job_seeds = seeds.T.reshape(-1)
-        jobs = _Jobs(self, flats, ind, job_seeds, record)
+        job_returns, job_lengths = np.zeros(k * episodes), np.zeros(k * episodes, dtype=np.int64)
+        counter = itertools.count()
+        rec = self.run_jobs(flats, seeds, lambda: next(counter), job_returns, job_lengths, record)
+        if self.log_ctrl:
+            job_seeds = seeds.T.reshape(-1)
+            self.ctrl_log = [(int(job_seeds[j]), self._ctrl_log[j]) for j in range(k * episodes)]
+        returns, lengths = job_totals(job_returns, job_lengths, k)
+        observations = None if record is None else [rec.get(i, np.zeros((0, self.body.obs_dim))) for i in range(k)]
+        return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
+
+    def run_jobs(self, flats: np.ndarray, seeds: np.ndarray, take: Callable[[], int], returns: np.ndarray,
+                 lengths: np.ndarray, record: tuple[int, int] | None = None) -> dict[int, np.ndarray]:
+        """Run the jobs that ``take()`` hands out until it gives one >= ``seeds.size``.
+
+        Job ``j`` is episode ``j // k`` of individual ``j % k`` (``k = len(flats)``; first
+        episodes first: they record inputs), seeded ``seeds[j % k, j // k]``; its return
+        and length go to ``returns[j]`` and ``lengths[j]``. Returns the recorded inputs of
+        the first episodes this call ran, by individual.
+        """
+        jobs = _Jobs(self, flats, seeds, take, returns, lengths, record)
         jobs.run()
         if jobs.ctrl_log is not None:
-            self.ctrl_log = [(int(job_seeds[j]), np.asarray(c).reshape(len(c), -1)) for j, c in enumerate(jobs.ctrl_log)]
-        returns = np.bincount(ind, weights=jobs.returns, minlength=k)
-        lengths = np.bincount(ind, weights=jobs.lengths, minlength=k).astype(np.int64)
-        rec = jobs.rec
-        observations = None if rec is None else [np.asarray(rec[j]).reshape(len(rec[j]), -1) for j in range(k)]
-        return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
+            self._ctrl_log = {j: np.asarray(c).reshape(len(c), -1) for j, c in jobs.ctrl_log.items()}
+        return {j: np.asarray(v).reshape(len(v), -1) for j, v in jobs.rec.items()}
+
+
+def job_totals(job_returns: np.ndarray, job_lengths: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-individual return and length summed over its episodes (job ``j`` is individual ``j % k``)."""
+    ind = np.arange(len(job_returns)) % k
+    return (np.bincount(ind, weights=job_returns, minlength=k),
+            np.bincount(ind, weights=job_lengths, minlength=k).astype(np.int64))
 
 
 class _Jobs:
     """One :meth:`LockstepRunner.run`: the episode queue and the per-slot arrays (row = slot)."""
 
-    def __init__(self, runner: LockstepRunner, flats: np.ndarray, ind: np.ndarray, job_seeds: np.ndarray,
-                 record: tuple[int, int] | None) -> None:
+    def __init__(self, runner: LockstepRunner, flats: np.ndarray, seeds: np.ndarray, take: Callable[[], int],
+                 returns: np.ndarray, lengths: np.ndarray, record: tuple[int, int] | None) -> None:
         body, spec = runner.body, runner.spec
-        self.runner, self.ind, self.job_seeds = runner, ind, job_seeds
-        self.B = B = min(runner.batch, len(ind))
+        self.runner, self.seeds, self.take = runner, seeds, take
+        self.k, self.n_jobs = len(flats), int(seeds.size)
+        self.B = B = min(runner.batch, self.n_jobs)
         self.blocks = spec.unflatten(flats)
         self.params = {name: np.zeros((B,) + v.shape[1:]) for name, v in self.blocks.items()}
         self.obs = np.zeros((B, body.obs_dim))
@@ -140,23 +167,27 @@ class _Jobs:
         self.ret = np.zeros(B)                     # its return so far, summed step by step as the Gym loop does
         self.rngs: list[Any] = [None] * B
         self.noise = None if runner.noise_std is None else np.zeros((B, _NOISE_BLOCK, body.act_dim))
-        self.returns, self.lengths = np.zeros(len(ind)), np.zeros(len(ind), dtype=np.int64)
-        self.rec = None if record is None else [[] for _ in ind]
+        self.returns, self.lengths = returns, lengths
+        self.record = record is not None
+        self.rec: dict[int, list[np.ndarray]] = {}  # individual -> inputs of its first episode
         self.rec_n, self.rec_stride = (0, 1) if record is None else (int(record[0]), max(1, int(record[1])))
-        self.ctrl_log = [[] for _ in ind] if runner.log_ctrl else None
-        self.next_job = 0
+        self.ctrl_log: dict[int, list[np.ndarray]] | None = {} if runner.log_ctrl else None
 
     def start(self, slot: int) -> bool:
         """Reset the next waiting episode into ``slot`` (False if none is left)."""
-        if self.next_job >= len(self.ind):
+        j = int(self.take())
+        if j >= self.n_jobs:
             return False
-        r, j = self.runner, self.next_job
-        self.next_job += 1
-        rng = make_rng(int(self.job_seeds[j]))
+        r, i = self.runner, j % self.k
+        rng = make_rng(int(self.seeds[i, j // self.k]))
         reset_episode(r.body, r.model, r.scratch, rng)
         mujoco.mj_getState(r.model, r.scratch, r.sim.state[slot], _INTEGRATION)
         for name, v in self.blocks.items():
-            self.params[name][slot] = v[self.ind[j]]
+            self.params[name][slot] = v[i]
+        if self.record and j < self.k:
+            self.rec[i] = []
+        if self.ctrl_log is not None:
+            self.ctrl_log[j] = []
         self.obs[slot] = r.body.observation(r.scratch.sensordata)
         if self.h is not None:
             self.h[slot] = 0.0
@@ -214,10 +245,10 @@ class _Jobs:
                 obs, t, ret, ctrl_out, sd = self.obs[:n], self.t[:n], self.ret[:n], r.ctrl[:n], r.sensordata[:n]
                 h = None if self.h is None else self.h[:n]
                 ids = None if n == sim.nsim else r.ids[:n]
-            if self.rec is not None:
+            if self.record:
                 for sl in np.flatnonzero(t % self.rec_stride == 0).tolist():
-                    lst = self.rec[self.job[sl]]
-                    if len(lst) < self.rec_n:
+                    lst = self.rec.get(int(self.job[sl]))  # first episodes only: job == individual
+                    if lst is not None and len(lst) < self.rec_n:
                         lst.append(obs[sl].copy())
             a, h_new = forward_batch(spec, params, obs, h)
             ctrl = self.controls(a, n)  # forward_batch output is already clipped to [-1, 1]
@@ -236,19 +267,52 @@ class _Jobs:
                 n = self.end(ended, n)
 
 
-def _worker_main(conn, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
+def _layout(P: int, episodes: int, n_params: int) -> tuple[list[tuple[str, Any, tuple[int, ...], int]], int]:
+    """(name, dtype, shape, byte offset) of the shared block's arrays, and its size in bytes."""
+    out, off = [], 0
+    for name, dtype, shape in (("flats", np.float64, (P, n_params)), ("seeds", np.int64, (P, episodes)),
+                               ("returns", np.float64, (P * episodes,)), ("lengths", np.int64, (P * episodes,))):
+        out.append((name, dtype, shape, off))
+        off += int(np.prod(shape)) * 8
+    return out, max(off, 8)
+
+
+def _views(buf: Any, P: int, episodes: int, n_params: int) -> dict[str, np.ndarray]:
+    return {name: np.ndarray(shape, dtype=dtype, buffer=buf, offset=off)
+            for name, dtype, shape, off in _layout(P, episodes, n_params)[0]}
+
+
+def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
+    """A persistent worker: per message, take jobs from the shared counter until none is left."""
     try:
         runner = LockstepRunner(body, spec, horizon, batch)
     except Exception:
         conn.send(("error", traceback.format_exc()))
         return
     conn.send(("ready", None))
+
+    def take() -> int:
+        with counter.get_lock():
+            j = counter.value
+            counter.value = j + 1
+        return j
+
+    shm = None
     while True:
         msg = conn.recv()
         if msg is None:
             break
         try:
-            conn.send(("ok", runner.run(*msg)))
+            name, P, episodes, record = msg
+            if shm is None or shm.name != name:  # the parent grew the block
+                if shm is not None:
+                    shm.close()
+                shm = shared_memory.SharedMemory(name=name)  # registers with the parent's tracker: a no-op
+            v = _views(shm.buf, P, episodes, spec.n_params)
+            cpu0 = time.process_time()
+            rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
+            del v
+            conn.send(("ok", (rec, time.process_time() - cpu0)))
         except Exception:
             conn.send(("error", traceback.format_exc()))
 
@@ -263,7 +327,10 @@ def default_workers() -> int:
 class PopulationEvaluator:
     """Evaluates populations with ``workers`` persistent processes (1 = in this process).
 
-    Individual ``i`` goes to worker ``i % workers``; use as a context manager or call :meth:`close`.
+    With several workers, weights and seeds are written once into a shared-memory
+    block (grown as the population grows) and each worker takes the next waiting
+    episode from a shared counter whenever one of its slots frees up; use as a
+    context manager or call :meth:`close`.
     """
 
     def __init__(self, body: Body, spec: PolicySpec, horizon: int, workers: int | None = None,
@@ -275,26 +342,44 @@ class PopulationEvaluator:
         self._local: LockstepRunner | None = None
         self._procs: list[Any] = []
         self._conns: list[Any] = []
+        self._shm: shared_memory.SharedMemory | None = None
         if self.workers == 1:
             self._local = LockstepRunner(body, spec, horizon, batch)
         else:
             # fork: no re-import of the caller's __main__ and nothing to pickle; spawn elsewhere
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            # the workers must share this process's resource tracker: one started by a worker would
+            # unlink the shared block when that worker exits
+            resource_tracker.ensure_running()
+            self._counter = ctx.Value("q", 0)
             for _ in range(self.workers):
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(child, body, spec, horizon, batch), daemon=True)
+                p = ctx.Process(target=_worker_main, args=(child, self._counter, body, spec, horizon, batch),
+                                daemon=True)
                 p.start()
                 self._procs.append(p)
                 self._conns.append(parent)
-            for c in self._conns:
-                self._check(c.recv())
+            self._replies()
 
-    @staticmethod
-    def _check(msg):
-        kind, payload = msg
-        if kind == "error":
-            raise RuntimeError(f"population evaluation worker failed:\n{payload}")
-        return payload
+    def _replies(self) -> list[Any]:
+        """One reply from every worker (all are read before an error is raised, to stay in step)."""
+        msgs = [c.recv() for c in self._conns]
+        errors = [payload for kind, payload in msgs if kind == "error"]
+        if errors:
+            raise RuntimeError(f"population evaluation worker failed:\n{errors[0]}")
+        return [payload for _, payload in msgs]
+
+    def _block(self, nbytes: int) -> shared_memory.SharedMemory:
+        if self._shm is None or self._shm.size < nbytes:
+            self._release_block()
+            self._shm = shared_memory.SharedMemory(create=True, size=nbytes + nbytes // 4)
+        return self._shm
+
+    def _release_block(self) -> None:
+        if self._shm is not None:
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None
 
     def evaluate(self, flats: np.ndarray, seeds: np.ndarray,
                  record: tuple[int, int] | None = None) -> ChunkResult:
@@ -304,21 +389,21 @@ class PopulationEvaluator:
         seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
         if self._local is not None:
             return self._local.run(flats, seeds, record)
-        chunks = [np.arange(w, P, self.workers) for w in range(self.workers)]
-        active = [(w, idx) for w, idx in enumerate(chunks) if idx.size]
-        for w, idx in active:
-            self._conns[w].send((flats[idx], seeds[idx], record))
-        returns, lengths = np.zeros(P), np.zeros(P, dtype=np.int64)
-        obs: list[np.ndarray | None] = [None] * P
-        cpu = 0.0
-        for w, idx in active:
-            res: ChunkResult = self._check(self._conns[w].recv())
-            returns[idx], lengths[idx] = res.returns, res.lengths
-            cpu += res.cpu_s
-            if res.observations is not None:
-                for j, i in enumerate(idx):
-                    obs[i] = res.observations[j]
-        return ChunkResult(returns, lengths, obs if record is not None else None, cpu)
+        episodes, n = seeds.shape[1], self.spec.n_params
+        shm = self._block(_layout(P, episodes, n)[1])
+        v = _views(shm.buf, P, episodes, n)
+        v["flats"][:], v["seeds"][:] = flats, seeds
+        self._counter.value = 0
+        for c in self._conns:
+            c.send((shm.name, P, episodes, record))
+        replies = self._replies()
+        returns, lengths = job_totals(v["returns"].copy(), v["lengths"].copy(), P)
+        del v
+        obs: list[np.ndarray] | None = None
+        if record is not None:
+            rec = {i: o for r, _ in replies for i, o in r.items()}
+            obs = [rec[i] for i in range(P)]
+        return ChunkResult(returns, lengths, obs, float(sum(cpu for _, cpu in replies)))
 
     def close(self) -> None:
         for c in self._conns:
@@ -331,6 +416,7 @@ class PopulationEvaluator:
             if p.is_alive():
                 p.terminate()
         self._procs, self._conns = [], []
+        self._release_block()
 
     def __enter__(self) -> "PopulationEvaluator":
         return self

@@ -108,20 +108,23 @@ def run_ea_perf(args: Any) -> dict:
     load = os.getloadavg()[0]
     with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
         evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
-        steps, gens, cpu, t0, c0 = 0, 0, 0.0, time.perf_counter(), time.process_time()
+        # only evaluate() is timed (the EA's evaluation: hand-out, stepping, results); drawing the
+        # benchmark's random populations is not part of it
+        steps, gens, cpu, elapsed = 0, 0, 0.0, 0.0
         while True:
             X = spec.xavier(rng, args.population)
             seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
+            t0, c0 = time.perf_counter(), time.process_time()
             res = evaluator.evaluate(X, seeds)
+            elapsed += time.perf_counter() - t0
+            cpu += time.process_time() - c0  # this process's share (hand-out, pickling, waiting)
             steps += int(res.lengths.sum())
-            if workers > 1:  # with one worker the evaluation runs in this process: counted below
+            if workers > 1:  # with one worker the evaluation ran in this process: counted above
                 cpu += res.cpu_s
             gens += 1
-            elapsed = time.perf_counter() - t0
             if (args.generations is not None and gens >= args.generations) or \
                     (args.generations is None and elapsed >= args.seconds):
                 break
-    cpu += time.process_time() - c0  # the main process's share (seeds, pickling, waiting)
     rate = steps / elapsed
     # the limit replays the last generation's own episodes (same reset states, same applied controls)
     runner = LockstepRunner(body, spec, task.horizon, batch)

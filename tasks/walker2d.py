@@ -150,6 +150,14 @@ class Walker2d(Body):
                 "ctrl_cost": -self.ctrl_cost_weight * np.sum(np.square(a), axis=-1),
                 "alive": np.full(np.shape(vx), self.alive_bonus)}
 
+    def reward(self, sensordata: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """``sum(reward_terms(...).values())`` bit for bit (the tests check it), without the dict:
+        the EA's lockstep loop calls this once per control step."""
+        sd = np.asarray(sensordata, dtype=np.float64)
+        r = sd[..., self._VX] + -self.ctrl_cost_weight * np.sum(np.square(np.asarray(action, dtype=np.float64)), axis=-1)
+        r += self.alive_bonus
+        return r
+
     def terminated(self, sensordata: np.ndarray) -> np.ndarray:
         sd = np.asarray(sensordata, dtype=np.float64)
         return (sd[..., self._Z] < self.fall_height) | (np.abs(sd[..., self._PITCH]) > self.max_pitch)

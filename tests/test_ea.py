@@ -69,6 +69,26 @@ def test_same_seed_same_records_with_one_and_two_workers_and_meter_counts_steps(
     assert len(l1.scalar_rows) == 4 and l1.scalar_rows[-1]["population"] > 24  # dynamic population
 
 
+def test_shared_memory_workers_match_one_process_as_the_population_grows_and_shrinks():
+    """Two workers taking episodes from one shared queue give the one-process returns, lengths and
+    recorded inputs exactly, for several episodes per individual, while the shared block is regrown."""
+    task = get_task("thesis/walker2d")
+    spec = ea.policy_spec(task, ea.resolve_config(task, {}))
+    out = {}
+    for workers in (1, 2):
+        with PopulationEvaluator(task.body(), spec, task.horizon, workers=workers, batch=8) as ev:
+            out[workers] = []
+            for g, P in enumerate((10, 70, 25)):
+                X = spec.xavier(np.random.default_rng(g), P)
+                seeds = np.array([[episode_seed(0, g, i, e) for e in range(2)] for i in range(P)])
+                out[workers].append(ev.evaluate(X, seeds, record=(5, 3)))
+    for a, b in zip(out[1], out[2]):
+        assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
+        assert len(a.observations) == len(b.observations) == len(a.returns)
+        assert all(x.shape[0] >= 1 and np.array_equal(x, y) for x, y in zip(a.observations, b.observations))
+    assert out[2][1].lengths.min() < out[2][1].lengths.max()  # episodes end at different steps
+
+
 def test_meter_equals_sum_of_episode_lengths():
     spec = ea.policy_spec(SHORT, ea.resolve_config(SHORT, {}))
     flats = spec.xavier(np.random.default_rng(1), 9)

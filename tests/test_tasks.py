@@ -202,12 +202,15 @@ def test_vectorised_over_a_batch(case):
     sd, body = np.array(sds), env.body
     obs, term = body.observation(sd), body.terminated(sd)
     terms = body.reward_terms(sd, acts)
-    assert obs.shape == (20, case.obs_dim) and term.shape == (20,)
+    reward = body.reward(sd, acts)
+    assert obs.shape == (20, case.obs_dim) and term.shape == (20,) and reward.shape == (20,)
     for i in range(20):
         np.testing.assert_array_equal(obs[i], body.observation(sd[i]))
         assert term[i] == body.terminated(sd[i])
         for k, v in body.reward_terms(sd[i], acts[i]).items():
             assert np.shape(terms[k]) == (20,) and terms[k][i] == v
+        # a body's own reward (the EA's lockstep loop) is the terms' sum exactly, as the Gym env sums them
+        assert reward[i] == sum(body.reward_terms(sd[i], acts[i]).values()) == body.reward(sd[i], acts[i])
 
 
 # --- double pendulum specifics ------------------------------------------------------------------
