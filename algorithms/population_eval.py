@@ -6,7 +6,10 @@ for every live individual of a chunk, one ``mujoco.batch.Batch.step`` that runs
 all of them in C, and the Body's vectorised ``observation/reward/terminated``
 over the batch's stacked ``sensordata``; there is no Python per individual.
 An individual that terminates leaves the batch and the next waiting one is
-reset into its slot (so the batch stays full until the queue is empty).
+reset into its slot (so the batch stays full until the queue is empty). The
+reset is :func:`tasks.base.reset_episode`, or the same minus its two
+actuation-free ``mj_forward`` calls where :func:`fast_reset_is_exact` shows
+they change nothing for the body.
 Persistent worker processes each hold one ``batch``-slot Batch and run whole
 episodes. With several workers the population's weights and seeds go into one
 shared-memory block (nothing is pickled) and the workers take episodes from a
@@ -73,6 +76,43 @@ def additive_gaussian_noise_std(body: Body) -> float | None:
     return float(std)
 
 
+def _reset_fast(body: Body, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+    """``mj_resetData`` then ``body.reset`` (which ends with ``mj_forward``): :func:`reset_episode`
+    without its two actuation-free ``mj_forward`` calls, for bodies where they change nothing."""
+    mujoco.mj_resetData(model, data)
+    body.reset(model, data, rng)
+
+
+def fast_reset_is_exact(body: Body, model: mujoco.MjModel, trials: int = 4) -> bool:
+    """True if :func:`_reset_fast` leaves the same state, sensors and generator as :func:`reset_episode`.
+
+    ``mj_forward`` writes only derived quantities, so the first call is redundant when
+    ``body.reset`` reads none of them, and the last one when the body's own closing
+    ``mj_forward`` with the (zero) controls computes the same sensors as one with actuation
+    disabled. Checked from a data left dirty by random steps (as the lockstep scratch is
+    between episodes), on several seeds.
+    """
+    kind = mujoco.mjtState.mjSTATE_INTEGRATION
+    d1, d2 = mujoco.MjData(model), mujoco.MjData(model)
+    probe = np.random.default_rng(4321)
+    for trial in range(trials):
+        for d in (d1, d2):  # the same dirty start for both
+            mujoco.mj_resetData(model, d)
+            d.ctrl[:] = probe.uniform(-1.0, 1.0, model.nu) if d is d1 else d1.ctrl
+            for _ in range(5):
+                mujoco.mj_step(model, d)
+        r1, r2 = make_rng(99 + trial), make_rng(99 + trial)
+        reset_episode(body, model, d1, r1)
+        _reset_fast(body, model, d2, r2)
+        s1, s2 = (np.empty(mujoco.mj_stateSize(model, kind)) for _ in range(2))
+        mujoco.mj_getState(model, d1, s1, kind)
+        mujoco.mj_getState(model, d2, s2, kind)
+        if not (np.array_equal(s1, s2) and np.array_equal(d1.sensordata, d2.sensordata)
+                and r1.bit_generator.state == r2.bit_generator.state):
+            return False
+    return True
+
+
 @dataclasses.dataclass
 class ChunkResult:
     returns: np.ndarray            # (k,) summed over episodes
@@ -104,6 +144,7 @@ class LockstepRunner:
         self.sim = mjbatch.Batch(self.model, self.batch, nthread=1, persistent=True)
         self.ctrl, self.sensordata = self.sim.bind("ctrl"), self.sim.bind("sensordata")
         self.ids = np.arange(self.batch, dtype=np.int32)
+        self.reset = _reset_fast if fast_reset_is_exact(body, self.model) else reset_episode
         self.noise_std = additive_gaussian_noise_std(body)
         self.plain_clip = type(body).ctrl_from_action is Body.ctrl_from_action
         #: perf only: keep (episode seed, applied controls) of every episode of the last run
@@ -180,7 +221,7 @@ class _Jobs:
             return False
         r, i = self.runner, j % self.k
         rng = make_rng(int(self.seeds[i, j // self.k]))
-        reset_episode(r.body, r.model, r.scratch, rng)
+        r.reset(r.body, r.model, r.scratch, rng)
         mujoco.mj_getState(r.model, r.scratch, r.sim.state[slot], _INTEGRATION)
         for name, v in self.blocks.items():
             self.params[name][slot] = v[i]

@@ -2,14 +2,19 @@
 
 ``ea``: (b) the EA's lockstep population evaluation with policy inference
 (:class:`algorithms.population_eval.PopulationEvaluator`, Xavier populations,
-a fresh seed set per generation) on ``--workers`` processes, then (a) the raw
-MuJoCo limit of the same model: one process per worker, each replaying the
-episodes of (b)'s last generation -- the same reset states and the same applied
-controls, so the same physics -- with plain ``mj_step`` in C (``mujoco.rollout``:
-no Python per step, no policy). Prints
-``limit_steps_per_s`` (summed over processes), ``steps_per_s`` and ``ratio``
-(wall clock), and the same per CPU-second (``cpu_ratio``), which other load on
-the machine disturbs less.
+a fresh seed set per generation) on ``--workers`` processes, and (a) the raw
+MuJoCo limit of the same model: one process per worker, replaying episodes of
+Xavier individuals recorded by the same evaluator -- their reset states and
+applied controls, so the same physics and episode lengths -- with plain
+``mj_step`` in C (``mujoco.rollout``: no Python per step, no policy). The two
+alternate ``--rounds`` times (the time split among them), so that drift in a
+shared machine's speed hits both alike. Prints ``limit_steps_per_s`` (summed
+over processes), ``steps_per_s`` and ``ratio`` (wall clock; also per round),
+and the same per CPU-second (``cpu_ratio``).
+
+The default population, 2048, is a mid-run EA generation: the population
+starts at appendix B's 128 and grows by its offspring (on thesis/walker2d
+quick-profile runs it reaches 2000-3300 individuals by generation 8-10).
 
 ``ppo``: dispatched to :func:`bench.perf_ppo.run` (ours vs Stable-Baselines3).
 """
@@ -26,10 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="which", metavar="which", required=True)
     p = sub.add_parser("ea", help="EA population evaluation vs the raw MuJoCo rate on all cores")
     p.add_argument("--task", default="thesis/walker2d", help="thesis task name (needs a Body)")
-    p.add_argument("--population", type=int, default=256, help="individuals per generation")
+    p.add_argument("--population", type=int, default=2048,
+                   help="individuals per generation (default: a mid-run EA generation)")
     p.add_argument("--seconds", type=float, default=10.0, help="seconds for each of the two measurements")
     p.add_argument("--generations", type=int, default=None,
                    help="evaluate this many generations instead of --seconds (the limit still runs --seconds)")
+    p.add_argument("--rounds", type=int, default=5,
+                   help="alternate the two measurements this many times (--seconds is split among them), so "
+                        "that drift in the machine's speed affects both alike")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--batch", type=int, default=None, help="lockstep slots per worker (default: the EA's)")
     p.add_argument("--policy", choices=["ffnn", "rnn"], default="ffnn", help="policy kind")
@@ -71,9 +80,11 @@ def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, qu
     queue.put((steps, time.perf_counter() - t0, time.process_time() - c0))
 
 
-def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, workers: int) -> tuple[float, float]:
-    """Raw MuJoCo steps/s replaying ``episodes`` on ``workers`` processes (each cycles through its share),
-    and steps per CPU-second of one process."""
+def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
+                  workers: int) -> tuple[float, float, float, float, float]:
+    """Raw MuJoCo rate replaying ``episodes`` on ``workers`` processes (each cycles through its share):
+    (steps/s summed over processes, steps per CPU-second of one process, steps, wall seconds of the
+    slowest process, CPU seconds)."""
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     queue = ctx.Queue()
     procs = [ctx.Process(target=_limit_worker, args=(body, episodes[w::workers] or episodes, seconds, queue))
@@ -83,8 +94,10 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float, wo
     results = [queue.get() for _ in procs]
     for p in procs:
         p.join()
-    return (float(sum(steps / dt for steps, dt, _ in results)),
-            float(sum(r[0] for r in results) / sum(r[2] for r in results)))
+    steps, cpu = float(sum(r[0] for r in results)), float(sum(r[2] for r in results))
+    rate = float(sum(n / dt for n, dt, _ in results))
+    # steps / (steps / rate): the wall seconds that make steps/s the summed per-process rate
+    return rate, steps / cpu, steps, steps / rate, cpu
 
 
 def run_ea_perf(args: Any) -> dict:
@@ -101,41 +114,57 @@ def run_ea_perf(args: Any) -> dict:
     if body is None:
         raise SystemExit(f"locobench perf ea: --task {args.task!r} has no Body; use a thesis/* task")
     workers = args.workers or default_workers()
+    rounds = max(1, int(args.rounds))
     cfg = ea.resolve_config(task, {"policy": args.policy})
     batch = int(args.batch or cfg["lockstep_batch"])
     spec = ea.policy_spec(task, cfg)
     rng = np.random.default_rng(0)
     load = os.getloadavg()[0]
-    with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
-        evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
-        # only evaluate() is timed (the EA's evaluation: hand-out, stepping, results); drawing the
-        # benchmark's random populations is not part of it
-        steps, gens, cpu, elapsed = 0, 0, 0.0, 0.0
-        while True:
-            X = spec.xavier(rng, args.population)
-            seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
-            t0, c0 = time.perf_counter(), time.process_time()
-            res = evaluator.evaluate(X, seeds)
-            elapsed += time.perf_counter() - t0
-            cpu += time.process_time() - c0  # this process's share (hand-out, pickling, waiting)
-            steps += int(res.lengths.sum())
-            if workers > 1:  # with one worker the evaluation ran in this process: counted above
-                cpu += res.cpu_s
-            gens += 1
-            if (args.generations is not None and gens >= args.generations) or \
-                    (args.generations is None and elapsed >= args.seconds):
-                break
-    rate = steps / elapsed
-    # the limit replays the last generation's own episodes (same reset states, same applied controls)
+    # the limit replays Xavier individuals' own episodes (the same reset states and applied controls, so
+    # the same physics and episode lengths as what the EA evaluates)
+    n_ref = min(args.population, 256)
     runner = LockstepRunner(body, spec, task.horizon, batch)
     runner.log_ctrl = True
-    runner.run(X, seeds)
-    limit, limit_per_cpu_s = measure_limit(body, runner.ctrl_log, args.seconds, workers)
-    lengths = [len(c) for _, c in runner.ctrl_log]
+    runner.run(spec.xavier(np.random.default_rng(12345), n_ref), np.array([episode_seed(1, 0, i) for i in range(n_ref)]))
+    episodes = runner.ctrl_log
+    steps, gens, cpu, elapsed = 0, 0, 0.0, 0.0
+    lim_steps, lim_s, lim_cpu, per_round = 0.0, 0.0, 0.0, []
+    with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
+        evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
+        for r in range(rounds):
+            # (b) the EA's evaluation; only evaluate() is timed (hand-out, stepping, results), not the
+            # drawing of the benchmark's random populations
+            r_steps, r_s = 0, 0.0
+            while True:
+                X = spec.xavier(rng, args.population)
+                seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
+                t0, c0 = time.perf_counter(), time.process_time()
+                res = evaluator.evaluate(X, seeds)
+                r_s += time.perf_counter() - t0
+                cpu += time.process_time() - c0  # this process's share (hand-out, waiting)
+                r_steps += int(res.lengths.sum())
+                if workers > 1:  # with one worker the evaluation ran in this process: counted above
+                    cpu += res.cpu_s
+                gens += 1
+                if args.generations is not None:
+                    if gens >= args.generations * (r + 1) // rounds:
+                        break
+                elif r_s >= args.seconds / rounds:
+                    break
+            # (a) the raw MuJoCo limit, right after, so that drift in the machine's speed hits both
+            rate, per_cpu, l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
+            steps, elapsed = steps + r_steps, elapsed + r_s
+            lim_steps, lim_s, lim_cpu = lim_steps + l_steps, lim_s + l_s, lim_cpu + l_cpu
+            per_round.append(round((r_steps / max(r_s, 1e-12)) / rate, 3))
+    rate = steps / elapsed
+    limit = lim_steps / lim_s
+    limit_per_cpu_s = lim_steps / lim_cpu  # per CPU-second of one process
+    lengths = [len(c) for _, c in episodes]
     return {"task": task.name, "workers": workers, "population": args.population, "policy": args.policy,
-            "batch": batch, "generations": gens, "env_steps": steps,
+            "batch": batch, "generations": gens, "env_steps": steps, "rounds": rounds,
             "mean_episode_length": round(float(np.mean(lengths)), 1), "load_average_before": round(load, 2),
             "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3),
+            "ratio_per_round": per_round,
             # contention-robust view: steps per CPU-second (EA: workers + main process)
             "steps_per_cpu_s": round(steps / cpu, 1), "limit_steps_per_cpu_s": round(limit_per_cpu_s, 1),
             "cpu_ratio": round((steps / cpu) / limit_per_cpu_s, 3)}
@@ -155,6 +184,6 @@ def main(args: Any) -> int:
               f"{out['mean_episode_length']} steps)")
         print(f"  EA evaluation with policy inference: {out['steps_per_s']:,.0f} steps/s")
         print(f"  raw MuJoCo mj_step limit, same episodes' lengths: {out['limit_steps_per_s']:,.0f} steps/s")
-        print(f"  ratio: {out['ratio']:.2f}   (per CPU-second: {out['steps_per_cpu_s']:,.0f} vs "
+        print(f"  ratio: {out['ratio']:.2f}, per round {out['ratio_per_round']}   (per CPU-second: {out['steps_per_cpu_s']:,.0f} vs "
               f"{out['limit_steps_per_cpu_s']:,.0f}, ratio {out['cpu_ratio']:.2f})")
     return 0

@@ -138,9 +138,10 @@ class Walker2d(Body):
 """
 
     def observation(self, sensordata: np.ndarray) -> np.ndarray:
-        sd = np.asarray(sensordata, dtype=np.float64)
-        touch = (sd[..., self._TOUCH] > self.touch_threshold).astype(np.float64)
-        return np.concatenate([sd[..., :17], touch], axis=-1)
+        obs = np.array(np.asarray(sensordata)[..., :21], dtype=np.float64)  # a copy; touch becomes 1.0 / 0.0
+        touch = obs[..., self._TOUCH]
+        np.greater(touch, self.touch_threshold, out=touch)
+        return obs
 
     def reward_terms(self, sensordata: np.ndarray, action: np.ndarray) -> dict[str, np.ndarray]:
         sd = np.asarray(sensordata, dtype=np.float64)

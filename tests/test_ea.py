@@ -89,6 +89,34 @@ def test_shared_memory_workers_match_one_process_as_the_population_grows_and_shr
     assert out[2][1].lengths.min() < out[2][1].lengths.max()  # episodes end at different steps
 
 
+def test_fast_reset_only_where_it_is_exact():
+    from algorithms.population_eval import fast_reset_is_exact
+    from tasks.double_pendulum import DoublePendulum
+    for name in ("thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid"):
+        body = get_task(name).body()
+        assert fast_reset_is_exact(body, body.make_model())
+
+    class ReadsDerived(DoublePendulum):  # a reset that reads a derived quantity (the tip's height)
+        def reset(self, model, data, rng):
+            import mujoco
+            tip = data.site_xpos[-1, 2]  # current only after reset_episode's first mj_forward
+            super().reset(model, data, rng)
+            data.qvel[0] += 0.01 * tip
+            mujoco.mj_forward(model, data)
+
+    from tasks.walker2d import Walker2d
+
+    class BiasedHip(Walker2d):  # a hip torque at zero control: actuation changes the feet's touch forces
+        def mjcf(self):
+            return super().mjcf().replace('<motor name="right_hip" joint="right_hip" gear="100.0"/>',
+                                          '<general name="right_hip" joint="right_hip" gear="100" '
+                                          'biastype="affine" biasprm="30 0 0" ctrllimited="true" ctrlrange="-1 1"/>')
+
+    assert "biasprm" in BiasedHip().mjcf()
+    for body in (ReadsDerived(), BiasedHip()):
+        assert not fast_reset_is_exact(body, body.make_model())
+
+
 def test_meter_equals_sum_of_episode_lengths():
     spec = ea.policy_spec(SHORT, ea.resolve_config(SHORT, {}))
     flats = spec.xavier(np.random.default_rng(1), 9)

@@ -198,20 +198,39 @@ def test_defaults_follow_appendix_b():
     assert (ref["lr"], ref["layers"]) == (3e-4, [17, 64, 64, 6])
 
 
+class _Reached(Exception):
+    """Raised from the run log when an evaluation reaches the target, to end a learning check early."""
+
+
 @pytest.mark.slow
 def test_ppo_balances_double_pendulum():
-    """Thesis task 5.1: >= 95% of max_return (7200).
+    """Thesis task 5.1: >= 95% of max_return (7200) within a 6M env-step budget.
 
-    Budget 6M env steps with lr 1e-3 (appendix B's 1e-4 learns ~10x slower per step here);
-    measured partial curve (1 env, ~4k steps/s): return 270 at 0, 740 at 1.0M, 1160 at 1.16M steps.
+    lr 1e-3 (appendix B's 1e-4 learns ~10x slower per step here), 2 envs, seed 0, the
+    default sigma decay spanning the 6M budget; the check ends at the first evaluation
+    (every 250k steps, 3 episodes) that reaches the target. Measured (this seed, CPU,
+    deterministic): 267 at 0, 659 at 0.75M, 1200 at 1.0M, 7178 at 1.26M steps; about
+    6.5 minutes alone on 2 cores.
     """
     task = get_task("thesis/double_pendulum")
+    target = 0.95 * task.max_return
     t0 = time.time()
     b = Budget(env_steps=6_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+
+    def stop_at_target(row):
+        if row["return_mean"] >= target:
+            raise _Reached
+
     log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
-                                                          [EVAL_SEED_BASE + i for i in range(3)]))
+                                                          [EVAL_SEED_BASE + i for i in range(3)]),
+                 on_record=stop_at_target)
     ppo = PPO(task, b, 0, {"lr": 1e-3, "n_envs": 2}, log)
-    pol = ppo.learn(); ppo.close()
-    final = log.evaluate(pol)
-    print(f"double pendulum: {final['return_mean']:.0f} after {b.meter.count} steps, {time.time() - t0:.0f} s")
-    assert max(r["return_mean"] for r in log.curve) >= 0.95 * task.max_return
+    try:
+        ppo.learn()
+    except _Reached:
+        pass
+    finally:
+        ppo.close()
+    best = max(log.curve, key=lambda r: r["return_mean"])
+    print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, {time.time() - t0:.0f} s")
+    assert best["return_mean"] >= target and b.meter.count <= b.env_steps
