@@ -127,7 +127,7 @@ def run_ea_perf(args: Any) -> dict:
     runner.log_ctrl = True
     runner.run(spec.xavier(np.random.default_rng(12345), n_ref), np.array([episode_seed(1, 0, i) for i in range(n_ref)]))
     episodes = runner.ctrl_log
-    steps, gens, cpu, elapsed = 0, 0, 0.0, 0.0
+    steps, gens, cpu, elapsed, worker_cpu = 0, 0, 0.0, 0.0, 0.0
     lim_steps, lim_s, lim_cpu, per_round = 0.0, 0.0, 0.0, []
     with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
         evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
@@ -145,6 +145,7 @@ def run_ea_perf(args: Any) -> dict:
                 r_steps += int(res.lengths.sum())
                 if workers > 1:  # with one worker the evaluation ran in this process: counted above
                     cpu += res.cpu_s
+                    worker_cpu += res.cpu_s
                 gens += 1
                 if args.generations is not None:
                     if gens >= args.generations * (r + 1) // rounds:
@@ -165,6 +166,8 @@ def run_ea_perf(args: Any) -> dict:
             "mean_episode_length": round(float(np.mean(lengths)), 1), "load_average_before": round(load, 2),
             "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3),
             "ratio_per_round": per_round,
+            # the workers' CPU seconds over workers x wall seconds (1.0: no worker ever waited)
+            "worker_utilisation": round(worker_cpu / (workers * elapsed), 3) if workers > 1 else 1.0,
             # contention-robust view: steps per CPU-second (EA: workers + main process)
             "steps_per_cpu_s": round(steps / cpu, 1), "limit_steps_per_cpu_s": round(limit_per_cpu_s, 1),
             "cpu_ratio": round((steps / cpu) / limit_per_cpu_s, 3)}
