@@ -31,6 +31,7 @@ sequence); any other body is called per individual with its own generator.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import itertools
 import multiprocessing as mp
@@ -49,6 +50,7 @@ from algorithms.policies import PolicySpec, forward_batch
 from tasks.base import Body, make_rng, reset_episode
 
 _NOISE_BLOCK = 256  # motor-noise draws per block (any block size gives the same numbers)
+_PREFETCH = 16  # episodes a worker takes and resets at a time (any number gives the same numbers)
 _INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 _STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 
@@ -213,28 +215,48 @@ class _Jobs:
         self.rec: dict[int, list[np.ndarray]] = {}  # individual -> inputs of its first episode
         self.rec_n, self.rec_stride = (0, 1) if record is None else (int(record[0]), max(1, int(record[1])))
         self.ctrl_log: dict[int, list[np.ndarray]] | None = {} if runner.log_ctrl else None
+        self.ready: collections.deque = collections.deque()  # reset episodes waiting for a slot
+        self.exhausted = False
+
+    def _prepare(self) -> None:
+        """Take up to ``_PREFETCH`` waiting episodes and reset each in the scratch data, back to back
+        (one warm code path instead of a reset between two physics steps); keep their start states."""
+        r, nstate = self.runner, self.runner.sim.state.shape[1]
+        for _ in range(_PREFETCH):
+            j = int(self.take())
+            if j >= self.n_jobs:
+                self.exhausted = True
+                return
+            rng = make_rng(int(self.seeds[j % self.k, j // self.k]))
+            r.reset(r.body, r.model, r.scratch, rng)
+            state = np.empty(nstate)
+            mujoco.mj_getState(r.model, r.scratch, state, _INTEGRATION)
+            obs = r.body.observation(r.scratch.sensordata)
+            # the first motor-noise block is drawn right after the reset noise, as the Gym env does
+            noise = None if r.noise_std is None else rng.normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
+            self.ready.append((j, state, obs, rng, noise))
 
     def start(self, slot: int) -> bool:
-        """Reset the next waiting episode into ``slot`` (False if none is left)."""
-        j = int(self.take())
-        if j >= self.n_jobs:
+        """Put the next waiting episode, reset, into ``slot`` (False if none is left)."""
+        if not self.ready and not self.exhausted:
+            self._prepare()
+        if not self.ready:
             return False
-        r, i = self.runner, j % self.k
-        rng = make_rng(int(self.seeds[i, j // self.k]))
-        r.reset(r.body, r.model, r.scratch, rng)
-        mujoco.mj_getState(r.model, r.scratch, r.sim.state[slot], _INTEGRATION)
+        j, state, obs, rng, noise = self.ready.popleft()
+        i = j % self.k
+        self.runner.sim.state[slot] = state
         for name, v in self.blocks.items():
             self.params[name][slot] = v[i]
         if self.record and j < self.k:
             self.rec[i] = []
         if self.ctrl_log is not None:
             self.ctrl_log[j] = []
-        self.obs[slot] = r.body.observation(r.scratch.sensordata)
+        self.obs[slot] = obs
         if self.h is not None:
             self.h[slot] = 0.0
         self.job[slot], self.t[slot], self.ret[slot], self.rngs[slot] = j, 0, 0.0, rng
-        if self.noise is not None:
-            self.noise[slot] = rng.normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
+        if noise is not None:
+            self.noise[slot] = noise
         return True
 
     def move(self, src: int, dst: int) -> None:
