@@ -64,21 +64,31 @@ def _need(tables: Tables, task: str, method: str, variant: str | None = None, n:
     return label, v, ""
 
 
-def claim_dp_max(tables: Tables, reps: int, seed: int) -> Claim:
-    c = Claim("EA and PPO both reach the double pendulum's theoretical maximum", "5.1, fig 5.2",
-              f"min over EA, PPO of mean final return / max_return (reached: >= {REACH_FRACTION})")
+def _ea_and_ppo_on_dp(c: Claim, tables: Tables) -> tuple[float, dict[str, tuple[str, np.ndarray]]] | None:
+    """(max_return, {"ea"/"ppo": (label, final returns)}) on the double pendulum, or None with ``c.reason`` set."""
     mr = max_return_of(tables, DP)
     if mr is None:
         c.reason = f"no max_return known for {DP}"
-        return c
-    ratios = {}
+        return None
+    runs = {}
     for m in ("ea", "ppo"):
-        _, v, why = _need(tables, DP, m)
+        label, v, why = _need(tables, DP, m)
         if why:
             c.reason = why
-            return c
-        est = stats.interval_estimates({m: (v / mr)[:, None]}, ("mean",), reps=reps, seed=seed).iloc[0]
-        ratios[m] = est
+            return None
+        runs[m] = (label, v)
+    return mr, runs
+
+
+def claim_dp_max(tables: Tables, reps: int, seed: int) -> Claim:
+    c = Claim("EA and PPO both reach the double pendulum's theoretical maximum", "5.1, fig 5.2",
+              f"min over EA, PPO of mean final return / max_return (reached: >= {REACH_FRACTION})")
+    got = _ea_and_ppo_on_dp(c, tables)
+    if got is None:
+        return c
+    mr, runs = got
+    ratios = {m: stats.interval_estimates({m: (v / mr)[:, None]}, ("mean",), reps=reps, seed=seed).iloc[0]
+              for m, (_, v) in runs.items()}
     worst = min(ratios.values(), key=lambda e: e.value)
     c.value, c.ci_low, c.ci_high = worst.value, worst.ci_low, worst.ci_high
     detail = ", ".join(f"{m.upper()} {e.value:.3f} [{e.ci_low:.3f}, {e.ci_high:.3f}]" for m, e in ratios.items())
@@ -95,16 +105,12 @@ def claim_dp_max(tables: Tables, reps: int, seed: int) -> Claim:
 def claim_dp_ea_faster(tables: Tables, reps: int, seed: int) -> Claim:
     c = Claim("EA needs fewer env steps than PPO to solve the double pendulum", "5.1, fig 5.2 caption",
               f"P(EA reaches {REACH_FRACTION:.0%} of max_return in fewer env steps than PPO)")
-    mr = max_return_of(tables, DP)
-    if mr is None:
-        c.reason = f"no max_return known for {DP}"
+    got = _ea_and_ppo_on_dp(c, tables)
+    if got is None:
         return c
+    mr, runs = got
     steps = {}
-    for m in ("ea", "ppo"):
-        label, v, why = _need(tables, DP, m)
-        if why:
-            c.reason = why
-            return c
+    for m, (label, _) in runs.items():
         ids = tables.runs[(tables.runs.task == DP) & (tables.runs.label == label)].sort_values("seed").run_id
         steps[m] = np.array([steps_to_reach(tables.curves, r, REACH_FRACTION * mr) for r in ids])
     if not any(np.isfinite(s).any() for s in steps.values()):

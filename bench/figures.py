@@ -393,46 +393,14 @@ def _save(fig: Figure, out: str | os.PathLike) -> Path:
     return out
 
 
-def fig_5_2(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_2(tables), out)
-
-
-def fig_5_4(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_4(tables), out)
-
-
-def fig_5_5(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_5(tables), out)
-
-
-def fig_5_7(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_7(tables), out)
-
-
-def fig_5_9(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_9(tables), out)
-
-
-def fig_5_10(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_5_10(tables), out)
-
-
-def fig_6_2(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_6_2(tables), out)
-
-
-def fig_niches(tables: Tables, out: str | os.PathLike) -> Path:
-    return _save(draw_niches(tables), out)
-
-
-def fig_aggregates(tables: Tables, out: str | os.PathLike, reps: int = 2000, seed: int = 0) -> Path:
-    return _save(draw_aggregates(tables, reps=reps, seed=seed), out)
+def save_figure(name: str, tables: Tables, out: str | os.PathLike, reps: int = 2000) -> Path:
+    """Draw figure ``name`` (a key of :data:`FIGURES`) and write it to ``out``."""
+    if name not in FIGURES:
+        raise KeyError(f"figure {name!r} is not known; allowed values: {sorted(FIGURES)}")
+    draw = FIGURES[name][0]
+    return _save(draw(tables, reps=reps) if name == "aggregates" else draw(tables), out)
 
 
 def write_all(tables: Tables, out_dir: str | os.PathLike, fmt: str = "png", reps: int = 2000) -> dict[str, Path]:
     """Every figure as ``<out_dir>/<name>.<fmt>``."""
-    out = {}
-    for name, (draw, _) in FIGURES.items():
-        fig = draw(tables, reps=reps) if name == "aggregates" else draw(tables)
-        out[name] = _save(fig, Path(out_dir) / f"{name}.{fmt}")
-    return out
+    return {name: save_figure(name, tables, Path(out_dir) / f"{name}.{fmt}", reps=reps) for name in FIGURES}

@@ -8,8 +8,7 @@ from matplotlib.image import imread
 from bench import aggregate, figures
 from bench.synthetic import make_thesis_results
 
-FUNCS = [figures.fig_5_2, figures.fig_5_4, figures.fig_5_5, figures.fig_5_7, figures.fig_5_9,
-         figures.fig_5_10, figures.fig_6_2, figures.fig_niches]
+NAMES = ["fig5_2", "fig5_4", "fig5_5", "fig5_7", "fig5_9", "fig5_10", "fig6_2", "niches"]
 
 
 @pytest.fixture(scope="module")
@@ -22,22 +21,28 @@ def _ink(path) -> float:
     return float((img.mean(axis=-1) < 0.95).mean())  # fraction of non-white pixels
 
 
-@pytest.mark.parametrize("fn", FUNCS, ids=lambda f: f.__name__)
-def test_figure_writes_a_nonempty_image(tables, tmp_path, fn):
-    out = fn(tables, tmp_path / f"{fn.__name__}.png")
+def test_every_thesis_figure_is_tested():
+    assert set(NAMES) | {"aggregates"} == set(figures.FIGURES)
+    with pytest.raises(KeyError, match="allowed values"):
+        figures.save_figure("fig9_9", None, "x.png")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_figure_writes_a_nonempty_image(tables, tmp_path, name):
+    out = figures.save_figure(name, tables, tmp_path / f"{name}.png")
     assert out.stat().st_size > 5000
     assert _ink(out) > 0.02
 
 
-@pytest.mark.parametrize("fn", FUNCS, ids=lambda f: f.__name__)
-def test_figure_on_empty_results_is_a_placeholder(tmp_path, fn):
+@pytest.mark.parametrize("name", NAMES)
+def test_figure_on_empty_results_is_a_placeholder(tmp_path, name):
     empty = aggregate.load_tables(tmp_path / "none")
-    out = fn(empty, tmp_path / "empty.png")
+    out = figures.save_figure(name, empty, tmp_path / "empty.png")
     assert out.stat().st_size > 1000
 
 
 def test_aggregate_figure(tables, tmp_path):
-    out = figures.fig_aggregates(tables, tmp_path / "agg.png", reps=100)
+    out = figures.save_figure("aggregates", tables, tmp_path / "agg.png", reps=100)
     assert out.stat().st_size > 5000 and _ink(out) > 0.02
 
 
