@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--batch", type=int, default=None, help="lockstep slots per worker (default: the EA's)")
     p.add_argument("--policy", choices=["ffnn", "rnn"], default="ffnn", help="policy kind")
+    p.add_argument("--breakdown", action="store_true",
+                   help="also time each part of the lockstep loop in one process (us per individual-step)")
     p.add_argument("--json", action="store_true", help="print only the JSON object")
     q = sub.add_parser("ppo", help="this PPO vs Stable-Baselines3 PPO, same settings")
     try:
@@ -98,6 +100,48 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
     rate = float(sum(n / dt for n, dt, _ in results))
     # steps / (steps / rate): the wall seconds that make steps/s the summed per-process rate
     return rate, steps / cpu, steps, steps / rate, cpu
+
+
+def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> dict[str, float]:
+    """Microseconds per individual-step of each part of one in-process lockstep evaluation of a Xavier
+    population: MuJoCo stepping, forward pass, resets and refills, the body's functions, the rest."""
+    import contextlib
+
+    import numpy as np
+
+    from algorithms import population_eval as pe
+
+    body = task.body()  # this body, runner and their patched methods are thrown away afterwards
+    runner = pe.LockstepRunner(body, spec, task.horizon, batch)
+    spent: dict[str, float] = {}
+
+    def timed(fn, key):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
+        return wrapper
+
+    targets = [(pe, "forward_batch", "forward"), (runner.sim, "step", "mujoco_step"),
+               (pe._Jobs, "end", "resets_and_refills"), (body, "reward", "body_functions"),
+               (body, "observation", "body_functions"), (body, "terminated", "body_functions")]
+    X = spec.xavier(np.random.default_rng(0), population)
+    seeds = np.array([pe.episode_seed(0, 0, i) for i in range(population)])
+    with contextlib.ExitStack() as stack:
+        for obj, name, key in targets:
+            orig = getattr(obj, name)
+            setattr(obj, name, timed(orig, key))
+            stack.callback(setattr, obj, name, orig)
+        t0 = time.perf_counter()
+        res = runner.run(X, seeds)
+        total = time.perf_counter() - t0
+    steps = float(res.lengths.sum())
+    out = {k: round(v / steps * 1e6, 2) for k, v in spent.items()}
+    out["loop_rest"] = round((total - sum(spent.values())) / steps * 1e6, 2)
+    out["total"] = round(total / steps * 1e6, 2)
+    return out
 
 
 def run_ea_perf(args: Any) -> dict:
@@ -170,7 +214,8 @@ def run_ea_perf(args: Any) -> dict:
             "worker_utilisation": round(worker_cpu / (workers * elapsed), 3) if workers > 1 else 1.0,
             # contention-robust view: steps per CPU-second (EA: workers + main process)
             "steps_per_cpu_s": round(steps / cpu, 1), "limit_steps_per_cpu_s": round(limit_per_cpu_s, 1),
-            "cpu_ratio": round((steps / cpu) / limit_per_cpu_s, 3)}
+            "cpu_ratio": round((steps / cpu) / limit_per_cpu_s, 3),
+            **({"us_per_step_one_process": loop_breakdown(task, spec, batch)} if args.breakdown else {})}
 
 
 def main(args: Any) -> int:
@@ -187,6 +232,9 @@ def main(args: Any) -> int:
               f"{out['mean_episode_length']} steps)")
         print(f"  EA evaluation with policy inference: {out['steps_per_s']:,.0f} steps/s")
         print(f"  raw MuJoCo mj_step limit, same episodes' lengths: {out['limit_steps_per_s']:,.0f} steps/s")
+        if "us_per_step_one_process" in out:
+            print("  one process, us per individual-step: " +
+                  ", ".join(f"{k} {v}" for k, v in out["us_per_step_one_process"].items()))
         print(f"  ratio: {out['ratio']:.2f}, per round {out['ratio_per_round']}   (per CPU-second: {out['steps_per_cpu_s']:,.0f} vs "
               f"{out['limit_steps_per_cpu_s']:,.0f}, ratio {out['cpu_ratio']:.2f})")
     return 0

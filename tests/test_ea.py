@@ -229,8 +229,15 @@ def test_perf_ea_reports_rates_and_ratio():
     parser = argparse.ArgumentParser()
     perf.add_arguments(parser)
     args = parser.parse_args(["ea", "--task", "thesis/double_pendulum", "--population", "16", "--seconds", "0.5",
-                              "--workers", "2", "--json"])
+                              "--workers", "2", "--breakdown", "--json"])
     out = perf.run_ea_perf(args)
+    parts = out["us_per_step_one_process"]
+    assert set(parts) == {"mujoco_step", "forward", "resets_and_refills", "body_functions", "loop_rest", "total"}
+    assert all(parts[k] > 0 for k in parts if k != "loop_rest")
+    assert sum(v for k, v in parts.items() if k != "total") == pytest.approx(parts["total"], abs=0.06)
+    assert len(out["ratio_per_round"]) == out["rounds"] == 5 and 0 < out["worker_utilisation"] <= 1.0
+    from algorithms import policies, population_eval as pe
+    assert pe.forward_batch is policies.forward_batch and pe._Jobs.end.__qualname__ == "_Jobs.end"  # restored
     assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0
     assert out["limit_steps_per_s"] > 0 and out["steps_per_s"] > 0
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
