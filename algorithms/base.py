@@ -263,9 +263,16 @@ class Method:
     description: str = ""
     #: Numbers-changing version of the method implementation (hashed into run ids).
     version: str = "0"
+    #: ``check(task, config)`` raises ``ValueError`` naming the bad field (value ranges, a task the
+    #: method cannot run); called on every resolved config, so an experiment fails before any compute.
+    check: Callable[[Any, dict], Any] | None = None
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
         defaults = self.default_config(task)
         if not defaults:  # a method without declared defaults takes any keys
-            return dict(overrides or {})
-        return merge_config(f"method {self.name!r}", defaults, overrides)
+            cfg = dict(overrides or {})
+        else:
+            cfg = merge_config(f"method {self.name!r}", defaults, overrides)
+        if self.check is not None:
+            self.check(task, cfg)
+        return cfg

@@ -176,6 +176,10 @@ def resolve_config(task: Any, config: dict | None) -> dict:
                          f"{cfg['extinction_size']}")
     if cfg["policy"] not in ("ffnn", "rnn"):
         raise ValueError(f"ea: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
+    if task is not None and task.body() is None:
+        from tasks.registry import list_tasks
+        raise ValueError(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a thesis task, "
+                         f"one of {[t.name for t in list_tasks('thesis')]}")
     return cfg
 
 
@@ -346,10 +350,8 @@ def _fitness_from(returns: np.ndarray, episodes: int) -> np.ndarray:
 
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
     """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
-    cfg = resolve_config(task, config)
+    cfg = resolve_config(task, config)  # refuses a task without a Body
     body = task.body()
-    if body is None:
-        raise ValueError(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a thesis task")
     spec = policy_spec(task, cfg)
     rng = np.random.default_rng([int(seed), 0xEA])
     episodes = int(cfg["episodes_per_eval"])
@@ -420,7 +422,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     return res.policy
 
 
-METHOD = register(Method(name="ea", train=train, default_config=default_config,
+METHOD = register(Method(name="ea", train=train, default_config=default_config, check=resolve_config,
                          description="thesis EA: dynamic niches, directional/multi-parent crossover, "
                                      "creep mutation with momentum (algorithm 1)",
                          version=VERSION))

@@ -72,6 +72,9 @@ def resolve_config(task: Any, config: dict | None) -> dict:
     if cfg["ppo"].get("sigma_mode", "decay") == "network":
         raise ValueError("config 'ppo.sigma_mode'='network' is not allowed for the hybrid: the EA's networks "
                          "output only means, sigma is handled outside (figure 2.8); allowed: ['decay', 'param']")
+    # the two phases' own checks (unknown keys, ranges, a task the EA cannot run), before any compute
+    ea_mod.resolve_config(task, {"policy": cfg["policy"], **cfg["ea"]})
+    ppo_mod.resolve_config(task, {"policy": cfg["policy"], **cfg["ppo"]})
     return cfg
 
 
@@ -167,7 +170,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     return run_hybrid(task, budget, seed, config, log)[0]
 
 
-METHOD = register(Method(name="hybrid", train=train, default_config=default_config,
+METHOD = register(Method(name="hybrid", train=train, default_config=default_config, check=resolve_config,
                          description="thesis hybrid: EA, then PPO seeded from the best individuals of distinct "
                                      "niches after a value-only burn-in (algorithm 3)",
                          version=VERSION))

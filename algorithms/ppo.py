@@ -526,6 +526,6 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
         ppo.close()
 
 
-METHOD = register(Method(name="ppo", train=train, default_config=default_config,
+METHOD = register(Method(name="ppo", train=train, default_config=default_config, check=resolve_config,
                          description="PPO as in the thesis (algorithm 2, appendix B; clip 0.2, MC advantages, "
                                      "sigma decay 0.5 -> 0.2)", version=VERSION))

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from algorithms.base import Budget, Method, RunLog
+from algorithms.base import Budget, Method, RunLog, merge_config
 from algorithms.registry import register
 
 VERSION = "1"
@@ -119,11 +119,7 @@ class SB3Policy:
 
 
 def _resolve(kind: str, task: Any, config: dict | None) -> dict:
-    cfg = _DEFAULTS[kind](task)
-    for k, v in (config or {}).items():
-        if k not in cfg:
-            raise KeyError(f"sb3_{kind}: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
-        cfg[k] = v
+    cfg = merge_config(f"sb3_{kind}", _DEFAULTS[kind](task), config)
     if cfg["policy"] != "ffnn":
         raise ValueError(f"config 'policy'={cfg['policy']!r} is not allowed for sb3_{kind}; allowed values: ['ffnn']")
     if int(cfg["n_envs"]) < 1:
@@ -193,7 +189,7 @@ def _method(kind: str, desc: str) -> Method:
         return _train(kind, task, budget, seed, config, log)
     train.__doc__ = desc
     return register(Method(name=f"sb3_{kind}", train=train, default_config=_DEFAULTS[kind], description=desc,
-                           version=VERSION))
+                           version=VERSION, check=lambda task, cfg: _resolve(kind, task, cfg)))
 
 
 SB3_PPO = _method("ppo", "Stable-Baselines3 PPO, RL Zoo MuJoCo defaults")

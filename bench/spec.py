@@ -253,7 +253,7 @@ def check_experiment(exp: Experiment) -> list[str]:
                 continue
             try:
                 method.resolve_config(tasks[t], m.config)
-            except KeyError as e:
+            except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges, task)
                 problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
                                 f"{e.args[0] if e.args else e}")
                 break

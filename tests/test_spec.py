@@ -76,6 +76,22 @@ BAD = [
     ("profile restricts to unknown label", mutate("profiles.quick.methods", ["c"]), ["profiles.quick.methods", "'c'"]),
     ("profile seed not in experiment", mutate("profiles.quick.seeds", [7]), ["profiles.quick.seeds", "7"]),
     ("bad experiment name", mutate("name", "../escape"), ["name", "../escape"]),
+    ("EA on a task without a Body", mutate("methods.0.method", "ea"),
+     ["methods[0].config", "'ea'", "gym/InvertedPendulum-v5", "has no Body", "thesis/walker2d"]),
+    ("EA value out of range", {**mutate("tasks", ["thesis/double_pendulum"]),
+                               "methods": [{"method": "ea", "config": {"population": 1}}],
+                               "profiles": {"smoke": {"budget": {"env_steps": 1000}}}},
+     ["methods[0].config", "'population'=1", ">= 2"]),
+    ("PPO value out of range", {**mutate("tasks", ["thesis/double_pendulum"]),
+                                "methods": [{"method": "ppo", "config": {"sigma_mode": "fixed"}}],
+                                "profiles": {"smoke": {"budget": {"env_steps": 1000}}}},
+     ["methods[0].config", "sigma_mode", "fixed"]),
+    ("hybrid with a bad EA key", {**mutate("tasks", ["thesis/double_pendulum"]),
+                                  "methods": [{"method": "hybrid", "config": {"ea": {"popsize": 10}}}],
+                                  "profiles": {"smoke": {"budget": {"env_steps": 1000}}}},
+     ["methods[0].config", "popsize", "population"]),
+    ("SB3 with an RNN", {**GOOD, "methods": [{"method": "sb3_ppo", "config": {"policy": "rnn"}}]},
+     ["methods[0].config", "'policy'='rnn'", "ffnn"]),
 ]
 
 
