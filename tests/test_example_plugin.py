@@ -59,3 +59,12 @@ profiles:
     row = df[df.label == "cem"].iloc[0]
     assert row["rank"] == 1 and row["tasks"] == "1/1"
     assert row["thesis/double_pendulum lo"] <= row["thesis/double_pendulum IQM"] <= row["thesis/double_pendulum hi"]
+
+
+def test_plugin_check_refuses_bad_values_before_any_run(installed_plugin):
+    from bench.spec import ExperimentError, parse_experiment
+    doc = {"name": "cem-bad", "tasks": ["thesis/double_pendulum"],
+           "methods": [{"method": "cem", "config": {"population": 1, "elite_frac": 0.25}}],
+           "seeds": 1, "profiles": {"smoke": {"budget": {"env_steps": 100}}}}
+    with pytest.raises(ExperimentError, match=r"methods\[0\]\.config.*'population'=1 must be an integer >= 2"):
+        parse_experiment(doc, "cem-bad.yaml")

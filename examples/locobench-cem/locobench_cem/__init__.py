@@ -75,6 +75,16 @@ def train(task, budget, seed: int, config: dict, log) -> NetworkPolicy:
     return NetworkPolicy(spec, mean, meta={"generations": generation})
 
 
-METHOD = Method(name="cem", train=train, default_config=default_config,
+def check(task, cfg: dict) -> None:
+    """Value ranges, checked when an experiment is validated (before any compute)."""
+    if int(cfg["population"]) != cfg["population"] or cfg["population"] < 2:
+        raise ValueError(f"cem: config 'population'={cfg['population']!r} must be an integer >= 2")
+    if not 0.0 < float(cfg["elite_frac"]) <= 1.0:
+        raise ValueError(f"cem: config 'elite_frac'={cfg['elite_frac']!r} must lie in (0, 1]")
+    if cfg["policy"] not in ("ffnn", "rnn"):
+        raise ValueError(f"cem: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
+
+
+METHOD = Method(name="cem", train=train, default_config=default_config, check=check,
                 description="cross-entropy method on the policy's flat parameters (example plugin)",
                 version=__version__)
