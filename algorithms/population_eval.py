@@ -9,7 +9,8 @@ An individual that terminates leaves the batch and the next waiting one is
 reset into its slot (so the batch stays full until the queue is empty). The
 reset is :func:`tasks.base.reset_episode`, or the same minus its two
 actuation-free ``mj_forward`` calls where :func:`fast_reset_is_exact` shows
-they change nothing for the body.
+they change nothing for the body; a worker takes and resets ``_PREFETCH``
+waiting episodes at a time, back to back, and keeps their start states.
 Persistent worker processes each hold one ``batch``-slot Batch and run whole
 episodes. With several workers the population's weights and seeds go into one
 shared-memory block (nothing is pickled) and the workers take episodes from a
