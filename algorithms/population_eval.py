@@ -35,8 +35,10 @@ from __future__ import annotations
 import collections
 import dataclasses
 import itertools
+import mmap
 import multiprocessing as mp
 import os
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -346,6 +348,63 @@ def _views(buf: Any, P: int, episodes: int, n_params: int) -> dict[str, np.ndarr
             for name, dtype, shape, off in _layout(P, episodes, n_params)[0]}
 
 
+def _free_bytes(path: str) -> int:
+    try:
+        st = os.statvfs(path)
+    except OSError:
+        return 0
+    return int(st.f_bavail) * int(st.f_frsize)
+
+
+class _Block:
+    """The parent's shared block: POSIX shared memory where ``/dev/shm`` has room for it, else a
+    memory-mapped file in the temp directory (a container's ``/dev/shm`` is often 64 MB, and writing
+    past a full tmpfs kills the process with SIGBUS). ``ref`` is what a worker attaches with."""
+
+    def __init__(self, nbytes: int) -> None:
+        self.size = int(nbytes)
+        self.shm: shared_memory.SharedMemory | None = None
+        self.mm: mmap.mmap | None = None
+        self.path: str | None = None
+        if _free_bytes("/dev/shm") > self.size + (64 << 20):
+            self.shm = shared_memory.SharedMemory(create=True, size=self.size)
+            self.buf: Any = self.shm.buf
+            self.ref = ("shm", self.shm.name)
+        else:
+            tmp = tempfile.gettempdir()
+            if _free_bytes(tmp) < self.size:
+                raise MemoryError(f"population evaluation needs {self.size / 2**20:.0f} MB of shared memory for "
+                                  f"the population's weights; neither /dev/shm nor {tmp} has that much free")
+            fd, self.path = tempfile.mkstemp(prefix="locobench-population-", dir=tmp)
+            try:
+                os.ftruncate(fd, self.size)
+                self.mm = mmap.mmap(fd, self.size)
+            finally:
+                os.close(fd)
+            self.buf = self.mm
+            self.ref = ("file", self.path)
+
+    @staticmethod
+    def attach(ref: tuple[str, str]) -> Any:
+        """A worker's view of the block: (an object to keep alive and close, its buffer)."""
+        kind, name = ref
+        if kind == "shm":
+            shm = shared_memory.SharedMemory(name=name)  # registers with the parent's tracker: a no-op
+            return shm, shm.buf
+        with open(name, "r+b") as f:
+            mm = mmap.mmap(f.fileno(), 0)
+        return mm, mm
+
+    def release(self) -> None:
+        self.buf = None
+        if self.shm is not None:
+            self.shm.close()
+            self.shm.unlink()
+        if self.mm is not None:
+            self.mm.close()
+            os.unlink(self.path)
+
+
 def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
     """A persistent worker: per message, take jobs from the shared counter until none is left."""
     try:
@@ -361,18 +420,20 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
             counter.value = j + 1
         return j
 
-    shm = None
+    ref, handle, buf = None, None, None
     while True:
         msg = conn.recv()
         if msg is None:
             break
         try:
-            name, P, episodes, record = msg
-            if shm is None or shm.name != name:  # the parent grew the block
-                if shm is not None:
-                    shm.close()
-                shm = shared_memory.SharedMemory(name=name)  # registers with the parent's tracker: a no-op
-            v = _views(shm.buf, P, episodes, spec.n_params)
+            block_ref, P, episodes, record = msg
+            if block_ref != ref:  # the parent grew the block
+                buf = None
+                if handle is not None:
+                    handle.close()
+                handle, buf = _Block.attach(block_ref)
+                ref = block_ref
+            v = _views(buf, P, episodes, spec.n_params)
             cpu0 = time.process_time()
             rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
             del v
@@ -406,7 +467,7 @@ class PopulationEvaluator:
         self._local: LockstepRunner | None = None
         self._procs: list[Any] = []
         self._conns: list[Any] = []
-        self._shm: shared_memory.SharedMemory | None = None
+        self._shm: _Block | None = None
         if self.workers == 1:
             self._local = LockstepRunner(body, spec, horizon, batch)
         else:
@@ -433,16 +494,15 @@ class PopulationEvaluator:
             raise RuntimeError(f"population evaluation worker failed:\n{errors[0]}")
         return [payload for _, payload in msgs]
 
-    def _block(self, nbytes: int) -> shared_memory.SharedMemory:
+    def _block(self, nbytes: int) -> _Block:
         if self._shm is None or self._shm.size < nbytes:
             self._release_block()
-            self._shm = shared_memory.SharedMemory(create=True, size=nbytes + nbytes // 4)
+            self._shm = _Block(nbytes + nbytes // 4)
         return self._shm
 
     def _release_block(self) -> None:
         if self._shm is not None:
-            self._shm.close()
-            self._shm.unlink()
+            self._shm.release()
             self._shm = None
 
     def evaluate(self, flats: np.ndarray, seeds: np.ndarray,
@@ -459,7 +519,7 @@ class PopulationEvaluator:
         v["flats"][:], v["seeds"][:] = flats, seeds
         self._counter.value = 0
         for c in self._conns:
-            c.send((shm.name, P, episodes, record))
+            c.send((shm.ref, P, episodes, record))
         replies = self._replies()
         returns, lengths = job_totals(v["returns"].copy(), v["lengths"].copy(), P)
         del v

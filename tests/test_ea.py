@@ -89,6 +89,35 @@ def test_shared_memory_workers_match_one_process_as_the_population_grows_and_shr
     assert out[2][1].lengths.min() < out[2][1].lengths.max()  # episodes end at different steps
 
 
+def test_file_backed_block_when_dev_shm_is_full(monkeypatch):
+    """A container's small /dev/shm: the block becomes a mapped temp file, with the same numbers; the
+    file is removed on close; with no room anywhere the error names the size before any worker runs."""
+    import glob
+    import tempfile
+
+    from algorithms import population_eval as pe
+    real = pe._free_bytes
+    monkeypatch.setattr(pe, "_free_bytes", lambda path: 0 if path == "/dev/shm" else real(path))
+    spec = ea.policy_spec(SHORT, ea.resolve_config(SHORT, {}))
+    X = spec.xavier(np.random.default_rng(3), 12)
+    seeds = np.array([episode_seed(0, 0, i) for i in range(12)])
+    with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=1) as ev:
+        want = ev.evaluate(X, seeds)
+    pattern = f"{tempfile.gettempdir()}/locobench-population-*"
+    before = set(glob.glob(pattern))
+    with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=2) as ev:
+        got = ev.evaluate(X, seeds)
+        assert ev._shm.ref[0] == "file" and set(glob.glob(pattern)) - before
+        got2 = ev.evaluate(np.concatenate([X, X]), np.concatenate([seeds, seeds]))  # regrown
+    assert set(glob.glob(pattern)) == before
+    assert np.array_equal(got.returns, want.returns) and np.array_equal(got.lengths, want.lengths)
+    assert np.array_equal(got2.returns, np.concatenate([want.returns, want.returns]))
+    monkeypatch.setattr(pe, "_free_bytes", lambda path: 0)
+    with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=2) as ev:
+        with pytest.raises(MemoryError, match="MB of shared memory"):
+            ev.evaluate(X, seeds)
+
+
 def test_fast_reset_only_where_it_is_exact():
     from algorithms.population_eval import fast_reset_is_exact
     from tasks.double_pendulum import DoublePendulum
