@@ -106,10 +106,27 @@ def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[st
                      f"{len(missing)} (task, method) cells are incomplete.")
         lines += [""] + _table_lines(comp.assign(missing_seeds=comp.missing_seeds.map(
             lambda s: ",".join(map(str, s)) or "-")))
+    lines += hybrid_without_ppo_lines(tables)
     if not tables.excluded.empty:
         lines += ["", "Excluded runs (failed, unfinished or corrupt; the runner redoes them):"]
         for e in tables.excluded.itertuples():
             lines += _wrap(f"  {e.run_id}  {e.task} {e.label} seed {e.seed}: {e.reason}")
+    return lines
+
+
+def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
+    """Hybrid runs with no PPO candidate: the EA phase spent the whole budget (the EA stops only
+    between generations), so their return is the EA's, not the hybrid's."""
+    hy = tables.runs[tables.runs.method == "hybrid"] if not tables.runs.empty else tables.runs
+    with_ppo = set(tables.candidates.run_id) if "run_id" in tables.candidates else set()
+    bare = hy[~hy.run_id.isin(with_ppo)] if not hy.empty else hy
+    if bare.empty:
+        return []
+    lines = ["", f"{len(bare)} hybrid run(s) never reached the PPO phase: one EA generation spent the whole "
+                 "budget, so these rows show the EA phase's best individual:"]
+    for r in bare.sort_values(["task", "label", "seed"]).itertuples():
+        lines.append(f"  {r.run_id}  {r.task} {r.label} seed {r.seed}: {int(r.env_steps)} env steps of "
+                     f"{int(r.budget_env_steps)} budgeted")
     return lines
 
 

@@ -30,6 +30,17 @@ def test_report_has_every_section_and_figure(tmp_path):
     assert "Gait filmstrips" in pages[-1]
 
 
+def test_hybrid_runs_without_a_ppo_phase_are_named(tmp_path):
+    runs = [SynthRun("thesis/quadruped", "hybrid", 0, 1500, candidates=[(0, 1500)]),
+            SynthRun("thesis/quadruped", "hybrid", 1, 1400)]  # no candidates: the EA used the budget
+    t = aggregate.load_tables(write_runs(tmp_path / "results", runs, "exp", "smoke"), "exp", "smoke")
+    lines = report.hybrid_without_ppo_lines(t)
+    bare = t.runs[t.runs.seed == 1].run_id.iloc[0]
+    assert "1 hybrid run(s) never reached the PPO phase" in lines[1]
+    assert len(lines) == 3 and bare in lines[2] and "seed 1" in lines[2]
+    assert report.hybrid_without_ppo_lines(aggregate.load_tables(tmp_path / "none")) == []
+
+
 def test_report_over_empty_results_says_what_is_missing(tmp_path):
     t = aggregate.load_tables(tmp_path / "nothing", "none", "smoke")
     pages = _text(report.write_report(t, tmp_path / "e.pdf", "none", "smoke", reps=50, filmstrips=False))
