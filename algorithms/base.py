@@ -169,6 +169,10 @@ class TrainingDiverged(RuntimeError):
     """Raised when training produces NaN/inf; the run is recorded as failed with the reason."""
 
 
+class TaskNotSupported(ValueError):
+    """Raised by a method's config check for a task it cannot run (the EA on a task without a Body)."""
+
+
 class RunLog:
     """Collects a run's learning curve, method scalars and extra tables.
 

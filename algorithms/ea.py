@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from algorithms import operators as ops
-from algorithms.base import Budget, Method, RunLog, merge_config
+from algorithms.base import Budget, Method, RunLog, TaskNotSupported, merge_config
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
 from algorithms.policies import NetworkPolicy, PolicySpec
 from algorithms.population_eval import PopulationEvaluator, episode_seed
@@ -178,8 +178,8 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         raise ValueError(f"ea: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
     if task is not None and task.body() is None:
         from tasks.registry import list_tasks
-        raise ValueError(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a thesis task, "
-                         f"one of {[t.name for t in list_tasks('thesis')]}")
+        raise TaskNotSupported(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a "
+                               f"thesis task, one of {[t.name for t in list_tasks('thesis')]}")
     return cfg
 
 

@@ -215,6 +215,7 @@ def _task_or_problem(name: str, field: str, problems: list[str]):
 
 def check_experiment(exp: Experiment) -> list[str]:
     """Everything the schema cannot see; returns one message per problem."""
+    from algorithms.base import TaskNotSupported
     from algorithms.registry import get_method
 
     problems: list[str] = []
@@ -253,7 +254,11 @@ def check_experiment(exp: Experiment) -> list[str]:
                 continue
             try:
                 method.resolve_config(tasks[t], m.config)
-            except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges, task)
+            except TaskNotSupported as e:
+                problems.append(f"field 'methods[{i}].tasks' (method {m.method!r}): task {t!r} is not "
+                                f"supported: {e.args[0] if e.args else e}")
+                continue
+            except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges)
                 problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
                                 f"{e.args[0] if e.args else e}")
                 break

@@ -77,7 +77,7 @@ BAD = [
     ("profile seed not in experiment", mutate("profiles.quick.seeds", [7]), ["profiles.quick.seeds", "7"]),
     ("bad experiment name", mutate("name", "../escape"), ["name", "../escape"]),
     ("EA on a task without a Body", mutate("methods.0.method", "ea"),
-     ["methods[0].config", "'ea'", "gym/InvertedPendulum-v5", "has no Body", "thesis/walker2d"]),
+     ["methods[0].tasks", "'ea'", "gym/InvertedPendulum-v5", "has no Body", "thesis/walker2d"]),
     ("EA value out of range", {**mutate("tasks", ["thesis/double_pendulum"]),
                                "methods": [{"method": "ea", "config": {"population": 1}}],
                                "profiles": {"smoke": {"budget": {"env_steps": 1000}}}},
