@@ -60,6 +60,31 @@ SCENE_ASSETS = """  <visual><global offwidth="1280" offheight="960"/></visual>
   </asset>"""
 
 
+#: Default classes shared by the free-floating bodies (quadruped, humanoid): contact friction and
+#: colour, motors in [-1, 1], invisible sensor sites; each adds its own ``<joint>`` default.
+FREE_BODY_DEFAULTS = """    <geom friction="1 0.1 0.1" rgba="0.8 0.6 0.4 1"/>
+    <motor ctrlrange="-1 1" ctrllimited="true"/>
+    <site group="3" rgba="0.9 0.2 0.2 0.3"/>"""
+
+#: A light and a 120 m x 120 m floor for bodies that travel freely in the plane.
+OPEN_FLOOR = """    <light pos="0 0 4" dir="0 0 -1" directional="true"/>
+    <geom name="floor" type="plane" size="60 60 0.1" material="grid"/>"""
+
+
+def mjcf_closing(actuators: str, sensors: str, tendons: str = "") -> str:
+    """The end of a body's MJCF after its last ``<body>``: worldbody closed, tendons, actuators, sensors."""
+    tendon = f"  <tendon>\n{tendons}\n  </tendon>\n" if tendons else ""
+    return f"""  </worldbody>
+{tendon}  <actuator>
+{actuators}
+  </actuator>
+  <sensor>
+{sensors}
+  </sensor>
+</mujoco>
+"""
+
+
 class TaskArgumentError(ValueError):
     """A bad constructor argument or task name; the message names it and what is allowed."""
 

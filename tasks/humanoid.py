@@ -4,7 +4,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tasks.base import SCENE_ASSETS, Body, check_arg
+from tasks.base import FREE_BODY_DEFAULTS, OPEN_FLOOR, SCENE_ASSETS, Body, check_arg, mjcf_closing
 
 # Fixed anatomy (metres); reward/termination constants are constructor arguments.
 _PELVIS_Z = 0.965          # root height at the zero pose: soles 5 mm above the floor
@@ -195,13 +195,10 @@ class Humanoid(Body):
 {SCENE_ASSETS}
   <default>
     <joint type="hinge" damping="2" armature="0.02" limited="true"/>
-    <geom friction="1 0.1 0.1" rgba="0.8 0.6 0.4 1"/>
-    <motor ctrlrange="-1 1" ctrllimited="true"/>
-    <site group="3" rgba="0.9 0.2 0.2 0.3"/>
+{FREE_BODY_DEFAULTS}
   </default>
   <worldbody>
-    <light pos="0 0 4" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="60 60 0.1" material="grid"/>
+{OPEN_FLOOR}
     <body name="pelvis" pos="0 0 {_PELVIS_Z}">
       <freejoint name="root"/>
       <camera name="track" mode="trackcom" pos="0 -4 0.2" xyaxes="1 0 0 0 0 1"/>
@@ -215,18 +212,7 @@ class Humanoid(Body):
         <site name="head" pos="0 0 {_HEAD_Z}" size="0.01"/>{self._arm("left", 1)}{self._arm("right", -1)}
       </body>{self._leg("left", 1)}{self._leg("right", -1)}
     </body>
-  </worldbody>
-  <tendon>
-    {tendons}
-  </tendon>
-  <actuator>
-    {motors}
-  </actuator>
-  <sensor>
-    {sensors}
-  </sensor>
-</mujoco>
-"""
+{mjcf_closing("    " + motors, "    " + sensors, "    " + tendons)}"""
 
     # ------------------------------------------------------------------ sensors -> obs / reward
     _OBS = 66

@@ -6,7 +6,7 @@ import math
 import mujoco
 import numpy as np
 
-from tasks.base import SCENE_ASSETS, Body, TaskArgumentError, check_arg
+from tasks.base import FREE_BODY_DEFAULTS, OPEN_FLOOR, SCENE_ASSETS, Body, TaskArgumentError, check_arg, mjcf_closing
 
 # Fixed geometry of the robot (metres / radians); the obstacle layout and all
 # reward/termination constants are constructor arguments instead.
@@ -170,13 +170,10 @@ class Quadruped(Body):
 {SCENE_ASSETS}
   <default>
     <joint damping="0.5" armature="0.01" limited="true"/>
-    <geom friction="1 0.1 0.1" rgba="0.8 0.6 0.4 1"/>
-    <motor ctrlrange="-1 1" ctrllimited="true"/>
-    <site group="3" rgba="0.9 0.2 0.2 0.3"/>
+{FREE_BODY_DEFAULTS}
   </default>
   <worldbody>
-    <light pos="0 0 4" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="60 60 0.1" material="grid"/>
+{OPEN_FLOOR}
     {boxes}
     <body name="torso" pos="0 0 {z0:.6f}">
       <freejoint name="root"/>
@@ -186,15 +183,7 @@ class Quadruped(Body):
       <site name="torso_touch" type="sphere" size="{_TORSO_RADIUS + 0.01}"/>
       {' '.join(rays)}{''.join(legs)}
     </body>
-  </worldbody>
-  <actuator>
-    {motors}
-  </actuator>
-  <sensor>
-    {sensors}
-  </sensor>
-</mujoco>
-"""
+{mjcf_closing("    " + motors, "    " + sensors)}"""
 
     # ------------------------------------------------------------------ sensors -> obs / reward
     _OBS = 36

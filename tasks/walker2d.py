@@ -6,7 +6,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from tasks.base import SCENE_ASSETS, Body, check_arg
+from tasks.base import SCENE_ASSETS, Body, check_arg, mjcf_closing
 
 _LEGS = ("right", "left")
 _JOINTS = ("hip", "knee", "ankle")
@@ -101,6 +101,12 @@ class Walker2d(Body):
         pos = "\n".join(f'    <jointpos name="{j}_pos" joint="{j}"/>' for j in joints)
         vel = "\n".join(f'    <jointvel name="{j}_vel" joint="{j}"/>' for j in joints)
         touch = "\n".join(f'    <touch name="{s}_{p}_touch" site="{s}_{p}"/>' for s in _LEGS for p in ("heel", "toe"))
+        sensors = "\n".join([pos, vel,
+                             '    <jointpos name="torso_z" joint="rootz"/>',
+                             '    <jointvel name="torso_vx" joint="rootx"/>',
+                             '    <jointvel name="torso_vz" joint="rootz"/>',
+                             '    <jointpos name="torso_pitch" joint="rooty"/>',
+                             '    <jointvel name="torso_pitch_rate" joint="rooty"/>', touch])
         return f"""
 <mujoco model="locobench_walker2d">
   <option timestep="{self.dt}" integrator="Euler"/>
@@ -120,22 +126,7 @@ class Walker2d(Body):
       <joint name="rooty" type="hinge" axis="0 -1 0" limited="false" armature="0" damping="0"/>
       <geom name="torso" fromto="0 0 -0.2 0 0 0.2" size="0.07" rgba=".8 .6 .4 1"/>{self._leg("right", -0.03, ".7 .3 .3 1")}{self._leg("left", 0.03, ".3 .3 .7 1")}
     </body>
-  </worldbody>
-  <actuator>
-{motors}
-  </actuator>
-  <sensor>
-{pos}
-{vel}
-    <jointpos name="torso_z" joint="rootz"/>
-    <jointvel name="torso_vx" joint="rootx"/>
-    <jointvel name="torso_vz" joint="rootz"/>
-    <jointpos name="torso_pitch" joint="rooty"/>
-    <jointvel name="torso_pitch_rate" joint="rooty"/>
-{touch}
-  </sensor>
-</mujoco>
-"""
+{mjcf_closing(motors, sensors)}"""
 
     def observation(self, sensordata: np.ndarray) -> np.ndarray:
         obs = np.array(np.asarray(sensordata)[..., :21], dtype=np.float64)  # a copy; touch becomes 1.0 / 0.0
