@@ -97,21 +97,21 @@ def fast_reset_is_exact(body: Body, model: mujoco.MjModel, trials: int = 4) -> b
     disabled. Checked from a data left dirty by random steps (as the lockstep scratch is
     between episodes), on several seeds.
     """
-    kind = mujoco.mjtState.mjSTATE_INTEGRATION
     d1, d2 = mujoco.MjData(model), mujoco.MjData(model)
     probe = np.random.default_rng(4321)
     for trial in range(trials):
+        ctrl = probe.uniform(-1.0, 1.0, model.nu)
         for d in (d1, d2):  # the same dirty start for both
             mujoco.mj_resetData(model, d)
-            d.ctrl[:] = probe.uniform(-1.0, 1.0, model.nu) if d is d1 else d1.ctrl
+            d.ctrl[:] = ctrl
             for _ in range(5):
                 mujoco.mj_step(model, d)
         r1, r2 = make_rng(99 + trial), make_rng(99 + trial)
         reset_episode(body, model, d1, r1)
         _reset_fast(body, model, d2, r2)
-        s1, s2 = (np.empty(mujoco.mj_stateSize(model, kind)) for _ in range(2))
-        mujoco.mj_getState(model, d1, s1, kind)
-        mujoco.mj_getState(model, d2, s2, kind)
+        s1, s2 = (np.empty(mujoco.mj_stateSize(model, _INTEGRATION)) for _ in range(2))
+        mujoco.mj_getState(model, d1, s1, _INTEGRATION)
+        mujoco.mj_getState(model, d2, s2, _INTEGRATION)
         if not (np.array_equal(s1, s2) and np.array_equal(d1.sensordata, d2.sensordata)
                 and r1.bit_generator.state == r2.bit_generator.state):
             return False
@@ -169,7 +169,7 @@ class LockstepRunner:
             job_seeds = seeds.T.reshape(-1)
             self.ctrl_log = [(int(job_seeds[j]), self._ctrl_log[j]) for j in range(k * episodes)]
         returns, lengths = job_totals(job_returns, job_lengths, k)
-        observations = None if record is None else [rec.get(i, np.zeros((0, self.body.obs_dim))) for i in range(k)]
+        observations = None if record is None else [rec[i] for i in range(k)]  # every first episode ran here
         return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
 
     def run_jobs(self, flats: np.ndarray, seeds: np.ndarray, take: Callable[[], int], returns: np.ndarray,
@@ -425,6 +425,7 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
         msg = conn.recv()
         if msg is None:
             break
+        v = None  # views of the block from a call that failed must not keep it open
         try:
             block_ref, P, episodes, record = msg
             if block_ref != ref:  # the parent grew the block
@@ -436,7 +437,7 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
             v = _views(buf, P, episodes, spec.n_params)
             cpu0 = time.process_time()
             rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
-            del v
+            v = None
             conn.send(("ok", (rec, time.process_time() - cpu0)))
         except Exception:
             conn.send(("error", traceback.format_exc()))
@@ -467,7 +468,7 @@ class PopulationEvaluator:
         self._local: LockstepRunner | None = None
         self._procs: list[Any] = []
         self._conns: list[Any] = []
-        self._shm: _Block | None = None
+        self._shared: _Block | None = None
         if self.workers == 1:
             self._local = LockstepRunner(body, spec, horizon, batch)
         else:
@@ -495,15 +496,15 @@ class PopulationEvaluator:
         return [payload for _, payload in msgs]
 
     def _block(self, nbytes: int) -> _Block:
-        if self._shm is None or self._shm.size < nbytes:
+        if self._shared is None or self._shared.size < nbytes:
             self._release_block()
-            self._shm = _Block(nbytes + nbytes // 4)
-        return self._shm
+            self._shared = _Block(nbytes + nbytes // 4)
+        return self._shared
 
     def _release_block(self) -> None:
-        if self._shm is not None:
-            self._shm.release()
-            self._shm = None
+        if self._shared is not None:
+            self._shared.release()
+            self._shared = None
 
     def evaluate(self, flats: np.ndarray, seeds: np.ndarray,
                  record: tuple[int, int] | None = None) -> ChunkResult:
@@ -514,12 +515,12 @@ class PopulationEvaluator:
         if self._local is not None:
             return self._local.run(flats, seeds, record)
         episodes, n = seeds.shape[1], self.spec.n_params
-        shm = self._block(_layout(P, episodes, n)[1])
-        v = _views(shm.buf, P, episodes, n)
+        block = self._block(_layout(P, episodes, n)[1])
+        v = _views(block.buf, P, episodes, n)
         v["flats"][:], v["seeds"][:] = flats, seeds
         self._counter.value = 0
         for c in self._conns:
-            c.send((shm.ref, P, episodes, record))
+            c.send((block.ref, P, episodes, record))
         replies = self._replies()
         returns, lengths = job_totals(v["returns"].copy(), v["lengths"].copy(), P)
         del v

@@ -83,10 +83,10 @@ def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, qu
 
 
 def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
-                  workers: int) -> tuple[float, float, float, float, float]:
-    """Raw MuJoCo rate replaying ``episodes`` on ``workers`` processes (each cycles through its share):
-    (steps/s summed over processes, steps per CPU-second of one process, steps, wall seconds of the
-    slowest process, CPU seconds)."""
+                  workers: int) -> tuple[float, float, float]:
+    """Raw MuJoCo stepping replaying ``episodes`` on ``workers`` processes (each cycles through its
+    share): (steps, seconds, CPU seconds), the seconds being those at which steps / seconds is the
+    per-process rates summed."""
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     queue = ctx.Queue()
     procs = [ctx.Process(target=_limit_worker, args=(body, episodes[w::workers] or episodes, seconds, queue))
@@ -98,8 +98,7 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
         p.join()
     steps, cpu = float(sum(r[0] for r in results)), float(sum(r[2] for r in results))
     rate = float(sum(n / dt for n, dt, _ in results))
-    # steps / (steps / rate): the wall seconds that make steps/s the summed per-process rate
-    return rate, steps / cpu, steps, steps / rate, cpu
+    return steps, steps / rate, cpu
 
 
 def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> dict[str, float]:
@@ -197,10 +196,10 @@ def run_ea_perf(args: Any) -> dict:
                 elif r_s >= args.seconds / rounds:
                     break
             # (a) the raw MuJoCo limit, right after, so that drift in the machine's speed hits both
-            rate, per_cpu, l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
+            l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
             steps, elapsed = steps + r_steps, elapsed + r_s
             lim_steps, lim_s, lim_cpu = lim_steps + l_steps, lim_s + l_s, lim_cpu + l_cpu
-            per_round.append(round((r_steps / max(r_s, 1e-12)) / rate, 3))
+            per_round.append(round((r_steps / max(r_s, 1e-12)) / (l_steps / l_s), 3))
     rate = steps / elapsed
     limit = lim_steps / lim_s
     limit_per_cpu_s = lim_steps / lim_cpu  # per CPU-second of one process

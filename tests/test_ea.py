@@ -107,7 +107,7 @@ def test_file_backed_block_when_dev_shm_is_full(monkeypatch):
     before = set(glob.glob(pattern))
     with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=2) as ev:
         got = ev.evaluate(X, seeds)
-        assert ev._shm.ref[0] == "file" and set(glob.glob(pattern)) - before
+        assert ev._shared.ref[0] == "file" and set(glob.glob(pattern)) - before
         got2 = ev.evaluate(np.concatenate([X, X]), np.concatenate([seeds, seeds]))  # regrown
     assert set(glob.glob(pattern)) == before
     assert np.array_equal(got.returns, want.returns) and np.array_equal(got.lengths, want.lengths)
