@@ -117,9 +117,8 @@ def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[st
 def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
     """Hybrid runs with no PPO candidate: the EA phase spent the whole budget (the EA stops only
     between generations), so their return is the EA's, not the hybrid's."""
-    hy = tables.runs[tables.runs.method == "hybrid"] if not tables.runs.empty else tables.runs
-    with_ppo = set(tables.candidates.run_id) if "run_id" in tables.candidates else set()
-    bare = hy[~hy.run_id.isin(with_ppo)] if not hy.empty else hy
+    runs = tables.runs  # the tables always carry the run-key columns, empty or not
+    bare = runs[(runs.method == "hybrid") & ~runs.run_id.isin(tables.candidates.run_id)]
     if bare.empty:
         return []
     lines = ["", f"{len(bare)} hybrid run(s) never reached the PPO phase: one EA generation spent the whole "
