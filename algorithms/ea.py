@@ -12,6 +12,12 @@ on fresh episode seeds (``episode_seed(seed, generation, index)``). The budget
 is checked between generations: no new generation starts once
 ``budget.spent()``, so the count may pass ``env_steps`` by one generation.
 
+Precision: the genomes and every operator are float64; the population's forward
+pass runs in ``precision`` (float32 by default: half the weight bytes read per
+individual and control step, the dominant cost beside the physics). The returned
+policies carry it, so the harness's evaluation and saved policies act exactly as
+the fitness evaluation did.
+
 Choices where the thesis gives no number (config fields): momentum decay 0.9
 and gain 0.1 (eq 2.5), |m| clipped just below sigma/10; each niche crosses with
 ``n_random_niches`` = 1 random other niche per generation (prob 0.6); a child's
@@ -39,11 +45,11 @@ import numpy as np
 from algorithms import operators as ops
 from algorithms.base import Budget, Method, RunLog, TaskNotSupported, merge_config
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
-from algorithms.policies import NetworkPolicy, PolicySpec
+from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
 from algorithms.population_eval import PopulationEvaluator, episode_seed
 from algorithms.registry import register
 
-VERSION = "1"
+VERSION = "2"  # 2: float32 inference in the population evaluation (config "precision")
 
 
 def default_config(task: Any = None) -> dict:
@@ -80,6 +86,7 @@ def default_config(task: Any = None) -> dict:
         "sm_floor": 0.01,             # sensitivity floor (eq 2.8 never divides by ~0)
         "policy": "ffnn",
         "rnn_units": 16,
+        "precision": "float32",       # forward-pass dtype of the evaluation (genomes stay float64; chosen)
         "hidden": [64, 64],           # hidden sizes for tasks without appendix B layers
         "workers": None,              # evaluation processes (None = all cores)
         "lockstep_batch": 48,         # individuals stepped together per worker (refilled as episodes end)
@@ -176,6 +183,8 @@ def resolve_config(task: Any, config: dict | None) -> dict:
                          f"{cfg['extinction_size']}")
     if cfg["policy"] not in ("ffnn", "rnn"):
         raise ValueError(f"ea: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
+    if cfg["precision"] not in DTYPES:
+        raise ValueError(f"ea: config 'precision'={cfg['precision']!r} is not allowed; allowed values: {list(DTYPES)}")
     if task is not None and task.body() is None:
         from tasks.registry import list_tasks
         raise TaskNotSupported(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a "
@@ -185,7 +194,7 @@ def resolve_config(task: Any, config: dict | None) -> dict:
 
 def policy_spec(task: Any, cfg: dict) -> PolicySpec:
     layers = task.layers or (task.obs_dim, *cfg["hidden"], task.act_dim)
-    return PolicySpec.make(layers, cfg["policy"], int(cfg["rnn_units"]))
+    return PolicySpec.make(layers, cfg["policy"], int(cfg["rnn_units"]), cfg["precision"])
 
 
 def niche_config(cfg: dict) -> NicheConfig:

@@ -1,6 +1,8 @@
 """The hybrid EA -> PPO method (thesis section 4.3, algorithm 3; section 6.4).
 
-1. Run the EA (algorithm 1) for ``ea_fraction`` of the step budget.
+1. Run the EA (algorithm 1) for ``ea_fraction`` of the step budget, evaluating in
+   float64 unless ``ea.precision`` says otherwise (the ea method's default is float32),
+   so that PPO's float64 network starts from exactly the policy whose fitness was measured.
 2. Select ``n_candidates`` candidates from distinct niches (``selection``).
 3. For each candidate in turn, on its equal share of the remaining budget:
    load it as PPO's mean network with sigma outside the network (figure 2.8);
@@ -73,7 +75,7 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         raise ValueError("config 'ppo.sigma_mode'='network' is not allowed for the hybrid: the EA's networks "
                          "output only means, sigma is handled outside (figure 2.8); allowed: ['decay', 'param']")
     # the two phases' own checks (unknown keys, ranges, a task the EA cannot run), before any compute
-    ea_mod.resolve_config(task, {"policy": cfg["policy"], **cfg["ea"]})
+    ea_mod.resolve_config(task, _ea_config(cfg))
     ppo_mod.resolve_config(task, {"policy": cfg["policy"], **cfg["ppo"]})
     return cfg
 
@@ -107,6 +109,12 @@ def _sub_budget(budget: Budget, until: int) -> Budget:
     return dataclasses.replace(budget, env_steps=max(1, int(until)))
 
 
+def _ea_config(cfg: dict) -> dict:
+    ecfg = {"policy": cfg["policy"], **cfg["ea"]}
+    ecfg.setdefault("precision", "float64")  # the elites' fitness is what PPO's float64 net starts from
+    return ecfg
+
+
 def _ppo_config(cfg: dict, task: Any) -> dict:
     pcfg = {"policy": cfg["policy"], **cfg["ppo"]}
     pcfg.setdefault("dtype", "float64")  # exact hand-off: the EA's float64 genomes load bit for bit
@@ -118,8 +126,7 @@ def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: R
     total = int(budget.env_steps)
     # 1. EA phase
     ea_until = int(round(float(cfg["ea_fraction"]) * total))
-    ea_cfg = {"policy": cfg["policy"], **cfg["ea"]}
-    ea_res = ea_mod.run_ea(task, _sub_budget(budget, ea_until), seed, ea_cfg, log)
+    ea_res = ea_mod.run_ea(task, _sub_budget(budget, ea_until), seed, _ea_config(cfg), log)
     best_policy, best_return = ea_res.policy, -np.inf
     # 2. candidates from distinct niches
     cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])

@@ -7,6 +7,12 @@
   same flat vector (PPO, the hybrid, safe-mutation gradients).
 * :class:`NetworkPolicy` is the deterministic :class:`~algorithms.base.TrainedPolicy`.
 
+``dtype`` is the precision of inference: the flat vector stays float64 (the EA's
+operators and the saved policies work on it), and the numpy forward pass casts
+weights and inputs to ``dtype`` ("float32" halves the bytes the EA's lockstep
+evaluation reads per individual and step). Outputs are returned in ``dtype``;
+a body casts actions to float64 before its controls and reward.
+
 Layout of the flat vector, layer by layer: ``W`` (out x in, row-major) then
 ``b`` (out). A recurrent layer (``recurrent > 0``) is inserted right after the
 input: ``h_t = tanh(W_x x_t + W_h h_{t-1} + b)`` with ``h_{-1} = 0``; its
@@ -21,26 +27,38 @@ from typing import Any, Sequence
 
 import numpy as np
 
+#: inference precisions of :class:`PolicySpec`
+DTYPES = ("float64", "float32")
+
 
 @dataclasses.dataclass(frozen=True)
 class PolicySpec:
-    """Architecture: ``layers`` = (inputs, hidden..., outputs); ``recurrent`` = Elman units (0 = FFNN)."""
+    """Architecture: ``layers`` = (inputs, hidden..., outputs); ``recurrent`` = Elman units (0 = FFNN);
+    ``dtype`` = numpy inference precision (module doc)."""
 
     layers: tuple[int, ...]
     recurrent: int = 0
+    dtype: str = "float64"
 
     def __post_init__(self) -> None:
         if len(self.layers) < 2 or any(int(n) <= 0 for n in self.layers):
             raise ValueError(f"policy 'layers'={self.layers!r} needs >= 2 positive sizes (inputs, ..., outputs)")
         if self.recurrent < 0:
             raise ValueError(f"policy 'recurrent'={self.recurrent!r} must be >= 0")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"policy 'dtype'={self.dtype!r} is not allowed; allowed values: {list(DTYPES)}")
         object.__setattr__(self, "layers", tuple(int(n) for n in self.layers))
 
     @classmethod
-    def make(cls, layers: Sequence[int], kind: str = "ffnn", rnn_units: int = 16) -> "PolicySpec":
+    def make(cls, layers: Sequence[int], kind: str = "ffnn", rnn_units: int = 16,
+             dtype: str = "float64") -> "PolicySpec":
         if kind not in ("ffnn", "rnn"):
             raise ValueError(f"config 'policy'={kind!r} is not allowed; allowed values: ['ffnn', 'rnn']")
-        return cls(tuple(layers), rnn_units if kind == "rnn" else 0)
+        return cls(tuple(layers), rnn_units if kind == "rnn" else 0, dtype)
+
+    @property
+    def np_dtype(self) -> np.dtype:
+        return np.dtype(self.dtype)
 
     @property
     def obs_dim(self) -> int:
@@ -115,17 +133,19 @@ def _layer_names(spec: PolicySpec) -> tuple[tuple[str, str], ...]:
 
 
 def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarray,
-                  h: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """One step for P individuals: ``params`` from ``unflatten((P, n))``, ``obs`` (P, in).
+                  h: np.ndarray | None = None, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """One step for P individuals: ``params`` from ``unflatten((P, n))``, ``obs`` (P, in), both
+    already in ``spec.dtype`` (the caller casts once, not per step; :class:`NetworkPolicy` does).
 
     Returns actions (P, out) clipped to [-1, 1] and the new recurrent state (P, R) or None.
     Each layer is ``tanh((W x) + b)`` computed in place on the product (no other temporaries).
+    ``out`` (P, out), e.g. a float64 control buffer, receives the clipped actions (cast exactly).
     """
     x = obs
     h_new = None
     if spec.recurrent:
         if h is None:
-            h = np.zeros((obs.shape[0], spec.recurrent))
+            h = np.zeros((obs.shape[0], spec.recurrent), dtype=spec.dtype)
         u = _bmv(params["rnn.Wx"], x)
         u += _bmv(params["rnn.Wh"], h)
         u += params["rnn.b"]
@@ -137,7 +157,7 @@ def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarr
     # = np.clip(x, -1, 1) bit for bit (NaN and -0.0 included), without np.clip's overhead; tanh is in
     # [-1, 1] already, so this only guards the documented output range
     np.minimum(x, 1.0, out=x)
-    return np.maximum(x, -1.0, out=x), h_new
+    return np.maximum(x, -1.0, out=x if out is None else out), h_new
 
 
 class NetworkPolicy:
@@ -146,23 +166,26 @@ class NetworkPolicy:
     def __init__(self, spec: PolicySpec, flat: np.ndarray, meta: dict[str, Any] | None = None) -> None:
         self.spec = spec
         self.flat = np.array(flat, dtype=np.float64).reshape(-1)
-        self._params = spec.unflatten(self.flat[None, :])
+        self._params = spec.unflatten(self.flat[None, :].astype(spec.dtype))
         self.meta = dict(meta or {})
 
     def initial_state(self) -> np.ndarray | None:
-        return np.zeros((1, self.spec.recurrent)) if self.spec.recurrent else None
+        return np.zeros((1, self.spec.recurrent), dtype=self.spec.dtype) if self.spec.recurrent else None
 
     def act(self, obs: np.ndarray, state: Any) -> tuple[np.ndarray, Any]:
-        a, h = forward_batch(self.spec, self._params, np.asarray(obs, dtype=np.float64)[None, :], state)
+        a, h = forward_batch(self.spec, self._params, np.asarray(obs, dtype=self.spec.dtype)[None, :], state)
         return a[0], h
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"flat": self.flat, "layers": np.asarray(self.spec.layers, dtype=np.int64),
-                "recurrent": np.asarray([self.spec.recurrent], dtype=np.int64)}
+                "recurrent": np.asarray([self.spec.recurrent], dtype=np.int64),
+                "dtype_bits": np.asarray([self.spec.np_dtype.itemsize * 8], dtype=np.int64)}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> "NetworkPolicy":
-        spec = PolicySpec(tuple(int(n) for n in arrays["layers"]), int(arrays["recurrent"][0]))
+        """Inverse of :meth:`to_arrays` (files without ``dtype_bits``, written before it, are float64)."""
+        dtype = f"float{int(arrays['dtype_bits'][0])}" if "dtype_bits" in arrays else "float64"
+        spec = PolicySpec(tuple(int(n) for n in arrays["layers"]), int(arrays["recurrent"][0]), dtype)
         return cls(spec, arrays["flat"])
 
 

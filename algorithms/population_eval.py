@@ -185,7 +185,7 @@ class LockstepRunner:
         jobs.run()
         if jobs.ctrl_log is not None:
             self._ctrl_log = {j: np.asarray(c).reshape(len(c), -1) for j, c in jobs.ctrl_log.items()}
-        return {j: np.asarray(v).reshape(len(v), -1) for j, v in jobs.rec.items()}
+        return {j: np.asarray(v, dtype=np.float64).reshape(len(v), -1) for j, v in jobs.rec.items()}
 
 
 def job_totals(job_returns: np.ndarray, job_lengths: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,9 +205,11 @@ class _Jobs:
         self.k, self.n_jobs = len(flats), int(seeds.size)
         self.B = B = min(runner.batch, self.n_jobs)
         self.blocks = spec.unflatten(flats)
-        self.params = {name: np.zeros((B,) + v.shape[1:]) for name, v in self.blocks.items()}
-        self.obs = np.zeros((B, body.obs_dim))
-        self.h = np.zeros((B, spec.recurrent)) if spec.recurrent else None
+        dt = spec.np_dtype  # weights, inputs and recurrent state in the policy's inference precision
+        self.params = {name: np.zeros((B,) + v.shape[1:], dtype=dt) for name, v in self.blocks.items()}
+        self.obs = np.zeros((B, body.obs_dim), dtype=dt)
+        self.h = np.zeros((B, spec.recurrent), dtype=dt) if spec.recurrent else None
+        self.actions = np.zeros((B, body.act_dim))  # float64, as the Gym env casts them
         self.job = np.full(B, -1, dtype=np.int64)  # the job (episode) in each slot
         self.t = np.zeros(B, dtype=np.int64)       # steps taken in it
         self.ret = np.zeros(B)                     # its return so far, summed step by step as the Gym loop does
@@ -309,6 +311,8 @@ class _Jobs:
                 size = n
                 params = {k: v[:n] for k, v in self.params.items()}
                 obs, t, ret, ctrl_out, sd = self.obs[:n], self.t[:n], self.ret[:n], r.ctrl[:n], r.sensordata[:n]
+                # a plain clip writes the actions straight into the batch's controls
+                actions = ctrl_out if r.plain_clip else self.actions[:n]
                 h = None if self.h is None else self.h[:n]
                 ids = None if n == sim.nsim else r.ids[:n]
             if self.record:
@@ -316,12 +320,13 @@ class _Jobs:
                     lst = self.rec.get(int(self.job[sl]))  # first episodes only: job == individual
                     if lst is not None and len(lst) < self.rec_n:
                         lst.append(obs[sl].copy())
-            a, h_new = forward_batch(spec, params, obs, h)
-            ctrl = self.controls(a, n)  # forward_batch output is already clipped to [-1, 1]
+            a, h_new = forward_batch(spec, params, obs, h, out=actions)  # clipped to [-1, 1], float64
+            ctrl = self.controls(a, n)
             if self.ctrl_log is not None:
                 for sl in range(n):
                     self.ctrl_log[self.job[sl]].append(ctrl[sl].copy())
-            ctrl_out[:] = ctrl
+            if ctrl is not ctrl_out:
+                ctrl_out[:] = ctrl
             sim.step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
             ret += body.reward(sd, a)
             t += 1

@@ -32,15 +32,19 @@ def test_registered_with_appendix_b_defaults():
         m.resolve_config(PENDULUM, {"populaton": 3})
     with pytest.raises(ValueError, match="'policy'"):
         ea.resolve_config(PENDULUM, {"policy": "lstm"})
+    assert cfg["precision"] == "float32" and ea.policy_spec(PENDULUM, cfg).dtype == "float32"
+    with pytest.raises(ValueError, match=r"'precision'='float16'.*allowed values: \['float64', 'float32'\]"):
+        ea.resolve_config(PENDULUM, {"precision": "float16"})
 
 
 def test_pendulum_motor_noise_fast_path_is_detected():
     assert additive_gaussian_noise_std(PENDULUM.body()) == 0.001
 
 
+@pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("kind", ["ffnn", "rnn"])
-def test_fitness_equals_gym_env_return(kind):
-    spec = ea.policy_spec(PENDULUM, ea.resolve_config(PENDULUM, {"policy": kind}))
+def test_fitness_equals_gym_env_return(kind, precision):
+    spec = ea.policy_spec(PENDULUM, ea.resolve_config(PENDULUM, {"policy": kind, "precision": precision}))
     flats = spec.xavier(np.random.default_rng(0), 5)
     flats[1] *= 0.01  # a nearly passive controller lives longer
     seeds = np.array([episode_seed(3, 2, i) for i in range(5)])

@@ -22,9 +22,11 @@ def _setup(steps, eval_every=10_000, episodes=1):
 
 
 def _ea_elite(seed=0, steps=8000):
+    """The EA phase as the hybrid configures it (float64 evaluation, module doc)."""
     b, log = _setup(steps)
-    res = ea_mod.run_ea(TASK, b, seed, SMALL_EA, log)
-    return res
+    cfg = hybrid._ea_config(hybrid.resolve_config(TASK, {"ea": SMALL_EA}))
+    assert cfg["precision"] == "float64"
+    return ea_mod.run_ea(TASK, b, seed, cfg, log)
 
 
 def test_burn_in_changes_only_the_value_network():

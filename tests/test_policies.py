@@ -55,16 +55,18 @@ def test_rnn_output_depends_on_history():
     assert np.array_equal(ff.act(x1, None)[0], ff.act(x1, ff.act(x0a, None)[1])[0])
 
 
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
 @pytest.mark.parametrize("kind", ["ffnn", "rnn"])
-def test_forward_batch_rows_are_independent_of_the_batch(kind):
+def test_forward_batch_rows_are_independent_of_the_batch(kind, dtype):
     """The EA needs bitwise identical actions whatever the batch (workers, compaction, NetworkPolicy)."""
-    spec = PolicySpec.make((21, 64, 32, 32, 6), kind)
+    spec = PolicySpec.make((21, 64, 32, 32, 6), kind, dtype=dtype)
     rng = np.random.default_rng(3)
     flat = spec.xavier(rng, 97)
     obs = rng.normal(size=(97, 21))
-    full, _ = forward_batch(spec, spec.unflatten(flat), obs)
+    full, _ = forward_batch(spec, spec.unflatten(flat.astype(dtype)), obs.astype(dtype))
+    assert full.dtype == np.dtype(dtype)
     for sub in (np.arange(1), np.arange(3, 40), np.arange(0, 97, 2), np.array([90, 5, 13])):
-        part, _ = forward_batch(spec, spec.unflatten(flat[sub]), obs[sub])
+        part, _ = forward_batch(spec, spec.unflatten(flat[sub].astype(dtype)), obs[sub].astype(dtype))
         assert np.array_equal(part, full[sub])
     single = NetworkPolicy(spec, flat[17]).act(obs[17], NetworkPolicy(spec, flat[17]).initial_state())[0]
     assert np.array_equal(single, full[17])
@@ -77,3 +79,35 @@ def test_flat_layout_and_xavier_bounds():
     blocks = spec.unflatten(flat)
     assert np.abs(blocks["l0.W"]).max() <= np.sqrt(6 / (16 + 32))
     assert np.all(blocks["l0.b"] == 0)
+
+
+@pytest.mark.parametrize("kind", ["ffnn", "rnn"])
+def test_float32_inference_is_close_to_float64_and_round_trips(kind):
+    spec64 = PolicySpec.make((21, 64, 32, 32, 6), kind)
+    spec32 = PolicySpec.make((21, 64, 32, 32, 6), kind, dtype="float32")
+    rng = np.random.default_rng(8)
+    flat = spec64.xavier(rng, 40)
+    obs = rng.normal(size=(40, 21))
+    a64, _ = forward_batch(spec64, spec64.unflatten(flat), obs)
+    a32, _ = forward_batch(spec32, spec32.unflatten(flat.astype(np.float32)), obs.astype(np.float32))
+    assert a32.dtype == np.float32 and 0 < np.abs(a32 - a64).max() < 1e-5  # rounding only
+    # out= receives the same actions, cast exactly to float64 (the batch's control buffer)
+    out = np.full((40, 6), np.nan)
+    a_out, _ = forward_batch(spec32, spec32.unflatten(flat.astype(np.float32)), obs.astype(np.float32), out=out)
+    assert a_out is out and np.array_equal(out, a32.astype(np.float64))
+    # a NetworkPolicy keeps its float64 genome and acts in float32; saved and loaded it still does
+    pol = NetworkPolicy(spec32, flat[5])
+    assert pol.flat.dtype == np.float64 and np.array_equal(pol.flat, flat[5])
+    h = pol.initial_state()
+    assert h is None or h.dtype == np.float32
+    assert np.array_equal(pol.act(obs[5], h)[0], a32[5])
+    back = NetworkPolicy.from_arrays(pol.to_arrays())
+    assert back.spec == spec32 and np.array_equal(back.act(obs[5], h)[0], a32[5])
+    # arrays written before dtype_bits existed load as float64
+    old = {k: v for k, v in NetworkPolicy(spec64, flat[5]).to_arrays().items() if k != "dtype_bits"}
+    assert NetworkPolicy.from_arrays(old).spec == spec64
+
+
+def test_unknown_dtype_names_the_allowed_values():
+    with pytest.raises(ValueError, match=r"'dtype'='float16'.*\['float64', 'float32'\]"):
+        PolicySpec.make((3, 4, 1), dtype="float16")
