@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -117,19 +117,56 @@ class PolicySpec:
         return out
 
 
-def _bmv(W: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Per-individual matrix-vector products (P, o, i) x (P, i) -> (P, o), a fresh contiguous array.
-
-    ``np.matmul`` on stacked matrices: about twice as fast as ``einsum`` here, and
-    each row's result does not depend on the other rows (the EA relies on this
-    for worker-count-independent, Gym-identical fitness).
-    """
-    return np.matmul(W, x[..., None])[..., 0]
-
-
 @functools.lru_cache(maxsize=None)
 def _layer_names(spec: PolicySpec) -> tuple[tuple[str, str], ...]:
     return tuple((f"l{i}.W", f"l{i}.b") for i in range(len(spec.layers) - 1))
+
+
+def forward_plan(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarray, h: np.ndarray | None = None,
+                 out: np.ndarray | None = None) -> Callable[[], tuple[np.ndarray, np.ndarray | None]]:
+    """:func:`forward_batch` on fixed arrays, as a call to repeat: each call reads the current contents
+    of ``params``, ``obs`` and ``h`` (views the caller updates in place between calls) and writes into
+    buffers allocated once here. The EA's lockstep loop makes one plan per live-slot count instead
+    of re-deriving shapes, views and temporaries at every control step.
+
+    Per individual and layer it computes ``tanh((W x) + b)``: ``np.matmul`` on stacked matrices (about
+    twice as fast as ``einsum`` here; each row's result does not depend on the other rows, which the
+    EA relies on for worker-count-independent, Gym-identical fitness), then the bias, then tanh in place.
+    """
+    P, dt = obs.shape[0], obs.dtype
+    col = obs[..., None]  # (P, in, 1): stacked matrix-vector products
+    layers = []
+    for w, b in _layer_names(spec):
+        W = params[w]
+        layers.append((W, params[b][..., None], np.empty(W.shape[:-1] + (1,), dtype=dt)))
+    if spec.recurrent:
+        R = spec.recurrent
+        h0 = np.zeros((P, R), dtype=dt) if h is None else h
+        rnn = (params["rnn.Wx"], params["rnn.Wh"], params["rnn.b"][..., None], h0[..., None],
+               np.empty((P, R, 1), dtype=dt), np.empty((P, R, 1), dtype=dt))
+    y_out = layers[-1][2][..., 0]
+    dst = y_out if out is None else out
+
+    def run() -> tuple[np.ndarray, np.ndarray | None]:
+        x = col
+        h_new = None
+        if spec.recurrent:
+            Wx, Wh, b, hc, u, v = rnn
+            np.matmul(Wx, x, out=u)
+            u += np.matmul(Wh, hc, out=v)
+            u += b
+            x = np.tanh(u, out=u)
+            h_new = u[..., 0]
+        for W, b, y in layers:
+            np.matmul(W, x, out=y)
+            y += b
+            x = np.tanh(y, out=y)
+        # = np.clip(y, -1, 1) bit for bit (NaN and -0.0 included), without np.clip's overhead; tanh is in
+        # [-1, 1] already, so this only guards the documented output range
+        np.minimum(y_out, 1.0, out=y_out)
+        return np.maximum(y_out, -1.0, out=dst), h_new
+
+    return run
 
 
 def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarray,
@@ -137,27 +174,11 @@ def forward_batch(spec: PolicySpec, params: dict[str, np.ndarray], obs: np.ndarr
     """One step for P individuals: ``params`` from ``unflatten((P, n))``, ``obs`` (P, in), both
     already in ``spec.dtype`` (the caller casts once, not per step; :class:`NetworkPolicy` does).
 
-    Returns actions (P, out) clipped to [-1, 1] and the new recurrent state (P, R) or None.
-    Each layer is ``tanh((W x) + b)`` computed in place on the product (no other temporaries).
-    ``out`` (P, out), e.g. a float64 control buffer, receives the clipped actions (cast exactly).
+    Returns actions (P, out) clipped to [-1, 1] and the new recurrent state (P, R) or None (fresh
+    arrays unless ``out`` is given). ``out`` (P, out), e.g. a float64 control buffer, receives the
+    clipped actions (cast exactly). See :func:`forward_plan` for the arithmetic.
     """
-    x = obs
-    h_new = None
-    if spec.recurrent:
-        if h is None:
-            h = np.zeros((obs.shape[0], spec.recurrent), dtype=spec.dtype)
-        u = _bmv(params["rnn.Wx"], x)
-        u += _bmv(params["rnn.Wh"], h)
-        u += params["rnn.b"]
-        x = h_new = np.tanh(u, out=u)
-    for w, b in _layer_names(spec):
-        y = _bmv(params[w], x)
-        y += params[b]
-        x = np.tanh(y, out=y)
-    # = np.clip(x, -1, 1) bit for bit (NaN and -0.0 included), without np.clip's overhead; tanh is in
-    # [-1, 1] already, so this only guards the documented output range
-    np.minimum(x, 1.0, out=x)
-    return np.maximum(x, -1.0, out=x if out is None else out), h_new
+    return forward_plan(spec, params, obs, h, out)()
 
 
 class NetworkPolicy:

@@ -1,6 +1,7 @@
 """Lockstep batched evaluation of a population on a thesis :class:`~tasks.base.Body`.
 
-Per control step there is one batched :func:`~algorithms.policies.forward_batch`
+Per control step there is one batched :func:`~algorithms.policies.forward_batch` (a
+:func:`~algorithms.policies.forward_plan` made once per live-slot count)
 for every live individual of a chunk, one ``mujoco.batch.Batch.step`` that runs
 ``mj_step2`` then ``mj_step1`` (:func:`tasks.base.physics_step`'s order) for
 all of them in C, and the Body's vectorised ``observation/reward/terminated``
@@ -49,7 +50,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from algorithms.policies import PolicySpec, forward_batch
+from algorithms.policies import PolicySpec, forward_plan
 from tasks.base import Body, make_rng, reset_episode
 
 _NOISE_BLOCK = 256  # motor-noise draws per block (any block size gives the same numbers)
@@ -314,13 +315,14 @@ class _Jobs:
                 # a plain clip writes the actions straight into the batch's controls
                 actions = ctrl_out if r.plain_clip else self.actions[:n]
                 h = None if self.h is None else self.h[:n]
+                forward = forward_plan(spec, params, obs, h, out=actions)
                 ids = None if n == sim.nsim else r.ids[:n]
             if self.record:
                 for sl in np.flatnonzero(t % self.rec_stride == 0).tolist():
                     lst = self.rec.get(int(self.job[sl]))  # first episodes only: job == individual
                     if lst is not None and len(lst) < self.rec_n:
                         lst.append(obs[sl].copy())
-            a, h_new = forward_batch(spec, params, obs, h, out=actions)  # clipped to [-1, 1], float64
+            a, h_new = forward()  # = forward_batch(spec, params, obs, h, out=actions): clipped, float64
             ctrl = self.controls(a, n)
             if self.ctrl_log is not None:
                 for sl in range(n):
@@ -338,19 +340,20 @@ class _Jobs:
                 n = self.end(ended, n)
 
 
-def _layout(P: int, episodes: int, n_params: int) -> tuple[list[tuple[str, Any, tuple[int, ...], int]], int]:
-    """(name, dtype, shape, byte offset) of the shared block's arrays, and its size in bytes."""
+def _layout(P: int, episodes: int, spec: PolicySpec) -> tuple[list[tuple[str, Any, tuple[int, ...], int]], int]:
+    """(name, dtype, shape, byte offset) of the shared block's arrays, and its size in bytes. The weights
+    are stored in the policy's inference dtype (the workers' slots copy them without a cast)."""
     out, off = [], 0
-    for name, dtype, shape in (("flats", np.float64, (P, n_params)), ("seeds", np.int64, (P, episodes)),
+    for name, dtype, shape in (("flats", spec.np_dtype, (P, spec.n_params)), ("seeds", np.int64, (P, episodes)),
                                ("returns", np.float64, (P * episodes,)), ("lengths", np.int64, (P * episodes,))):
         out.append((name, dtype, shape, off))
-        off += int(np.prod(shape)) * 8
+        off += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // 8) * 8  # 8-byte aligned
     return out, max(off, 8)
 
 
-def _views(buf: Any, P: int, episodes: int, n_params: int) -> dict[str, np.ndarray]:
+def _views(buf: Any, P: int, episodes: int, spec: PolicySpec) -> dict[str, np.ndarray]:
     return {name: np.ndarray(shape, dtype=dtype, buffer=buf, offset=off)
-            for name, dtype, shape, off in _layout(P, episodes, n_params)[0]}
+            for name, dtype, shape, off in _layout(P, episodes, spec)[0]}
 
 
 def _free_bytes(path: str) -> int:
@@ -439,7 +442,7 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
                     handle.close()
                 handle, buf = _Block.attach(block_ref)
                 ref = block_ref
-            v = _views(buf, P, episodes, spec.n_params)
+            v = _views(buf, P, episodes, spec)
             cpu0 = time.process_time()
             rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
             v = None
@@ -519,10 +522,10 @@ class PopulationEvaluator:
         seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
         if self._local is not None:
             return self._local.run(flats, seeds, record)
-        episodes, n = seeds.shape[1], self.spec.n_params
-        block = self._block(_layout(P, episodes, n)[1])
-        v = _views(block.buf, P, episodes, n)
-        v["flats"][:], v["seeds"][:] = flats, seeds
+        episodes = seeds.shape[1]
+        block = self._block(_layout(P, episodes, self.spec)[1])
+        v = _views(block.buf, P, episodes, self.spec)
+        v["flats"][:], v["seeds"][:] = flats, seeds  # cast to the inference dtype, as the slots would
         self._counter.value = 0
         for c in self._conns:
             c.send((block.ref, P, episodes, record))

@@ -123,7 +123,12 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
                 spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
         return wrapper
 
-    targets = [(pe, "forward_batch", "forward"), (runner.sim, "step", "mujoco_step"),
+    def timed_plan(make_plan):  # the lockstep loop runs the forward pass through plans it makes
+        def wrapper(*a, **k):
+            return timed(make_plan(*a, **k), "forward")
+        return wrapper
+
+    targets = [(pe, "forward_plan", timed_plan), (runner.sim, "step", "mujoco_step"),
                (pe._Jobs, "end", "resets_and_refills"), (body, "reward", "body_functions"),
                (body, "observation", "body_functions"), (body, "terminated", "body_functions")]
     X = spec.xavier(np.random.default_rng(0), population)
@@ -131,7 +136,7 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
     with contextlib.ExitStack() as stack:
         for obj, name, key in targets:
             orig = getattr(obj, name)
-            setattr(obj, name, timed(orig, key))
+            setattr(obj, name, key(orig) if callable(key) else timed(orig, key))
             stack.callback(setattr, obj, name, orig)
         t0 = time.perf_counter()
         res = runner.run(X, seeds)

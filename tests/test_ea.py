@@ -270,7 +270,7 @@ def test_perf_ea_reports_rates_and_ratio():
     assert sum(v for k, v in parts.items() if k != "total") == pytest.approx(parts["total"], abs=0.06)
     assert len(out["ratio_per_round"]) == out["rounds"] == 5 and 0 < out["worker_utilisation"] <= 1.0
     from algorithms import policies, population_eval as pe
-    assert pe.forward_batch is policies.forward_batch and pe._Jobs.end.__qualname__ == "_Jobs.end"  # restored
+    assert pe.forward_plan is policies.forward_plan and pe._Jobs.end.__qualname__ == "_Jobs.end"  # restored
     assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0
     assert out["limit_steps_per_s"] > 0 and out["steps_per_s"] > 0
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
