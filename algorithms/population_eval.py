@@ -5,7 +5,8 @@ Per control step there is one batched :func:`~algorithms.policies.forward_batch`
 for every live individual of a chunk, one ``mujoco.batch.Batch.step`` that runs
 ``mj_step2`` then ``mj_step1`` (:func:`tasks.base.physics_step`'s order) for
 all of them in C, and the Body's vectorised ``observation/reward/terminated``
-over the batch's stacked ``sensordata``; there is no Python per individual.
+over the batch's stacked ``sensordata`` (one :meth:`~tasks.base.Body.lockstep` call); there is
+no Python per individual.
 An individual that terminates leaves the batch and the next waiting one is
 reset into its slot (so the batch stays full until the queue is empty). The
 reset is :func:`tasks.base.reset_episode`, or the same minus its two
@@ -330,12 +331,13 @@ class _Jobs:
             if ctrl is not ctrl_out:
                 ctrl_out[:] = ctrl
             sim.step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
-            ret += body.reward(sd, a)
+            reward, term = body.lockstep(sd, a, obs)  # obs written in place
+            ret += reward
             t += 1
-            obs[:] = body.observation(sd)
             if h is not None:
                 h[:] = h_new
-            ended = np.flatnonzero(np.asarray(body.terminated(sd), dtype=bool).reshape(-1) | (t >= T))
+            term |= t >= T
+            ended = np.flatnonzero(term)
             if ended.size:
                 n = self.end(ended, n)
 

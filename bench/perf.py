@@ -129,8 +129,7 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
         return wrapper
 
     targets = [(pe, "forward_plan", timed_plan), (runner.sim, "step", "mujoco_step"),
-               (pe._Jobs, "end", "resets_and_refills"), (body, "reward", "body_functions"),
-               (body, "observation", "body_functions"), (body, "terminated", "body_functions")]
+               (pe._Jobs, "end", "resets_and_refills"), (body, "lockstep", "body_functions")]
     X = spec.xavier(np.random.default_rng(0), population)
     seeds = np.array([pe.episode_seed(0, 0, i) for i in range(population)])
     with contextlib.ExitStack() as stack:

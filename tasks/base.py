@@ -219,6 +219,16 @@ class Body(abc.ABC):
     def terminated(self, sensordata: np.ndarray) -> np.ndarray:
         """Boolean termination (a fatal state), vectorised over leading axes."""
 
+    def lockstep(self, sensordata: np.ndarray, action: np.ndarray, obs_out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The EA's lockstep loop, once per control step over ``(n, nsensordata)`` sensors and ``(n, act_dim)``
+        float64 actions: writes ``observation(sensordata)`` into ``obs_out`` (cast to its dtype) and returns
+        ``(reward(sensordata, action), terminated(sensordata))`` as ``(n,)`` float64 and bool arrays. A body
+        may override it with fewer numpy calls (each costs microseconds right after the physics step has
+        evicted the caches); it must give the same values bit for bit (tests check every body)."""
+        obs_out[...] = self.observation(sensordata)
+        term = np.asarray(self.terminated(sensordata), dtype=bool).reshape(-1)
+        return self.reward(sensordata, action), term
+
     @abc.abstractmethod
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
         """Reset ``data`` to the initial state plus uniform noise; must end with ``mj_forward``."""

@@ -150,6 +150,19 @@ class Walker2d(Body):
         r += self.alive_bonus
         return r
 
+    def lockstep(self, sensordata: np.ndarray, action: np.ndarray, obs_out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`Body.lockstep` in 15 numpy calls instead of about 30 (same values, bit for bit)."""
+        sd = sensordata
+        np.copyto(obs_out, sd[:, :21])
+        np.greater(sd[:, self._TOUCH], self.touch_threshold, out=obs_out[:, self._TOUCH])
+        r = np.add.reduce(np.square(action), axis=1)  # = np.sum(..., axis=-1)
+        r *= -self.ctrl_cost_weight
+        r += sd[:, self._VX]
+        r += self.alive_bonus
+        term = np.less(sd[:, self._Z], self.fall_height)
+        term |= np.greater(np.abs(sd[:, self._PITCH]), self.max_pitch)
+        return r, term
+
     def terminated(self, sensordata: np.ndarray) -> np.ndarray:
         sd = np.asarray(sensordata, dtype=np.float64)
         return (sd[..., self._Z] < self.fall_height) | (np.abs(sd[..., self._PITCH]) > self.max_pitch)

@@ -211,6 +211,18 @@ def test_vectorised_over_a_batch(case):
             assert np.shape(terms[k]) == (20,) and terms[k][i] == v
         # a body's own reward (the EA's lockstep loop) is the terms' sum exactly, as the Gym env sums them
         assert reward[i] == sum(body.reward_terms(sd[i], acts[i]).values()) == body.reward(sd[i], acts[i])
+    # the lockstep loop's fused call gives the same values bit for bit, also on states that terminate
+    rng = np.random.default_rng(1)
+    sd2 = np.concatenate([sd, sd * rng.uniform(-3.0, 3.0, sd.shape)])
+    acts2 = np.concatenate([acts, acts[::-1]])
+    for dtype in (np.float64, np.float32):
+        obs_out = np.full((40, case.obs_dim), np.nan, dtype=dtype)
+        r2, t2 = body.lockstep(sd2, acts2, obs_out)
+        assert r2.dtype == np.float64 and t2.dtype == bool and r2.shape == t2.shape == (40,)
+        np.testing.assert_array_equal(obs_out, body.observation(sd2).astype(dtype))
+        np.testing.assert_array_equal(r2, body.reward(sd2, acts2))
+        np.testing.assert_array_equal(t2, body.terminated(sd2))
+    assert 0 < t2.sum() < 40
 
 
 # --- double pendulum specifics ------------------------------------------------------------------
