@@ -5,7 +5,7 @@ Per control step there is one batched :func:`~algorithms.policies.forward_batch`
 for every live individual of a chunk, one ``mujoco.batch.Batch.step`` that runs
 ``mj_step2`` then ``mj_step1`` (:func:`tasks.base.physics_step`'s order) for
 all of them in C, and the Body's vectorised ``observation/reward/terminated``
-over the batch's stacked ``sensordata`` (one :meth:`~tasks.base.Body.lockstep` call); there is
+over the batch's stacked ``sensordata`` (one :meth:`~tasks.base.Body.lockstep_plan` call); there is
 no Python per individual.
 An individual that terminates leaves the batch and the next waiting one is
 reset into its slot (so the batch stays full until the queue is empty). The
@@ -317,6 +317,7 @@ class _Jobs:
                 actions = ctrl_out if r.plain_clip else self.actions[:n]
                 h = None if self.h is None else self.h[:n]
                 forward = forward_plan(spec, params, obs, h, out=actions)
+                outputs = body.lockstep_plan(sd, actions, obs)
                 ids = None if n == sim.nsim else r.ids[:n]
             if self.record:
                 for sl in np.flatnonzero(t % self.rec_stride == 0).tolist():
@@ -331,13 +332,13 @@ class _Jobs:
             if ctrl is not ctrl_out:
                 ctrl_out[:] = ctrl
             sim.step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
-            reward, term = body.lockstep(sd, a, obs)  # obs written in place
+            reward, term = outputs()  # observation written into obs
             ret += reward
             t += 1
             if h is not None:
                 h[:] = h_new
             term |= t >= T
-            ended = np.flatnonzero(term)
+            ended = term.nonzero()[0]
             if ended.size:
                 n = self.end(ended, n)
 

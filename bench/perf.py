@@ -123,13 +123,15 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
                 spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
         return wrapper
 
-    def timed_plan(make_plan):  # the lockstep loop runs the forward pass through plans it makes
-        def wrapper(*a, **k):
-            return timed(make_plan(*a, **k), "forward")
-        return wrapper
+    def timed_plan(key):  # the lockstep loop runs the forward pass and body functions through plans it makes
+        def patch(make_plan):
+            def wrapper(*a, **k):
+                return timed(make_plan(*a, **k), key)
+            return wrapper
+        return patch
 
-    targets = [(pe, "forward_plan", timed_plan), (runner.sim, "step", "mujoco_step"),
-               (pe._Jobs, "end", "resets_and_refills"), (body, "lockstep", "body_functions")]
+    targets = [(pe, "forward_plan", timed_plan("forward")), (runner.sim, "step", "mujoco_step"),
+               (pe._Jobs, "end", "resets_and_refills"), (body, "lockstep_plan", timed_plan("body_functions"))]
     X = spec.xavier(np.random.default_rng(0), population)
     seeds = np.array([pe.episode_seed(0, 0, i) for i in range(population)])
     with contextlib.ExitStack() as stack:

@@ -44,7 +44,7 @@ it. After a reset every sensor is consistent (``mj_forward``).
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
 import mujoco
@@ -219,15 +219,21 @@ class Body(abc.ABC):
     def terminated(self, sensordata: np.ndarray) -> np.ndarray:
         """Boolean termination (a fatal state), vectorised over leading axes."""
 
-    def lockstep(self, sensordata: np.ndarray, action: np.ndarray, obs_out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The EA's lockstep loop, once per control step over ``(n, nsensordata)`` sensors and ``(n, act_dim)``
-        float64 actions: writes ``observation(sensordata)`` into ``obs_out`` (cast to its dtype) and returns
-        ``(reward(sensordata, action), terminated(sensordata))`` as ``(n,)`` float64 and bool arrays. A body
-        may override it with fewer numpy calls (each costs microseconds right after the physics step has
-        evicted the caches); it must give the same values bit for bit (tests check every body)."""
-        obs_out[...] = self.observation(sensordata)
-        term = np.asarray(self.terminated(sensordata), dtype=bool).reshape(-1)
-        return self.reward(sensordata, action), term
+    def lockstep_plan(self, sensordata: np.ndarray, action: np.ndarray,
+                      obs_out: np.ndarray) -> Callable[[], tuple[np.ndarray, np.ndarray]]:
+        """The EA's lockstep loop's per-control-step call, made once per live-slot count: each call reads
+        the current ``(n, nsensordata)`` sensors and ``(n, act_dim)`` float64 actions (arrays the loop
+        updates in place), writes ``observation(sensordata)`` into ``obs_out`` (cast to its dtype) and
+        returns ``(reward(sensordata, action), terminated(sensordata))`` as ``(n,)`` float64 and bool
+        arrays (the caller may modify them; they are rewritten at the next call). A body may override it
+        with fewer numpy calls on views and buffers made here (each call costs microseconds right after
+        the physics step has evicted the caches); it must give the same values bit for bit (tests check
+        every body)."""
+        def run() -> tuple[np.ndarray, np.ndarray]:
+            obs_out[...] = self.observation(sensordata)
+            term = np.array(self.terminated(sensordata), dtype=bool).reshape(-1)
+            return self.reward(sensordata, action), term
+        return run
 
     @abc.abstractmethod
     def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:

@@ -1,6 +1,7 @@
 """Planar biped, "walker2d" (thesis section 5.2, eq. 5.2). The MJCF is locobench's own."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar
 
 import mujoco
@@ -150,18 +151,29 @@ class Walker2d(Body):
         r += self.alive_bonus
         return r
 
-    def lockstep(self, sensordata: np.ndarray, action: np.ndarray, obs_out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`Body.lockstep` in 15 numpy calls instead of about 30 (same values, bit for bit)."""
-        sd = sensordata
-        np.copyto(obs_out, sd[:, :21])
-        np.greater(sd[:, self._TOUCH], self.touch_threshold, out=obs_out[:, self._TOUCH])
-        r = np.add.reduce(np.square(action), axis=1)  # = np.sum(..., axis=-1)
-        r *= -self.ctrl_cost_weight
-        r += sd[:, self._VX]
-        r += self.alive_bonus
-        term = np.less(sd[:, self._Z], self.fall_height)
-        term |= np.greater(np.abs(sd[:, self._PITCH]), self.max_pitch)
-        return r, term
+    def lockstep_plan(self, sensordata: np.ndarray, action: np.ndarray,
+                      obs_out: np.ndarray) -> Callable[[], tuple[np.ndarray, np.ndarray]]:
+        """:meth:`Body.lockstep_plan` in 11 ufunc calls on views and buffers made once (same values, bit
+        for bit, as :meth:`observation`, :meth:`reward` and :meth:`terminated`)."""
+        sd, n = sensordata, len(sensordata)
+        src, touch, touch_out = sd[:, :21], sd[:, self._TOUCH], obs_out[:, self._TOUCH]
+        vx, z, pitch = sd[:, self._VX], sd[:, self._Z], sd[:, self._PITCH]
+        sq, r, tmp = np.empty(np.shape(action)), np.empty(n), np.empty(n)
+        term, tilted = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        w, alive, thr = -self.ctrl_cost_weight, self.alive_bonus, self.touch_threshold
+        fall, max_pitch = self.fall_height, self.max_pitch
+
+        def run() -> tuple[np.ndarray, np.ndarray]:
+            np.copyto(obs_out, src)
+            np.greater(touch, thr, out=touch_out)
+            np.add.reduce(np.square(action, out=sq), axis=1, out=r)  # = np.sum(..., axis=-1)
+            np.multiply(r, w, out=r)
+            np.add(r, vx, out=r)
+            np.add(r, alive, out=r)
+            np.less(z, fall, out=term)
+            np.greater(np.abs(pitch, out=tmp), max_pitch, out=tilted)
+            return r, np.logical_or(term, tilted, out=term)
+        return run
 
     def terminated(self, sensordata: np.ndarray) -> np.ndarray:
         sd = np.asarray(sensordata, dtype=np.float64)

@@ -217,7 +217,11 @@ def test_vectorised_over_a_batch(case):
     acts2 = np.concatenate([acts, acts[::-1]])
     for dtype in (np.float64, np.float32):
         obs_out = np.full((40, case.obs_dim), np.nan, dtype=dtype)
-        r2, t2 = body.lockstep(sd2, acts2, obs_out)
+        buf_sd, buf_a = np.zeros_like(sd2), np.zeros_like(acts2)
+        step = body.lockstep_plan(buf_sd, buf_a, obs_out)  # reads the buffers' contents at each call
+        step()
+        buf_sd[:], buf_a[:] = sd2, acts2
+        r2, t2 = step()
         assert r2.dtype == np.float64 and t2.dtype == bool and r2.shape == t2.shape == (40,)
         np.testing.assert_array_equal(obs_out, body.observation(sd2).astype(dtype))
         np.testing.assert_array_equal(r2, body.reward(sd2, acts2))
