@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--batch", type=int, default=None, help="lockstep slots per worker (default: the EA's)")
     p.add_argument("--policy", choices=["ffnn", "rnn"], default="ffnn", help="policy kind")
+    p.add_argument("--precision", choices=["float32", "float64"], default=None,
+                   help="forward-pass dtype (default: the EA's, float32)")
     p.add_argument("--breakdown", action="store_true",
                    help="also time each part of the lockstep loop in one process (us per individual-step)")
     p.add_argument("--json", action="store_true", help="print only the JSON object")
@@ -164,7 +166,7 @@ def run_ea_perf(args: Any) -> dict:
         raise SystemExit(f"locobench perf ea: --task {args.task!r} has no Body; use a thesis/* task")
     workers = args.workers or default_workers()
     rounds = max(1, int(args.rounds))
-    cfg = ea.resolve_config(task, {"policy": args.policy})
+    cfg = ea.resolve_config(task, {"policy": args.policy, **({"precision": args.precision} if args.precision else {})})
     batch = int(args.batch or cfg["lockstep_batch"])
     spec = ea.policy_spec(task, cfg)
     rng = np.random.default_rng(0)
@@ -211,7 +213,7 @@ def run_ea_perf(args: Any) -> dict:
     limit_per_cpu_s = lim_steps / lim_cpu  # per CPU-second of one process
     lengths = [len(c) for _, c in episodes]
     return {"task": task.name, "workers": workers, "population": args.population, "policy": args.policy,
-            "batch": batch, "generations": gens, "env_steps": steps, "rounds": rounds,
+            "precision": spec.dtype, "batch": batch, "generations": gens, "env_steps": steps, "rounds": rounds,
             "mean_episode_length": round(float(np.mean(lengths)), 1), "load_average_before": round(load, 2),
             "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3),
             "ratio_per_round": per_round,
@@ -233,7 +235,7 @@ def main(args: Any) -> int:
         print(json.dumps(out))
     else:
         print(f"EA population evaluation on {out['task']} ({out['workers']} workers, population "
-              f"{out['population']}, {out['policy']}, {out['generations']} generations, mean episode "
+              f"{out['population']}, {out['policy']} in {out['precision']}, {out['generations']} generations, mean episode "
               f"{out['mean_episode_length']} steps)")
         print(f"  EA evaluation with policy inference: {out['steps_per_s']:,.0f} steps/s")
         print(f"  raw MuJoCo mj_step limit, same episodes' lengths: {out['limit_steps_per_s']:,.0f} steps/s")

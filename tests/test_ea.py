@@ -271,7 +271,7 @@ def test_perf_ea_reports_rates_and_ratio():
     assert len(out["ratio_per_round"]) == out["rounds"] == 5 and 0 < out["worker_utilisation"] <= 1.0
     from algorithms import policies, population_eval as pe
     assert pe.forward_plan is policies.forward_plan and pe._Jobs.end.__qualname__ == "_Jobs.end"  # restored
-    assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0
+    assert out["workers"] == 2 and out["population"] == 16 and out["env_steps"] > 0 and out["precision"] == "float32"
     assert out["limit_steps_per_s"] > 0 and out["steps_per_s"] > 0
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
     assert 0 < out["cpu_ratio"] and out["steps_per_cpu_s"] > 0
