@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(Kammerland & Hjohlman 2018).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, (module, help_) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        p = sub.add_parser(name, help=help_.replace("%", "%%"), description=help_)  # help is %-formatted
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as e:

@@ -181,3 +181,13 @@ def test_shipped_experiments_validate_and_expand(name):
     for profile in exp.profiles:
         specs = runner.expand(exp, profile)
         assert specs and len({s.run_id for s in specs}) == len(specs)
+
+
+@pytest.mark.parametrize("argv", [[], ["run"], ["status"], ["leaderboard"], ["report"], ["perf"], ["perf", "ea"],
+                                  ["perf", "ppo"], ["tasks"], ["methods"]])
+def test_every_help_prints_and_exits_zero(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv + ["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: locobench") and "%%" not in out
