@@ -243,7 +243,7 @@ def test_safe_mutation_runs_and_records_observations():
 @pytest.mark.slow
 def test_learns_double_pendulum_within_20_generations():
     """Appendix B defaults, seed 0: the initial population (generation 0) plus 20 generations of breeding.
-    Measured: best 7164 / 7200 at generation 20 (about 4 min and 14M steps on 2 busy cores)."""
+    Measured: best 7164 / 7200 at generation 20 (float32 evaluation: 37 s and 14.7M steps on 2 idle cores)."""
     budget = Budget(env_steps=10**10, eval_every=10**10)
     log = _log(budget, PENDULUM)
     t0 = time.time()
