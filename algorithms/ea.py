@@ -8,7 +8,9 @@ weighted multi-parent crossover over the whole population (global tournament);
 creep mutation with momentum (optionally SM-G-SUM safe) of everyone except each
 niche's ``elitism`` best; offspring join the population (and a niche at the next
 update). Every individual, survivors included, is re-evaluated each generation
-on fresh episode seeds (``episode_seed(seed, generation, index)``). The budget
+on fresh episode seeds (``episode_seed(seed, generation, index)``), handed to the
+workers longest expected episode first (the parent's last length; the order changes
+no result, only how well the workers' batches stay full at the end of a generation). The budget
 is checked between generations: no new generation starts once
 ``budget.spent()``, so the count may pass ``env_steps`` by one generation.
 
@@ -111,6 +113,7 @@ class EAState:
     generation: int = 0
     observations: list[np.ndarray | None] | None = None  # last evaluation's inputs (safe mutation)
     parent: np.ndarray | None = None   # (P,) individual of the previous generation it came from (-1: none)
+    lengths: np.ndarray | None = None  # (P,) env steps of each individual's last evaluation
 
 
 @dataclasses.dataclass
@@ -379,7 +382,9 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             # evaluate
             todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
             seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
-            res = evaluator.evaluate(X[todo], seeds.reshape(len(todo), episodes), record)
+            # longest expected episodes first (the parent's last length; the hand-out order, not the results)
+            priority = None if off is None else state.lengths[off.parent[todo]]
+            res = evaluator.evaluate(X[todo], seeds.reshape(len(todo), episodes), record, priority)
             budget.meter.add(int(res.lengths.sum()))
             fitness = np.empty(len(X))
             observations = [None] * len(X) if record is not None else None
@@ -390,6 +395,10 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
                     for i in keep:
                         observations[i] = state.observations[off.origin[i]]
             fitness[todo] = _fitness_from(res.returns, episodes)
+            lengths = np.zeros(len(X), dtype=np.int64)  # steps of each individual's last evaluation
+            lengths[todo] = res.lengths
+            if off is not None and not cfg["reevaluate"]:
+                lengths[keep] = state.lengths[off.origin[keep]]
             if observations is not None:
                 for j, i in enumerate(todo):
                     observations[i] = res.observations[j]
@@ -401,7 +410,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
                 labels, niche_counts["merges"] = niches.merge(X, fitness, labels)
             else:
                 labels, niche_counts = niches.update(X, fitness, labels, rng)
-            state = EAState(spec, X, M, fitness, labels, niches, g, observations)
+            state = EAState(spec, X, M, fitness, labels, niches, g, observations, lengths=lengths)
             # records
             log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
                         mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),

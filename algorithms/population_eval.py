@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import itertools
 import mmap
 import multiprocessing as mp
 import os
@@ -158,15 +157,17 @@ class LockstepRunner:
         self.log_ctrl = False
         self.ctrl_log: list[tuple[int, np.ndarray]] = []
 
-    def run(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None) -> ChunkResult:
-        """``flats`` (k, n_params); ``seeds`` (k, episodes). ``record`` = (max samples, stride)."""
+    def run(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None,
+            priority: np.ndarray | None = None) -> ChunkResult:
+        """``flats`` (k, n_params); ``seeds`` (k, episodes). ``record`` = (max samples, stride);
+        ``priority`` (k,): :func:`job_order`."""
         flats = np.asarray(flats, dtype=np.float64)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(len(flats), -1)
         k, episodes = seeds.shape
         cpu0 = time.process_time()
         job_returns, job_lengths = np.zeros(k * episodes), np.zeros(k * episodes, dtype=np.int64)
-        counter = itertools.count()
-        rec = self.run_jobs(flats, seeds, lambda: next(counter), job_returns, job_lengths, record)
+        order = iter(job_order(priority, k, episodes).tolist())
+        rec = self.run_jobs(flats, seeds, lambda: next(order, k * episodes), job_returns, job_lengths, record)
         if self.log_ctrl:
             job_seeds = seeds.T.reshape(-1)
             self.ctrl_log = [(int(job_seeds[j]), self._ctrl_log[j]) for j in range(k * episodes)]
@@ -188,6 +189,22 @@ class LockstepRunner:
         if jobs.ctrl_log is not None:
             self._ctrl_log = {j: np.asarray(c).reshape(len(c), -1) for j, c in jobs.ctrl_log.items()}
         return {j: np.asarray(v, dtype=np.float64).reshape(len(v), -1) for j, v in jobs.rec.items()}
+
+
+def job_order(priority: np.ndarray | None, k: int, episodes: int) -> np.ndarray:
+    """The order in which the ``k * episodes`` jobs are handed out: by the individual's ``priority``
+    (e.g. its expected episode length), highest first, ties (and no priority) in job order.
+
+    Longest first keeps the long episodes from starting last, when they would run on in part-empty
+    batches while the other workers wait. The order changes no result: each job's return depends
+    only on its weights and seed.
+    """
+    if priority is None:
+        return np.arange(k * episodes)
+    priority = np.asarray(priority, dtype=np.float64).reshape(-1)
+    if priority.shape != (k,):
+        raise ValueError(f"priority has shape {priority.shape}; expected ({k},), one value per individual")
+    return np.argsort(-np.tile(priority, episodes), kind="stable")
 
 
 def job_totals(job_returns: np.ndarray, job_lengths: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -348,6 +365,7 @@ def _layout(P: int, episodes: int, spec: PolicySpec) -> tuple[list[tuple[str, An
     are stored in the policy's inference dtype (the workers' slots copy them without a cast)."""
     out, off = [], 0
     for name, dtype, shape in (("flats", spec.np_dtype, (P, spec.n_params)), ("seeds", np.int64, (P, episodes)),
+                               ("order", np.int64, (P * episodes,)),
                                ("returns", np.float64, (P * episodes,)), ("lengths", np.int64, (P * episodes,))):
         out.append((name, dtype, shape, off))
         off += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // 8) * 8  # 8-byte aligned
@@ -424,19 +442,21 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
         conn.send(("error", traceback.format_exc()))
         return
     conn.send(("ready", None))
+    current: dict[str, np.ndarray | None] = {"order": None}  # this call's hand-out order (job_order)
 
     def take() -> int:
         with counter.get_lock():
-            j = counter.value
-            counter.value = j + 1
-        return j
+            c = counter.value
+            counter.value = c + 1
+        order = current["order"]
+        return int(order[c]) if c < len(order) else c
 
     ref, handle, buf = None, None, None
     while True:
         msg = conn.recv()
         if msg is None:
             break
-        v = None  # views of the block from a call that failed must not keep it open
+        v = current["order"] = None  # views of the block from a call that failed must not keep it open
         try:
             block_ref, P, episodes, record = msg
             if block_ref != ref:  # the parent grew the block
@@ -446,9 +466,10 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
                 handle, buf = _Block.attach(block_ref)
                 ref = block_ref
             v = _views(buf, P, episodes, spec)
+            current["order"] = v["order"]
             cpu0 = time.process_time()
             rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
-            v = None
+            v = current["order"] = None
             conn.send(("ok", (rec, time.process_time() - cpu0)))
         except Exception:
             conn.send(("error", traceback.format_exc()))
@@ -517,18 +538,20 @@ class PopulationEvaluator:
             self._shared.release()
             self._shared = None
 
-    def evaluate(self, flats: np.ndarray, seeds: np.ndarray,
-                 record: tuple[int, int] | None = None) -> ChunkResult:
-        """Returns/lengths for every row of ``flats``; ``seeds`` is (P,) or (P, episodes)."""
+    def evaluate(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None,
+                 priority: np.ndarray | None = None) -> ChunkResult:
+        """Returns/lengths for every row of ``flats``; ``seeds`` is (P,) or (P, episodes); ``priority``
+        (P,), e.g. expected episode lengths, sets the hand-out order (:func:`job_order`), not the results."""
         flats = np.asarray(flats, dtype=np.float64)
         P = len(flats)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
+        order = job_order(priority, P, seeds.shape[1])  # checked before any work
         if self._local is not None:
-            return self._local.run(flats, seeds, record)
+            return self._local.run(flats, seeds, record, priority)
         episodes = seeds.shape[1]
         block = self._block(_layout(P, episodes, self.spec)[1])
         v = _views(block.buf, P, episodes, self.spec)
-        v["flats"][:], v["seeds"][:] = flats, seeds  # cast to the inference dtype, as the slots would
+        v["flats"][:], v["seeds"][:], v["order"][:] = flats, seeds, order  # flats cast as the slots would
         self._counter.value = 0
         for c in self._conns:
             c.send((block.ref, P, episodes, record))

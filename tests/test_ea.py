@@ -86,11 +86,40 @@ def test_shared_memory_workers_match_one_process_as_the_population_grows_and_shr
                 X = spec.xavier(np.random.default_rng(g), P)
                 seeds = np.array([[episode_seed(0, g, i, e) for e in range(2)] for i in range(P)])
                 out[workers].append(ev.evaluate(X, seeds, record=(5, 3)))
-    for a, b in zip(out[1], out[2]):
-        assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
-        assert len(a.observations) == len(b.observations) == len(a.returns)
-        assert all(x.shape[0] >= 1 and np.array_equal(x, y) for x, y in zip(a.observations, b.observations))
+    for workers in (1, 2):  # the same again, handed out longest-first: the hand-out order changes nothing
+        with PopulationEvaluator(task.body(), spec, task.horizon, workers=workers, batch=8) as ev:
+            out[(workers, "lpt")] = []
+            for g, P in enumerate((10, 70, 25)):
+                X = spec.xavier(np.random.default_rng(g), P)
+                seeds = np.array([[episode_seed(0, g, i, e) for e in range(2)] for i in range(P)])
+                priority = out[1][g].lengths[::-1].astype(float)  # any priority; a reversed one here
+                out[(workers, "lpt")].append(ev.evaluate(X, seeds, record=(5, 3), priority=priority))
+    for other in (out[2], out[(1, "lpt")], out[(2, "lpt")]):
+        for a, b in zip(out[1], other):
+            assert np.array_equal(a.returns, b.returns) and np.array_equal(a.lengths, b.lengths)
+            assert len(a.observations) == len(b.observations) == len(a.returns)
+            assert all(x.shape[0] >= 1 and np.array_equal(x, y) for x, y in zip(a.observations, b.observations))
     assert out[2][1].lengths.min() < out[2][1].lengths.max()  # episodes end at different steps
+
+
+def test_jobs_are_handed_out_by_priority(monkeypatch):
+    from algorithms import population_eval as pe
+    # jobs j = e * k + i (individual i, episode e): priorities 1, 5, 3 for k = 3 and 2 episodes
+    assert pe.job_order(np.array([1.0, 5.0, 3.0]), 3, 2).tolist() == [1, 4, 2, 5, 0, 3]
+    assert pe.job_order(None, 3, 2).tolist() == [0, 1, 2, 3, 4, 5]
+    assert pe.job_order(np.array([2.0, 2.0]), 2, 1).tolist() == [0, 1]  # ties keep job order
+    with pytest.raises(ValueError, match=r"priority has shape \(2,\); expected \(3,\)"):
+        pe.job_order(np.array([1.0, 2.0]), 3, 1)
+    # the runner resets episodes in that order (each reset draws from its episode's seed)
+    started = []
+    real = pe.make_rng
+    monkeypatch.setattr(pe, "make_rng", lambda seed: started.append(seed) or real(seed))
+    spec = ea.policy_spec(PENDULUM, ea.resolve_config(PENDULUM, {}))
+    seeds = np.array([[10, 11], [20, 21], [30, 31]])
+    with PopulationEvaluator(PENDULUM.body(), spec, 20, workers=1, batch=2) as ev:
+        started.clear()  # the evaluator's own start-up checks draw from generators too
+        ev.evaluate(spec.xavier(np.random.default_rng(0), 3), seeds, priority=np.array([1.0, 5.0, 3.0]))
+    assert started == [20, 21, 30, 31, 10, 11]
 
 
 def test_file_backed_block_when_dev_shm_is_full(monkeypatch):
