@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import itertools
 import mmap
 import multiprocessing as mp
 import os
@@ -166,8 +167,9 @@ class LockstepRunner:
         k, episodes = seeds.shape
         cpu0 = time.process_time()
         job_returns, job_lengths = np.zeros(k * episodes), np.zeros(k * episodes, dtype=np.int64)
-        order = iter(job_order(priority, k, episodes).tolist())
-        rec = self.run_jobs(flats, seeds, lambda: next(order, k * episodes), job_returns, job_lengths, record)
+        order = job_order(priority, k, episodes)
+        counter = itertools.count()
+        rec = self.run_jobs(flats, seeds, lambda: next(counter), job_returns, job_lengths, record, order)
         if self.log_ctrl:
             job_seeds = seeds.T.reshape(-1)
             self.ctrl_log = [(int(job_seeds[j]), self._ctrl_log[j]) for j in range(k * episodes)]
@@ -176,15 +178,17 @@ class LockstepRunner:
         return ChunkResult(returns, lengths, observations, time.process_time() - cpu0)
 
     def run_jobs(self, flats: np.ndarray, seeds: np.ndarray, take: Callable[[], int], returns: np.ndarray,
-                 lengths: np.ndarray, record: tuple[int, int] | None = None) -> dict[int, np.ndarray]:
-        """Run the jobs that ``take()`` hands out until it gives one >= ``seeds.size``.
+                 lengths: np.ndarray, record: tuple[int, int] | None = None,
+                 order: np.ndarray | None = None) -> dict[int, np.ndarray]:
+        """Run the jobs at the positions that ``take()`` hands out (0, 1, ... from a counter shared by
+        whoever runs the same jobs) until it gives one >= ``seeds.size``.
 
-        Job ``j`` is episode ``j // k`` of individual ``j % k`` (``k = len(flats)``; first
-        episodes first: they record inputs), seeded ``seeds[j % k, j // k]``; its return
-        and length go to ``returns[j]`` and ``lengths[j]``. Returns the recorded inputs of
-        the first episodes this call ran, by individual.
+        Position ``c`` is job ``order[c]`` (:func:`job_order`; None: job ``c``). Job ``j`` is
+        episode ``j // k`` of individual ``j % k`` (``k = len(flats)``; first episodes record
+        inputs), seeded ``seeds[j % k, j // k]``; its return and length go to ``returns[j]`` and
+        ``lengths[j]``. Returns the recorded inputs of the first episodes this call ran, by individual.
         """
-        jobs = _Jobs(self, flats, seeds, take, returns, lengths, record)
+        jobs = _Jobs(self, flats, seeds, take, returns, lengths, record, order)
         jobs.run()
         if jobs.ctrl_log is not None:
             self._ctrl_log = {j: np.asarray(c).reshape(len(c), -1) for j, c in jobs.ctrl_log.items()}
@@ -218,9 +222,10 @@ class _Jobs:
     """One :meth:`LockstepRunner.run`: the episode queue and the per-slot arrays (row = slot)."""
 
     def __init__(self, runner: LockstepRunner, flats: np.ndarray, seeds: np.ndarray, take: Callable[[], int],
-                 returns: np.ndarray, lengths: np.ndarray, record: tuple[int, int] | None) -> None:
+                 returns: np.ndarray, lengths: np.ndarray, record: tuple[int, int] | None,
+                 order: np.ndarray | None) -> None:
         body, spec = runner.body, runner.spec
-        self.runner, self.seeds, self.take = runner, seeds, take
+        self.runner, self.seeds, self.take, self.order = runner, seeds, take, order
         self.k, self.n_jobs = len(flats), int(seeds.size)
         self.B = B = min(runner.batch, self.n_jobs)
         self.blocks = spec.unflatten(flats)
@@ -247,10 +252,11 @@ class _Jobs:
         (one warm code path instead of a reset between two physics steps); keep their start states."""
         r, nstate = self.runner, self.runner.sim.state.shape[1]
         for _ in range(_PREFETCH):
-            j = int(self.take())
-            if j >= self.n_jobs:
+            c = int(self.take())
+            if c >= self.n_jobs:
                 self.exhausted = True
                 return
+            j = c if self.order is None else int(self.order[c])
             rng = make_rng(int(self.seeds[j % self.k, j // self.k]))
             r.reset(r.body, r.model, r.scratch, rng)
             state = np.empty(nstate)
@@ -442,21 +448,19 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
         conn.send(("error", traceback.format_exc()))
         return
     conn.send(("ready", None))
-    current: dict[str, np.ndarray | None] = {"order": None}  # this call's hand-out order (job_order)
 
     def take() -> int:
         with counter.get_lock():
             c = counter.value
             counter.value = c + 1
-        order = current["order"]
-        return int(order[c]) if c < len(order) else c
+        return c
 
     ref, handle, buf = None, None, None
     while True:
         msg = conn.recv()
         if msg is None:
             break
-        v = current["order"] = None  # views of the block from a call that failed must not keep it open
+        v = None  # views of the block from a call that failed must not keep it open
         try:
             block_ref, P, episodes, record = msg
             if block_ref != ref:  # the parent grew the block
@@ -466,10 +470,9 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
                 handle, buf = _Block.attach(block_ref)
                 ref = block_ref
             v = _views(buf, P, episodes, spec)
-            current["order"] = v["order"]
             cpu0 = time.process_time()
-            rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record)
-            v = current["order"] = None
+            rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record, v["order"])
+            v = None
             conn.send(("ok", (rec, time.process_time() - cpu0)))
         except Exception:
             conn.send(("error", traceback.format_exc()))
@@ -545,9 +548,9 @@ class PopulationEvaluator:
         flats = np.asarray(flats, dtype=np.float64)
         P = len(flats)
         seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
-        order = job_order(priority, P, seeds.shape[1])  # checked before any work
         if self._local is not None:
             return self._local.run(flats, seeds, record, priority)
+        order = job_order(priority, P, seeds.shape[1])  # checked before any work
         episodes = seeds.shape[1]
         block = self._block(_layout(P, episodes, self.spec)[1])
         v = _views(block.buf, P, episodes, self.spec)
