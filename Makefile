@@ -12,16 +12,32 @@ RESULTS ?= results
 JOBS ?=
 export MUJOCO_GL ?= egl
 
-.PHONY: install test test-slow reproduce report perf clean-venv
+.PHONY: install lock test test-slow reproduce report perf clean-venv
 
 install: $(STAMP)
 
-# constraints.txt pins torch==2.13.0, the CPU build that lies on this machine's disk.
-$(STAMP): pyproject.toml constraints.txt
+# requirements.lock pins the whole dependency tree (exact versions, torch==2.13.0 the CPU
+# build that lies on this machine's disk), so reference results and a user's run share one
+# environment; the package itself is installed on top of it without resolving anything.
+$(STAMP): pyproject.toml constraints.txt requirements.lock
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --quiet -c constraints.txt -e ".[dev,ray]"
+	$(PIP) install --quiet -c constraints.txt -r requirements.lock
+	$(PIP) install --quiet --no-deps -e .
+	$(PY) -m pip check
 	touch $(STAMP)
+
+# Regenerate requirements.lock: resolve pyproject's ranges afresh in a throw-away venv
+# (torch through constraints.txt) and freeze every package but locobench itself.
+LOCK_VENV := /tmp/locobench-lock-venv
+lock:
+	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/pip install --quiet --upgrade pip
+	$(LOCK_VENV)/bin/pip install --quiet -c constraints.txt ".[dev,ray]"
+	{ echo "# The whole dependency tree of locobench[dev,ray], exact versions. Regenerate: make lock"; \
+	  echo "# Resolved on $$(date -u +%Y-%m-%d) with $$($(LOCK_VENV)/bin/python --version) on $$(uname -m)."; \
+	  $(LOCK_VENV)/bin/pip freeze --exclude locobench; } > requirements.lock
+	rm -rf $(LOCK_VENV)
 
 test: install
 	$(VENV)/bin/pytest -q

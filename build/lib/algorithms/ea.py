@@ -1,0 +1,446 @@
+"""The thesis evolutionary algorithm (algorithm 1, section 4.1) with dynamic niches.
+
+Each generation: evaluate every individual (lockstep, :mod:`algorithms.population_eval`);
+update the niches (:mod:`algorithms.niches`: assign new members, eq 2.10, merge,
+split, grow); sort per niche; rank-linear replacement per niche; directional
+crossover inside each niche and with random other niches (tournament selection);
+weighted multi-parent crossover over the whole population (global tournament);
+creep mutation with momentum (optionally SM-G-SUM safe) of everyone except each
+niche's ``elitism`` best; offspring join the population (and a niche at the next
+update). Every individual, survivors included, is re-evaluated each generation
+on fresh episode seeds (``episode_seed(seed, generation, index)``), handed to the
+workers longest expected episode first (the parent's last length; the order changes
+no result, only how well the workers' batches stay full at the end of a generation). The budget
+is checked between generations: no new generation starts once
+``budget.spent()``, so the count may pass ``env_steps`` by one generation.
+
+Precision: the genomes and every operator are float64; the population's forward
+pass runs in ``precision`` (float32 by default: half the weight bytes read per
+individual and control step, the dominant cost beside the physics). The returned
+policies carry it, so the harness's evaluation and saved policies act exactly as
+the fitness evaluation did.
+
+Choices where the thesis gives no number (config fields): momentum decay 0.9
+and gain 0.1 (eq 2.5), |m| clipped just below sigma/10; each niche crosses with
+``n_random_niches`` = 1 random other niche per generation (prob 0.6); a child's
+momentum is the same convex combination of its parents' momenta; multi-parent
+weights ``u_i / sum u``, ``u ~ U(0, 1)``; sigma constant by default
+(``sigma_decay`` = 1); niche rules in :mod:`algorithms.niches`.
+
+Dynamic population. Offspring do not replace parents: in a niche of n members
+there are floor(n/2) crossover trials, each giving one child with
+``p_crossover_niche``, while replacement kills rank r >= s (s =
+``replacement_start``) with probability (r - s + 1)/(n - s), about (n - s + 1)/2
+deaths. A niche therefore tends to n* = (s - 1)/(1 - p) (47.5 for s = 20, p = 0.6)
+plus its share of between-niche and multi-parent children; the population is
+about n* times the number of niches (so it grows from 128 while niches fill up
+and shrinks as they merge) and never exceeds ``extinction_size`` (excess
+offspring are dropped at random).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from algorithms import operators as ops
+from algorithms.base import Budget, Method, RunLog, TaskNotSupported, merge_config
+from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
+from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
+from algorithms.population_eval import PopulationEvaluator, episode_seed
+from algorithms.registry import register
+
+VERSION = "2"  # 2: float32 inference in the population evaluation (config "precision")
+
+
+def default_config(task: Any = None) -> dict:
+    """Appendix B values (identical for all four thesis tasks) plus our documented choices."""
+    return {
+        "population": 128,            # initial population (Xavier nets)
+        "max_niches": 100,
+        "r_merge": 3.0,
+        "r_niche": 4.0,
+        "split_size": 64,             # niches larger than this try a split (chosen)
+        "split_merge_factor": 0.5,    # merge radius of the two halves of a split (chosen)
+        "radius_growth": 0.01,        # r_niche, r_merge *= 1.01 per generation (chosen)
+        "p_mutation": 0.01,           # per gene
+        "sigma": 1.0,                 # initial creep mutation std (eq 2.4, appendix B "initial sigma_j")
+        "sigma_decay": 1.0,           # sigma_g = max(sigma * sigma_decay^g, sigma_min) (1.0: constant)
+        "sigma_min": 0.0,
+        "momentum_decay": 0.9,        # gamma of eq 2.5 (chosen)
+        "momentum_gain": 0.1,         # eta of eq 2.5 (chosen)
+        "momentum_max_frac": 0.1,     # |m| < momentum_max_frac * sigma (appendix B: sigma/10)
+        "p_crossover_niche": 0.6,
+        "p_crossover_between": 0.6,   # per (niche, random other niche) pair (chosen)
+        "n_random_niches": 1,         # other niches each niche crosses with per generation (chosen)
+        "p_crossover_global": 0.01,   # multi-parent children per individual
+        "tournament_niche": 8,
+        "tournament_global": 200,
+        "p_tour": 0.6,
+        "elitism": 4,                 # a niche's best never mutated
+        "n_parents": 4,               # multi-parent crossover
+        "replacement_start": 20,
+        "extinction_size": 10000,     # population cap
+        "safe_mutation": False,       # SM-G-SUM (eqs 2.6-2.9)
+        "sm_samples": 32,             # observations kept per individual for the sensitivity
+        "sm_stride": 10,              # FFNN: every sm_stride-th step; RNN: consecutive from the start
+        "sm_floor": 0.01,             # sensitivity floor (eq 2.8 never divides by ~0)
+        "policy": "ffnn",
+        "rnn_units": 16,
+        "precision": "float32",       # forward-pass dtype of the evaluation (genomes stay float64; chosen)
+        "hidden": [64, 64],           # hidden sizes for tasks without appendix B layers
+        "workers": None,              # evaluation processes (None = all cores)
+        "lockstep_batch": 48,         # individuals stepped together per worker (refilled as episodes end)
+        "episodes_per_eval": 1,
+        "reevaluate": True,           # re-evaluate unchanged survivors each generation (False: keep their fitness)
+        "max_generations": None,
+    }
+
+
+# --- state and results ---------------------------------------------------------------
+
+@dataclasses.dataclass
+class EAState:
+    """The population after a generation's evaluation and niche update."""
+
+    spec: PolicySpec
+    X: np.ndarray                  # (P, n_params) genomes
+    M: np.ndarray                  # (P, n_params) mutation momenta
+    fitness: np.ndarray            # (P,) mean episode return
+    labels: np.ndarray             # (P,) niche id
+    niches: NicheSet
+    generation: int = 0
+    observations: list[np.ndarray | None] | None = None  # last evaluation's inputs (safe mutation)
+    parent: np.ndarray | None = None   # (P,) individual of the previous generation it came from (-1: none)
+    lengths: np.ndarray | None = None  # (P,) env steps of each individual's last evaluation
+
+
+@dataclasses.dataclass
+class NicheSummary:
+    """One niche for the hybrid: its rank by best fitness, and its best individuals."""
+
+    niche_id: int
+    rank: int
+    size: int
+    best_fitness: float
+    mean_fitness: float
+    elite_flats: np.ndarray      # (<= elitism, n_params), best first
+    elite_fitness: np.ndarray
+
+
+@dataclasses.dataclass
+class EAResult:
+    policy: NetworkPolicy
+    niches: list[NicheSummary]
+    state: EAState
+    generations: int
+
+
+def niche_elites(state: EAState, k: int | None = None, elitism: int = 4) -> list[NicheSummary]:
+    """The ``k`` best niches (all if None) by best fitness, each with its ``elitism`` best genomes."""
+    out = []
+    for nid in np.unique(state.labels):
+        idx = np.flatnonzero(state.labels == nid)
+        idx = idx[np.argsort(-state.fitness[idx], kind="stable")]
+        out.append(NicheSummary(int(nid), -1, int(idx.size), float(state.fitness[idx[0]]),
+                                float(state.fitness[idx].mean()), state.X[idx[:elitism]].copy(),
+                                state.fitness[idx[:elitism]].copy()))
+    out.sort(key=lambda s: (-s.best_fitness, s.niche_id))
+    for r, s in enumerate(out):
+        s.rank = r
+    return out if k is None else out[:k]
+
+
+def best_policy(state: EAState) -> NetworkPolicy:
+    i = int(np.argmax(state.fitness))
+    return NetworkPolicy(state.spec, state.X[i], meta={"fitness": float(state.fitness[i]),
+                                                       "niche_id": int(state.labels[i]),
+                                                       "generation": state.generation})
+
+
+# --- config ----------------------------------------------------------------------------
+
+def resolve_config(task: Any, config: dict | None) -> dict:
+    cfg = merge_config("ea", default_config(task), config)
+    checks = {"population": 2, "max_niches": 1, "tournament_niche": 1, "tournament_global": 1, "elitism": 0,
+              "n_parents": 1, "replacement_start": 1, "extinction_size": 2, "episodes_per_eval": 1,
+              "n_random_niches": 0, "split_size": 2, "lockstep_batch": 1, "rnn_units": 1, "sm_samples": 1, "sm_stride": 1}
+    for key, low in checks.items():
+        if int(cfg[key]) != cfg[key] or cfg[key] < low:
+            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be an integer >= {low}")
+    if not 0.0 < float(cfg["sigma_decay"]) <= 1.0 or float(cfg["sigma_min"]) < 0:
+        raise ValueError(f"ea: config 'sigma_decay'={cfg['sigma_decay']!r} must be in (0, 1] and "
+                         f"'sigma_min'={cfg['sigma_min']!r} >= 0")
+    for key in ("p_mutation", "p_crossover_niche", "p_crossover_between", "p_crossover_global", "p_tour",
+                "momentum_decay"):
+        if not 0.0 <= float(cfg[key]) <= 1.0:
+            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be in [0, 1]")
+    if float(cfg["momentum_decay"]) >= 1.0:
+        raise ValueError(f"ea: config 'momentum_decay'={cfg['momentum_decay']!r} must be in [0, 1)")
+    for key in ("r_merge", "r_niche", "sigma", "momentum_gain", "momentum_max_frac", "split_merge_factor"):
+        if not float(cfg[key]) > 0:
+            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be > 0")
+    if cfg["population"] > cfg["extinction_size"]:
+        raise ValueError(f"ea: config 'population'={cfg['population']} exceeds 'extinction_size'="
+                         f"{cfg['extinction_size']}")
+    if cfg["policy"] not in ("ffnn", "rnn"):
+        raise ValueError(f"ea: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
+    if cfg["precision"] not in DTYPES:
+        raise ValueError(f"ea: config 'precision'={cfg['precision']!r} is not allowed; allowed values: {list(DTYPES)}")
+    if task is not None and task.body() is None:
+        from tasks.registry import list_tasks
+        raise TaskNotSupported(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a "
+                               f"thesis task, one of {[t.name for t in list_tasks('thesis')]}")
+    return cfg
+
+
+def policy_spec(task: Any, cfg: dict) -> PolicySpec:
+    layers = task.layers or (task.obs_dim, *cfg["hidden"], task.act_dim)
+    return PolicySpec.make(layers, cfg["policy"], int(cfg["rnn_units"]), cfg["precision"])
+
+
+def niche_config(cfg: dict) -> NicheConfig:
+    return NicheConfig(max_niches=int(cfg["max_niches"]), r_merge=float(cfg["r_merge"]),
+                       r_niche=float(cfg["r_niche"]), split_size=int(cfg["split_size"]),
+                       split_merge_factor=float(cfg["split_merge_factor"]),
+                       radius_growth=float(cfg["radius_growth"]))
+
+
+def current_sigma(cfg: dict, generation: int) -> float:
+    """Creep-mutation std used when breeding from ``generation``: ``max(sigma decay^g, sigma_min)``."""
+    return max(float(cfg["sigma"]) * float(cfg["sigma_decay"]) ** generation, float(cfg["sigma_min"]))
+
+
+# --- breeding --------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Offspring:
+    """The next population before evaluation; ``origin[i]`` = old index for survivors, -1 for children."""
+
+    X: np.ndarray
+    M: np.ndarray
+    labels: np.ndarray
+    origin: np.ndarray
+    parent: np.ndarray          # first parent (children) or self (survivors), old indices
+    changed: np.ndarray         # genome differs from last generation's (children, mutated survivors)
+    counts: dict[str, int]
+
+
+def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
+    """Replacement, crossovers and mutation of algorithm 1 on an evaluated, niched population."""
+    X, M, f, labels = state.X, state.M, state.fitness, state.labels
+    P = len(X)
+    p_tour = float(cfg["p_tour"])
+    # sort each niche (best first) and apply rank-linear replacement per niche
+    killed = np.zeros(P, dtype=bool)
+    for nid in np.unique(labels):
+        idx = np.flatnonzero(labels == nid)
+        killed[idx] = ops.replacement_kills(f[idx], int(cfg["replacement_start"]), rng)
+    alive = np.flatnonzero(~killed)
+    groups: dict[int, np.ndarray] = {}
+    for nid in np.unique(labels[alive]):
+        idx = alive[labels[alive] == nid]
+        groups[int(nid)] = idx[np.argsort(-f[idx], kind="stable")]
+
+    kids_x, kids_m, kids_parent = [], [], []
+    counts = {"killed": int(killed.sum()), "cross_niche": 0, "cross_between": 0, "cross_global": 0}
+
+    def pick(idx: np.ndarray, size: int) -> int:
+        return int(idx[ops.tournament_select(f[idx], size, p_tour, rng)])
+
+    def add_child(x: np.ndarray, m: np.ndarray, first_parent: int) -> None:
+        kids_x.append(x)
+        kids_m.append(m)
+        kids_parent.append(first_parent)
+
+    # directional crossover inside each niche (eq 2.2): floor(n/2) trials with p_crossover_niche
+    for nid, idx in groups.items():
+        if idx.size < 2:
+            continue
+        for _ in range(idx.size // 2):
+            if rng.uniform() >= cfg["p_crossover_niche"]:
+                continue
+            i = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng)
+            j = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng, exclude=[i])
+            a, b = int(idx[i]), int(idx[j])
+            add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
+            counts["cross_niche"] += 1
+    # directional crossover with random other niches
+    ids = list(groups)
+    if len(ids) > 1 and cfg["n_random_niches"] > 0:
+        for nid in ids:
+            others = [o for o in ids if o != nid]
+            chosen = rng.choice(len(others), size=min(int(cfg["n_random_niches"]), len(others)), replace=False)
+            for c in chosen:
+                if rng.uniform() >= cfg["p_crossover_between"]:
+                    continue
+                a = pick(groups[nid], cfg["tournament_niche"])
+                b = pick(groups[others[int(c)]], cfg["tournament_niche"])
+                add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
+                counts["cross_between"] += 1
+    # weighted multi-parent crossover over the whole population (eq 2.3), global tournament
+    n_global = int(rng.binomial(alive.size, cfg["p_crossover_global"]))
+    k_par = min(int(cfg["n_parents"]), alive.size)
+    for _ in range(n_global):
+        chosen: list[int] = []
+        for _ in range(k_par):
+            chosen.append(ops.tournament_select(f[alive], cfg["tournament_global"], p_tour, rng, exclude=chosen))
+        par = alive[chosen]
+        alpha = ops.simplex_weights(k_par, rng)
+        add_child(ops.multi_parent_crossover(X[par], alpha), alpha @ M[par], int(par[0]))
+        counts["cross_global"] += 1
+
+    # population cap: drop random children beyond extinction_size
+    n_kids = len(kids_x)
+    room = int(cfg["extinction_size"]) - alive.size
+    keep_kids = np.arange(n_kids)
+    if n_kids > room:
+        keep_kids = np.sort(rng.choice(n_kids, size=max(room, 0), replace=False))
+    counts["dropped"] = int(n_kids - keep_kids.size)
+
+    n_par = state.spec.n_params
+    newX = np.concatenate([X[alive], np.asarray(kids_x).reshape(-1, n_par)[keep_kids]])
+    newM = np.concatenate([M[alive], np.asarray(kids_m).reshape(-1, n_par)[keep_kids]])
+    origin = np.concatenate([alive, -np.ones(keep_kids.size, dtype=np.int64)])
+    parent = np.concatenate([alive, np.asarray(kids_parent, dtype=np.int64).reshape(-1)[keep_kids]])
+    new_labels = np.concatenate([labels[alive], -np.ones(keep_kids.size, dtype=np.int64)])
+
+    # creep mutation with momentum (eqs 2.4, 2.5), never on a niche's elitism best
+    elite = np.zeros(P, dtype=bool)
+    for idx in groups.values():
+        elite[idx[:int(cfg["elitism"])]] = True
+    sigma = current_sigma(cfg, state.generation)
+    m_max = ops.momentum_bound(sigma, float(cfg["momentum_max_frac"]))
+    n_mut = 0
+    changed = origin < 0
+    for row in range(len(newX)):
+        if origin[row] >= 0 and elite[origin[row]]:
+            continue
+        s = None
+        if cfg["safe_mutation"] and state.observations is not None:
+            obs = state.observations[parent[row]]
+            if obs is not None and len(obs):
+                s = ops.sm_g_sum_sensitivity(state.spec, newX[row], obs, float(cfg["sm_floor"]))
+        newX[row], newM[row], mask = ops.creep_mutation(
+            newX[row], newM[row], rng, p_mutation=float(cfg["p_mutation"]), sigma=sigma,
+            decay=float(cfg["momentum_decay"]), gain=float(cfg["momentum_gain"]), m_max=m_max, sensitivity=s)
+        n_mut += bool(mask.any())
+        changed[row] |= bool(mask.any())
+    counts["mutated"] = n_mut
+    counts["children"] = int(keep_kids.size)
+    return Offspring(newX, newM, new_labels, origin, parent, changed, counts)
+
+
+# --- records ---------------------------------------------------------------------------
+
+def niche_rows(state: EAState, env_steps: int) -> list[dict]:
+    ids = state.niches.ids()
+    cents = state.niches.centres(ids)
+    d = pairwise_distances(cents, cents)
+    np.fill_diagonal(d, np.nan)
+    rows = []
+    for k, nid in enumerate(ids):
+        f = state.fitness[state.labels == nid]
+        others = d[k][~np.isnan(d[k])]
+        rows.append({"generation": state.generation, "env_steps": int(env_steps), "niche_id": int(nid),
+                     "size": int(f.size), "best": float(f.max()), "mean": float(f.mean()), "std": float(f.std()),
+                     "mean_dist_to_others": float(others.mean()) if others.size else float("nan"),
+                     "min_dist_to_others": float(others.min()) if others.size else float("nan")})
+    return rows
+
+
+# --- the loop --------------------------------------------------------------------------
+
+def _fitness_from(returns: np.ndarray, episodes: int) -> np.ndarray:
+    f = np.asarray(returns, dtype=np.float64) / episodes
+    bad = ~np.isfinite(f)
+    if bad.any():  # a diverged simulation ranks last
+        f[bad] = (f[~bad].min() - 1.0) if (~bad).any() else -1.0
+    return f
+
+
+def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
+    """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
+    cfg = resolve_config(task, config)  # refuses a task without a Body
+    body = task.body()
+    spec = policy_spec(task, cfg)
+    rng = np.random.default_rng([int(seed), 0xEA])
+    episodes = int(cfg["episodes_per_eval"])
+    record = None
+    if cfg["safe_mutation"]:
+        record = (int(cfg["sm_samples"]), 1 if spec.recurrent else int(cfg["sm_stride"]))
+    niches = NicheSet(niche_config(cfg))
+    X = spec.xavier(rng, int(cfg["population"]))
+    M = np.zeros_like(X)
+    labels = np.full(len(X), -1, dtype=np.int64)
+    counts: dict[str, int] = {}
+    off: Offspring | None = None
+    g = 0
+    with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
+        while True:
+            # evaluate
+            todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
+            seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
+            # longest expected episodes first (the parent's last length; the hand-out order, not the results)
+            priority = None if off is None else state.lengths[off.parent[todo]]
+            res = evaluator.evaluate(X[todo], seeds.reshape(len(todo), episodes), record, priority)
+            budget.meter.add(int(res.lengths.sum()))
+            fitness = np.empty(len(X))
+            observations = [None] * len(X) if record is not None else None
+            if off is not None and not cfg["reevaluate"]:  # unchanged survivors keep their fitness
+                keep = np.flatnonzero(~off.changed)
+                fitness[keep] = state.fitness[off.origin[keep]]
+                if observations is not None:
+                    for i in keep:
+                        observations[i] = state.observations[off.origin[i]]
+            fitness[todo] = _fitness_from(res.returns, episodes)
+            lengths = np.zeros(len(X), dtype=np.int64)  # steps of each individual's last evaluation
+            lengths[todo] = res.lengths
+            if off is not None and not cfg["reevaluate"]:
+                lengths[keep] = state.lengths[off.origin[keep]]
+            if observations is not None:
+                for j, i in enumerate(todo):
+                    observations[i] = res.observations[j]
+            # update niches
+            if g == 0:
+                labels = niches.init_each(X)
+                niche_counts = {"opened": len(X), "merges": 0, "splits": 0}
+                niches.update_centres(X, fitness, labels)
+                labels, niche_counts["merges"] = niches.merge(X, fitness, labels)
+            else:
+                labels, niche_counts = niches.update(X, fitness, labels, rng)
+            state = EAState(spec, X, M, fitness, labels, niches, g, observations, lengths=lengths)
+            # records
+            log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
+                        mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
+                        evaluated=len(todo), mean_length=float(res.lengths.mean() / episodes) if len(todo) else 0.0,
+                        sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
+                        **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
+            log.extra("niches", niche_rows(state, budget.meter.count))
+            log.maybe_evaluate(best_policy(state), generation=g)
+            if budget.spent() or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"])):
+                break
+            # breed the next generation
+            off = breed(state, cfg, rng)
+            X, M, labels, counts = off.X, off.M, off.labels, off.counts
+            g += 1
+    return EAResult(best_policy(state), niche_elites(state, elitism=int(cfg["elitism"])), state, g + 1)
+
+
+def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> NetworkPolicy:
+    """The registry's train contract: the best individual of the last generation.
+
+    The best individual of each of the 5 best niches rides along as
+    ``policy.extra_policies`` (saved as ``policy-niche-<id>.npz``, for per-niche gait filmstrips).
+    """
+    res = run_ea(task, budget, seed, config, log)
+    res.policy.extra_policies = {f"niche-{n.niche_id}": NetworkPolicy(res.state.spec, n.elite_flats[0])
+                                 for n in res.niches[:5]}
+    return res.policy
+
+
+METHOD = register(Method(name="ea", train=train, default_config=default_config, check=resolve_config,
+                         description="thesis EA: dynamic niches, directional/multi-parent crossover, "
+                                     "creep mutation with momentum (algorithm 1)",
+                         version=VERSION))

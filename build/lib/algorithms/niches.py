@@ -1,0 +1,213 @@
+"""Dynamic niche clustering (thesis 2.2.6): assign, re-centre (eq 2.10), merge, split, grow.
+
+Membership is one label per individual (its niche id), so every individual is in
+exactly one niche by construction. Each niche has a centre and its own two radii:
+``r_niche`` (a new member joins when closer than it) and ``r_merge`` (two niches
+merge when their centres are closer than the smaller of their merge radii).
+
+Choices where the thesis leaves a detail open (all config fields):
+
+* New members join the *nearest* niche whose centre is within its ``r_niche``;
+  else a new niche is opened (centre = the individual) while fewer than
+  ``max_niches`` exist; else they join the nearest niche. At the start every
+  individual has its own niche (algorithm 1), even when that is > ``max_niches``.
+* Eq 2.10 needs positive fitness. When a niche's fitness has a value <= 0, it is
+  shifted to ``f - min f + eps`` with ``eps = 1e-3 (max f - min f)`` (``1`` when all
+  are equal), so the worst member keeps a small weight; positive fitness is used as is.
+* A merged niche takes the smaller id, both radii are the larger of the two.
+* A niche of more than ``split_size`` members tries a random split: two random
+  members seed two halves, every member goes to the nearer seed; the split is
+  kept when the two eq-2.10 centres are at least ``split_merge_factor * r_merge``
+  apart, and both halves get that decreased merge radius. The half with the best
+  member keeps the id. No split when ``max_niches`` niches exist.
+* Radii grow by the factor ``1 + radius_growth`` per generation (step 5).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Niche:
+    id: int
+    centre: np.ndarray
+    r_niche: float
+    r_merge: float
+
+
+@dataclasses.dataclass(frozen=True)
+class NicheConfig:
+    max_niches: int = 100
+    r_merge: float = 3.0
+    r_niche: float = 4.0
+    split_size: int = 64
+    split_merge_factor: float = 0.5
+    radius_growth: float = 0.01
+
+
+def positive_weights(fitness: np.ndarray) -> np.ndarray:
+    """Fitness as eq-2.10 weights: unchanged when all > 0, else shifted (see module doc)."""
+    f = np.asarray(fitness, dtype=np.float64)
+    if f.size == 0 or f.min() > 0:
+        return f
+    spread = f.max() - f.min()
+    eps = 1e-3 * spread if spread > 0 else 1.0
+    return f - f.min() + eps
+
+
+def centre_update(centre: np.ndarray, members: np.ndarray, fitness: np.ndarray) -> np.ndarray:
+    """Eq 2.10: ``x_mu + sum_i (x_i - x_mu) f_i / sum_i f_i`` over the niche's members."""
+    w = positive_weights(fitness)
+    return centre + ((members - centre) * w[:, None]).sum(axis=0) / w.sum()
+
+
+def pairwise_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances (len(a), len(b))."""
+    d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+class NicheSet:
+    """The niches of one EA run and their update rule (steps 2-5 of 2.2.6)."""
+
+    def __init__(self, config: NicheConfig) -> None:
+        self.cfg = config
+        self.niches: dict[int, Niche] = {}
+        self._next_id = 0
+
+    # -- bookkeeping ------------------------------------------------------------------
+    def _open(self, centre: np.ndarray, r_niche: float | None = None, r_merge: float | None = None) -> int:
+        nid = self._next_id
+        self._next_id += 1
+        self.niches[nid] = Niche(nid, np.array(centre, dtype=np.float64),
+                                 self.cfg.r_niche if r_niche is None else r_niche,
+                                 self.cfg.r_merge if r_merge is None else r_merge)
+        return nid
+
+    def ids(self) -> list[int]:
+        return sorted(self.niches)
+
+    def centres(self, ids: list[int] | None = None) -> np.ndarray:
+        ids = self.ids() if ids is None else ids
+        return np.stack([self.niches[i].centre for i in ids])
+
+    def init_each(self, X: np.ndarray) -> np.ndarray:
+        """Step 1: one niche per individual, centre = its genome. Returns the labels."""
+        return np.array([self._open(x) for x in X], dtype=np.int64)
+
+    # -- step 2: assign new members -----------------------------------------------------
+    def assign(self, X: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """Give every individual with label -1 a niche (see module doc)."""
+        labels = labels.copy()
+        new = np.flatnonzero(labels < 0)
+        if new.size == 0:
+            return labels
+        ids = self.ids()
+        radii = np.array([self.niches[i].r_niche for i in ids])
+        d = pairwise_distances(X[new], self.centres(ids))
+        extra: list[int] = []  # niches opened earlier in this call
+        for row, ind in enumerate(new):
+            x = X[ind]
+            dist, cand, r = d[row], ids, radii
+            if extra:
+                dist = np.concatenate([dist, np.linalg.norm(self.centres(extra) - x, axis=1)])
+                cand = ids + extra
+                r = np.concatenate([radii, [self.niches[i].r_niche for i in extra]])
+            inside = np.flatnonzero(dist < r)
+            if inside.size:
+                labels[ind] = cand[inside[np.argmin(dist[inside])]]
+            elif len(self.niches) < self.cfg.max_niches:
+                labels[ind] = self._open(x)
+                extra.append(int(labels[ind]))
+            else:
+                labels[ind] = cand[int(np.argmin(dist))]
+        return labels
+
+    # -- step 2 (eq 2.10): centres ------------------------------------------------------
+    def update_centres(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray) -> None:
+        for nid in list(self.niches):
+            idx = np.flatnonzero(labels == nid)
+            if idx.size == 0:
+                del self.niches[nid]
+                continue
+            n = self.niches[nid]
+            n.centre = centre_update(n.centre, X[idx], fitness[idx])
+
+    # -- step 3: merge ---------------------------------------------------------------
+    def merge(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, int]:
+        """Merge niches closer than the smaller merge radius, closest pairs first, until none are."""
+        labels = labels.copy()
+        merges = 0
+        while len(self.niches) > 1:
+            ids = self.ids()
+            d = pairwise_distances(self.centres(ids), self.centres(ids))
+            rm = np.array([self.niches[i].r_merge for i in ids])
+            lim = np.minimum(rm[:, None], rm[None, :])
+            np.fill_diagonal(d, np.inf)
+            close = np.argwhere(np.triu(d < lim, 1))
+            if close.size == 0:
+                break
+            close = close[np.argsort(d[close[:, 0], close[:, 1]], kind="stable")]
+            used: set[int] = set()
+            for a, b in close:
+                if a in used or b in used:
+                    continue
+                used.update((a, b))
+                keep, gone = ids[a], ids[b]  # ids sorted: a < b, the smaller id survives
+                labels[labels == gone] = keep
+                k, g = self.niches[keep], self.niches.pop(gone)
+                k.r_niche, k.r_merge = max(k.r_niche, g.r_niche), max(k.r_merge, g.r_merge)
+                idx = np.flatnonzero(labels == keep)
+                k.centre = centre_update(k.centre, X[idx], fitness[idx])
+                merges += 1
+        return labels, merges
+
+    # -- step 4: split ---------------------------------------------------------------
+    def split(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray,
+              rng: np.random.Generator) -> tuple[np.ndarray, int]:
+        labels = labels.copy()
+        splits = 0
+        for nid in self.ids():
+            if len(self.niches) >= self.cfg.max_niches:
+                break
+            idx = np.flatnonzero(labels == nid)
+            if idx.size <= self.cfg.split_size:
+                continue
+            a, b = rng.choice(idx, size=2, replace=False)
+            near_a = np.linalg.norm(X[idx] - X[a], axis=1) <= np.linalg.norm(X[idx] - X[b], axis=1)
+            part_a, part_b = idx[near_a], idx[~near_a]
+            if part_a.size == 0 or part_b.size == 0:
+                continue
+            n = self.niches[nid]
+            ca = centre_update(n.centre, X[part_a], fitness[part_a])
+            cb = centre_update(n.centre, X[part_b], fitness[part_b])
+            r_new = n.r_merge * self.cfg.split_merge_factor
+            if np.linalg.norm(ca - cb) < r_new:
+                continue
+            if fitness[part_b].max() > fitness[part_a].max():
+                part_a, part_b, ca, cb = part_b, part_a, cb, ca
+            n.centre, n.r_merge = ca, r_new
+            labels[part_b] = self._open(cb, r_niche=n.r_niche, r_merge=r_new)
+            splits += 1
+        return labels, splits
+
+    # -- step 5: grow ----------------------------------------------------------------
+    def grow(self) -> None:
+        g = 1.0 + self.cfg.radius_growth
+        for n in self.niches.values():
+            n.r_niche *= g
+            n.r_merge *= g
+
+    def update(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray,
+               rng: np.random.Generator) -> tuple[np.ndarray, dict[str, int]]:
+        """One generation's niche update: assign, eq 2.10, merge, split, grow."""
+        opened_before = self._next_id
+        labels = self.assign(X, labels)
+        opened = self._next_id - opened_before
+        self.update_centres(X, fitness, labels)
+        labels, merges = self.merge(X, fitness, labels)
+        labels, splits = self.split(X, fitness, labels, rng)
+        self.grow()
+        return labels, {"opened": opened, "merges": merges, "splits": splits}

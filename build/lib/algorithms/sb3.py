@@ -1,0 +1,197 @@
+"""Stable-Baselines3 baselines (PPO, SAC, TD3) through the locobench method contract.
+
+Each trains on the budget's metered envs (``budget.make_vec_env``), evaluates via
+``log.maybe_evaluate`` with a deterministic wrapper around ``model.predict``,
+and stops at the step budget: SB3's own loop runs to ``total_timesteps =
+budget.env_steps``, so PPO ends on the first whole rollout at or past the budget
+and SAC/TD3 (one env step per call) end exactly on it (with ``n_envs`` envs: the
+first multiple of ``n_envs`` at or past it). A wall-clock limit stops at the next step.
+
+Defaults are RL Zoo's MuJoCo hyper-parameters (rl-baselines3-zoo
+``hyperparams/{ppo,sac,td3}.yml``, the generic MuJoCo entries): PPO n_steps
+2048, batch 64, 10 epochs, gae 0.95, gamma 0.99, lr 3e-4, clip 0.2, observation
+and reward normalisation (VecNormalize); SAC learning_starts 10000, batch 256,
+buffer 1e6, auto entropy; TD3 learning_starts 10000, Gaussian action noise 0.1,
+net [400, 300], lr 1e-3, batch 256. Rule for small budgets: learning_starts is
+capped at 10% of the step budget (``min(learning_starts, env_steps // 10)``), so
+a short run still spends 90% of its steps learning. Every value is a config key.
+"""
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from algorithms.base import Budget, Method, RunLog, merge_config
+from algorithms.registry import register
+
+VERSION = "1"
+
+CONFIG_DOC: dict[str, str] = {
+    "policy": "network kind; SB3 baselines support 'ffnn' only (MlpPolicy)",
+    "net_arch": "hidden layer sizes of the actor and critic MLPs",
+    "n_envs": "parallel training envs",
+    "subprocess_envs": "run envs in subprocesses (null = when n_envs > 1 and > 1 core)",
+    "normalize": "PPO: VecNormalize observations and rewards (RL Zoo MuJoCo); the policy carries the obs stats",
+    "learning_rate": "Adam learning rate",
+    "gamma": "discount",
+    "batch_size": "minibatch size",
+    "n_steps": "PPO: steps per env per rollout",
+    "n_epochs": "PPO: passes over each rollout",
+    "gae_lambda": "PPO: GAE lambda",
+    "clip_range": "PPO: clip epsilon",
+    "ent_coef": "entropy coefficient (SAC: 'auto' = learned temperature)",
+    "vf_coef": "PPO: value loss weight",
+    "max_grad_norm": "PPO: gradient norm clip",
+    "learning_starts": "SAC/TD3: random steps before learning (capped at 10% of the budget)",
+    "buffer_size": "SAC/TD3: replay buffer size",
+    "tau": "SAC/TD3: target network soft-update rate",
+    "train_freq": "SAC/TD3: env steps between updates",
+    "gradient_steps": "SAC/TD3: gradient steps per update",
+    "action_noise_std": "TD3: std of the Gaussian exploration noise (action units)",
+    "policy_delay": "TD3: critic updates per actor update",
+}
+
+
+def _common(task: Any) -> dict:
+    return {"policy": "ffnn", "n_envs": 1, "subprocess_envs": None}
+
+
+def ppo_defaults(task: Any) -> dict:
+    """RL Zoo / SB3 MuJoCo PPO defaults."""
+    return {**_common(task), "net_arch": [64, 64], "normalize": True, "learning_rate": 3e-4, "gamma": 0.99,
+            "batch_size": 64, "n_steps": 2048, "n_epochs": 10, "gae_lambda": 0.95, "clip_range": 0.2,
+            "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
+
+
+def sac_defaults(task: Any) -> dict:
+    """RL Zoo MuJoCo SAC defaults."""
+    return {**_common(task), "net_arch": [256, 256], "learning_rate": 3e-4, "gamma": 0.99, "batch_size": 256,
+            "learning_starts": 10_000, "buffer_size": 1_000_000, "tau": 0.005, "train_freq": 1,
+            "gradient_steps": 1, "ent_coef": "auto"}
+
+
+def td3_defaults(task: Any) -> dict:
+    """RL Zoo MuJoCo TD3 defaults."""
+    return {**_common(task), "net_arch": [400, 300], "learning_rate": 1e-3, "gamma": 0.99, "batch_size": 256,
+            "learning_starts": 10_000, "buffer_size": 1_000_000, "tau": 0.005, "train_freq": 1,
+            "gradient_steps": 1, "action_noise_std": 0.1, "policy_delay": 2}
+
+
+_DEFAULTS = {"ppo": ppo_defaults, "sac": sac_defaults, "td3": td3_defaults}
+_SPECIAL = ("policy", "n_envs", "subprocess_envs", "net_arch", "normalize", "action_noise_std")
+
+
+class SB3Policy:
+    """Deterministic :class:`~algorithms.base.TrainedPolicy` around an SB3 model (``predict(deterministic=True)``).
+
+    With VecNormalize the observation statistics are applied before ``predict``.
+    """
+
+    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8) -> None:
+        self.model, self.obs_rms, self.clip_obs, self.epsilon = model, obs_rms, clip_obs, epsilon
+
+    def initial_state(self) -> None:
+        return None
+
+    def _norm(self, obs: np.ndarray) -> np.ndarray:
+        if self.obs_rms is None:
+            return obs
+        return np.clip((obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
+                       -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def act(self, obs: np.ndarray, state: Any) -> tuple[np.ndarray, None]:
+        a, _ = self.model.predict(self._norm(np.asarray(obs)), deterministic=True)
+        return np.asarray(a), None
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out = {k: v.detach().cpu().double().numpy() for k, v in self.model.policy.state_dict().items()}
+        if self.obs_rms is not None:
+            out["obs_rms.mean"] = np.asarray(self.obs_rms.mean, dtype=np.float64)
+            out["obs_rms.var"] = np.asarray(self.obs_rms.var, dtype=np.float64)
+        return out
+
+    def frozen(self) -> "SB3Policy":
+        """A copy whose obs statistics no longer follow training (for the returned policy)."""
+        import copy
+        return SB3Policy(self.model, copy.deepcopy(self.obs_rms), self.clip_obs, self.epsilon)
+
+
+def _resolve(kind: str, task: Any, config: dict | None) -> dict:
+    cfg = merge_config(f"sb3_{kind}", _DEFAULTS[kind](task), config)
+    if cfg["policy"] != "ffnn":
+        raise ValueError(f"config 'policy'={cfg['policy']!r} is not allowed for sb3_{kind}; allowed values: ['ffnn']")
+    if int(cfg["n_envs"]) < 1:
+        raise ValueError(f"config 'n_envs'={cfg['n_envs']!r} must be >= 1")
+    return cfg
+
+
+def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)   # tiny nets: threads only add overhead and non-determinism
+    cfg = _resolve(kind, task, config)
+    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"])
+    norm = None
+    if kind == "ppo" and cfg["normalize"]:
+        venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))
+    kwargs = {k: v for k, v in cfg.items() if k not in _SPECIAL}
+    kwargs["policy_kwargs"] = {"net_arch": list(cfg["net_arch"])}
+    if kind in ("sac", "td3"):
+        # small-budget rule: at most 10% of the budget is random warm-up
+        kwargs["learning_starts"] = int(min(int(cfg["learning_starts"]), budget.env_steps // 10))
+    if kind == "td3":
+        act_dim = int(np.prod(venv.action_space.shape))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(act_dim), float(cfg["action_noise_std"]) * np.ones(act_dim))
+    algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[kind]
+    model = algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
+
+    class Hook(BaseCallback):
+        """Evaluate after each update (PPO: at each rollout start; SAC/TD3: each step); stop on the wall limit."""
+
+        def _on_rollout_start(self) -> None:
+            if kind == "ppo":
+                _log_scalars(self.model, log)   # the last train() call's losses (SB3 dumps them later)
+                log.maybe_evaluate(policy, iteration=int(self.model._n_updates // max(1, int(cfg["n_epochs"]))))
+
+        def _on_step(self) -> bool:
+            if kind != "ppo":
+                if self.num_timesteps % 1000 < int(cfg["n_envs"]):
+                    _log_scalars(self.model, log)
+                log.maybe_evaluate(policy)
+            # the step budget ends SB3's own loop on a whole rollout; only a wall-clock limit stops here
+            return budget.meter.count >= budget.env_steps or not budget.spent()
+
+    try:
+        model.learn(total_timesteps=int(budget.env_steps) - budget.meter.count, callback=Hook(),
+                    reset_num_timesteps=True, progress_bar=False)
+        _log_scalars(model, log)
+    finally:
+        venv.close()
+    return policy.frozen()
+
+
+def _log_scalars(model: Any, log: RunLog) -> None:
+    vals = {k.replace("/", "_"): float(v) for k, v in getattr(model.logger, "name_to_value", {}).items()
+            if k.startswith("train/") and isinstance(v, (int, float, np.floating)) and np.isfinite(v)}
+    if vals:
+        log.scalars(**vals)
+
+
+def _method(kind: str, desc: str) -> Method:
+    def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
+        return _train(kind, task, budget, seed, config, log)
+    train.__doc__ = desc
+    return register(Method(name=f"sb3_{kind}", train=train, default_config=_DEFAULTS[kind], description=desc,
+                           version=VERSION, check=lambda task, cfg: _resolve(kind, task, cfg)))
+
+
+SB3_PPO = _method("ppo", "Stable-Baselines3 PPO, RL Zoo MuJoCo defaults")
+SB3_SAC = _method("sac", "Stable-Baselines3 SAC, RL Zoo MuJoCo defaults")
+SB3_TD3 = _method("td3", "Stable-Baselines3 TD3, RL Zoo MuJoCo defaults")

@@ -1,0 +1,332 @@
+"""Tidy tables from run records: one row per run, one row per evaluation point.
+
+Reads only ``results/<experiment>/<profile>/runs/*/`` (CONTRACTS.md). A run
+enters the tables only when ``status.json`` says ``done`` and every file it
+needs parses; every other run directory is listed in :attr:`Tables.excluded`
+with the reason.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+#: Columns of :attr:`Tables.runs`; these identify a run in every other table.
+RUN_KEYS = ["run_id", "task", "label", "method", "variant", "seed"]
+RUN_COLUMNS = RUN_KEYS + ["state", "env_steps", "budget_env_steps", "eval_every", "wall_s",
+                          "final_return_mean", "final_return_std", "n_eval_points", "run_dir"]
+
+
+@dataclasses.dataclass
+class Tables:
+    """Everything the reporting side needs, as tidy pandas tables."""
+
+    runs: pd.DataFrame
+    curves: pd.DataFrame
+    excluded: pd.DataFrame
+    niches: pd.DataFrame
+    candidates: pd.DataFrame
+    provenance: list[dict]
+    results_dir: Path | None = None
+    experiment: str | None = None
+    profile: str | None = None
+
+    @property
+    def empty(self) -> bool:
+        return self.runs.empty
+
+
+#: experiment name -> the file it was read from, for experiments named by path (see resolve_experiment).
+_SOURCES: dict[str, str] = {}
+
+
+def resolve_experiment(arg: str) -> str:
+    """An experiment given as a name or as a path to its YAML file -> its name.
+
+    A path is remembered, so :func:`expected_matrix` can expand experiments that
+    live outside ``bench/experiments/`` (e.g. ``examples/cem-vs-ea.yaml``).
+    """
+    p = Path(arg)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        import yaml
+
+        data = yaml.safe_load(p.read_text()) or {}
+        name = str(data.get("name") or p.stem) if isinstance(data, dict) else p.stem
+        _SOURCES[name] = str(p)
+        return name
+    return arg
+
+
+def results_dir(results_root: str | Path, experiment: str, profile: str) -> Path:
+    """``<results_root>/<experiment>/<profile>``."""
+    return Path(results_root) / experiment / profile
+
+
+def _read_json(path: Path) -> dict:
+    with open(path) as f:
+        obj = json.load(f)
+    if not isinstance(obj, dict):
+        raise ValueError(f"{path.name} is not a JSON object")
+    return obj
+
+
+def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dict]:
+    """(run row, curve, extras, provenance) of one finished run; raises ValueError naming the problem."""
+    if not (d / "status.json").exists():
+        raise ValueError("no status.json (unfinished or interrupted)")
+    try:
+        status = _read_json(d / "status.json")
+    except (OSError, ValueError) as e:
+        raise ValueError(f"status.json does not parse: {e}") from e
+    if status.get("state") != "done":
+        err = status.get("error")
+        raise ValueError(f"state={status.get('state')!r}" + (f": {err}" if err else ""))
+    try:
+        spec = _read_json(d / "spec.json")
+    except (OSError, ValueError) as e:
+        raise ValueError(f"spec.json missing or does not parse: {e}") from e
+    for key in ("task", "method", "seed"):
+        if key not in spec:
+            raise ValueError(f"spec.json has no field {key!r}")
+    try:
+        curve = pd.read_parquet(d / "curve.parquet")
+    except Exception as e:  # pyarrow raises several types for a truncated/corrupt file
+        raise ValueError(f"curve.parquet missing or does not parse: {type(e).__name__}") from e
+    missing = {"curve", "env_steps", "return_mean"} - set(curve.columns)
+    if missing:
+        raise ValueError(f"curve.parquet lacks columns {sorted(missing)}")
+    main = curve[curve["curve"] == "main"]
+    if main.empty:
+        raise ValueError("curve.parquet has no 'main' curve")
+    extras: dict[str, pd.DataFrame] = {}
+    for name in ("niches", "candidates"):
+        p = d / "extras" / f"{name}.parquet"
+        if p.exists():
+            try:
+                extras[name] = pd.read_parquet(p)
+            except Exception as e:
+                raise ValueError(f"extras/{name}.parquet does not parse: {type(e).__name__}") from e
+    try:
+        prov = _read_json(d / "provenance.json")
+    except (OSError, ValueError):
+        prov = {}
+    budget = spec.get("budget") or {}
+    last = main.sort_values("env_steps").iloc[-1]
+    wall = prov.get("wall_s")
+    row = {
+        "run_id": spec.get("run_id", d.name), "task": spec["task"], "method": spec["method"],
+        "label": spec.get("label") or spec["method"],
+        "variant": spec.get("variant") or (spec.get("config") or {}).get("policy") or "",
+        "seed": int(spec["seed"]), "state": "done",
+        "env_steps": int(last["env_steps"]), "budget_env_steps": budget.get("env_steps"),
+        "eval_every": budget.get("eval_every"),
+        "wall_s": float(wall) if wall is not None else float(last.get("wall_s", np.nan)),
+        "final_return_mean": float(last["return_mean"]),
+        "final_return_std": float(last["return_std"]) if "return_std" in last else np.nan,
+        "n_eval_points": int(len(main)), "run_dir": str(d),
+    }
+    return row, curve, extras, prov
+
+
+def _with_keys(df: pd.DataFrame, row: dict) -> pd.DataFrame:
+    df = df.copy()
+    for k in RUN_KEYS:
+        df[k] = row[k]
+    return df[RUN_KEYS + [c for c in df.columns if c not in RUN_KEYS]]
+
+
+def load_tables(path: str | Path, experiment: str | None = None, profile: str | None = None) -> Tables:
+    """Tidy tables of every run under ``path`` (a ``results/<experiment>/<profile>`` directory).
+
+    A missing or empty directory gives empty tables (the report says so instead of failing).
+    """
+    path = Path(path)
+    runs, curves, excluded, niches, cands, provs = [], [], [], [], [], []
+    run_dirs = sorted(p for p in (path / "runs").glob("*") if p.is_dir()) if (path / "runs").is_dir() else []
+    for d in run_dirs:
+        try:
+            row, curve, extras, prov = _load_run(d)
+        except ValueError as e:
+            info: dict[str, Any] = {"run_id": d.name, "run_dir": str(d), "reason": str(e)}
+            try:
+                spec = _read_json(d / "spec.json")
+                info.update({k: spec.get(k) for k in ("task", "method", "label", "seed")})
+                info["label"] = info["label"] or info["method"]
+            except (OSError, ValueError):
+                pass
+            excluded.append(info)
+            continue
+        runs.append(row)
+        curves.append(_with_keys(curve, row))
+        if "niches" in extras:
+            niches.append(_with_keys(extras["niches"], row))
+        if "candidates" in extras:
+            cands.append(_with_keys(extras["candidates"], row))
+        provs.append({"run_id": row["run_id"], **prov})
+    runs_df = pd.DataFrame(runs, columns=RUN_COLUMNS)
+    if not runs_df.empty:
+        runs_df = runs_df.sort_values(["task", "label", "seed"]).reset_index(drop=True)
+    curves_df = (pd.concat(curves, ignore_index=True) if curves
+                 else pd.DataFrame(columns=RUN_KEYS + ["curve", "env_steps", "return_mean", "return_std"]))
+    excl_df = pd.DataFrame(excluded, columns=["run_id", "task", "method", "label", "seed", "reason", "run_dir"])
+    return Tables(
+        runs=runs_df, curves=curves_df, excluded=excl_df,
+        niches=pd.concat(niches, ignore_index=True) if niches else pd.DataFrame(columns=RUN_KEYS),
+        candidates=pd.concat(cands, ignore_index=True) if cands else pd.DataFrame(columns=RUN_KEYS),
+        provenance=provs, results_dir=path,
+        experiment=experiment or (path.parent.name if path.parent.name else None),
+        profile=profile or path.name)
+
+
+# -- selections -----------------------------------------------------------
+def labels_of(runs: pd.DataFrame, task: str, method: str, variant: str | None = None) -> list[str]:
+    """Leaderboard labels of ``method`` (optionally ``variant``) on ``task``."""
+    sel = runs[(runs["task"] == task) & (runs["method"] == method)]
+    if variant is not None:
+        sel = sel[sel["variant"] == variant]
+    return sorted(sel["label"].unique())
+
+
+def pick_label(runs: pd.DataFrame, task: str, method: str, variant: str | None = None) -> str | None:
+    """The one label standing for ``method`` on ``task``: the label equal to the method name if
+    present, else the FFNN variant, else the first; None when there is none."""
+    labels = labels_of(runs, task, method, variant)
+    if not labels:
+        return None
+    if method in labels:
+        return method
+    if variant is None:
+        ff = labels_of(runs, task, method, "ffnn")
+        if ff:
+            return ff[0]
+    return labels[0]
+
+
+def select(tables_or_df: Tables | pd.DataFrame, task: str, label: str) -> pd.DataFrame:
+    df = tables_or_df.runs if isinstance(tables_or_df, Tables) else tables_or_df
+    return df[(df["task"] == task) & (df["label"] == label)]
+
+
+def final_returns(runs: pd.DataFrame, task: str, label: str) -> np.ndarray:
+    """Final return (mean over evaluation episodes) per seed, in seed order."""
+    return select(runs, task, label).sort_values("seed")["final_return_mean"].to_numpy(dtype=float)
+
+
+# -- curves on a common grid ---------------------------------------------
+def common_grid(curves: pd.DataFrame, n: int = 100, upto: str = "min") -> np.ndarray:
+    """``n`` env-step points from 0 to the shortest (``upto="min"``) or longest run's last step."""
+    if curves.empty:
+        return np.zeros(0)
+    last = curves.groupby("run_id")["env_steps"].max()
+    hi = float(last.min() if upto == "min" else last.max())
+    return np.linspace(0.0, hi, n)
+
+
+def interpolate(curves: pd.DataFrame, grid: np.ndarray, value: str = "return_mean",
+                curve: str = "main") -> pd.DataFrame:
+    """Each run's ``curve`` linearly interpolated onto ``grid``: rows = runs (run keys), columns = grid.
+
+    Seeds evaluate at different env steps (EA generations differ in length), so
+    averaging over seeds needs one grid. Points past a run's last step are NaN.
+    """
+    sel = curves[curves["curve"] == curve]
+    out = []
+    for rid, g in sel.groupby("run_id", sort=True):
+        g = g.sort_values("env_steps")
+        x = g["env_steps"].to_numpy(dtype=float)
+        y = g[value].to_numpy(dtype=float)
+        yi = np.interp(grid, x, y, left=np.nan, right=np.nan)
+        # the first point at step 0 is the initial policy; a run starting later is NaN before it
+        out.append(pd.Series(yi, index=grid, name=rid))
+    if not out:
+        return pd.DataFrame(columns=grid)
+    return pd.DataFrame(out)
+
+
+def mean_std_curve(curves: pd.DataFrame, run_ids: Iterable[str], grid: np.ndarray,
+                   curve: str = "main") -> tuple[np.ndarray, np.ndarray, int]:
+    """Mean and std over seeds (runs) on ``grid``, and the number of runs."""
+    sel = curves[curves["run_id"].isin(list(run_ids))]
+    mat = interpolate(sel, grid, curve=curve)
+    if mat.empty:
+        return np.full(grid.size, np.nan), np.full(grid.size, np.nan), 0
+    vals = mat.to_numpy(dtype=float)
+    with np.errstate(all="ignore"), _quiet():
+        return np.nanmean(vals, axis=0), np.nanstd(vals, axis=0), vals.shape[0]
+
+
+class _quiet:
+    """Silence numpy's all-NaN-slice warnings (a grid point past every run is simply NaN)."""
+
+    def __enter__(self):
+        import warnings
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+def steps_to_reach(curves: pd.DataFrame, run_id: str, threshold: float, curve: str = "main") -> float:
+    """First evaluated env step at which ``return_mean >= threshold``; inf if never."""
+    g = curves[(curves["run_id"] == run_id) & (curves["curve"] == curve)].sort_values("env_steps")
+    hit = g[g["return_mean"] >= threshold]
+    return float(hit["env_steps"].iloc[0]) if len(hit) else float("inf")
+
+
+# -- completeness ----------------------------------------------------------
+def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None, str]:
+    """The experiment's expected (task, label, seed) rows from ``bench.runner.expand``, and a note.
+
+    Returns ``(None, note)`` when the runner is not importable or cannot expand the experiment.
+    """
+    try:
+        from bench.runner import expand  # type: ignore
+    except Exception as e:  # ImportError or an error inside a half-written runner
+        return None, f"bench.runner.expand is not importable ({type(e).__name__}); completeness is judged from what is on disk"
+    try:
+        items = list(expand(_SOURCES.get(experiment, experiment), profile))
+    except Exception as e:
+        return None, f"bench.runner.expand({experiment!r}, {profile!r}) failed: {e}; completeness is judged from what is on disk"
+    rows = []
+    for it in items:
+        get = (lambda k, it=it: it.get(k)) if isinstance(it, dict) else (lambda k, it=it: getattr(it, k, None))
+        method = get("method")
+        method = getattr(method, "name", method)
+        rows.append({"run_id": get("run_id"), "task": get("task"), "label": get("label") or method,
+                     "method": method, "seed": get("seed")})
+    return pd.DataFrame(rows), f"expected matrix from bench.runner.expand({experiment!r}, {profile!r})"
+
+
+def completeness(tables: Tables, expected: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per (task, label): expected, done, excluded and missing seeds.
+
+    Without an expected matrix, the expectation is every (task, label) on disk
+    times every seed seen for that task (so a seed present for one method and
+    absent for another shows as missing).
+    """
+    done = tables.runs[["task", "label", "seed"]].copy()
+    excl = tables.excluded.dropna(subset=["task"])[["task", "label", "seed"]] if not tables.excluded.empty \
+        else pd.DataFrame(columns=["task", "label", "seed"])
+    if expected is None:
+        allr = pd.concat([done, excl], ignore_index=True).dropna(subset=["task", "label"])
+        if allr.empty:
+            return pd.DataFrame(columns=["task", "label", "expected", "done", "excluded", "missing_seeds"])
+        seeds_per_task = allr.groupby("task")["seed"].apply(lambda s: sorted({int(x) for x in s.dropna()}))
+        pairs = allr[["task", "label"]].drop_duplicates()
+        expected = pd.DataFrame([{"task": t, "label": lab, "seed": s}
+                                 for t, lab in pairs.itertuples(index=False) for s in seeds_per_task[t]])
+    rows = []
+    for (t, lab), g in expected.groupby(["task", "label"], sort=True):
+        want = sorted({int(s) for s in g["seed"]})
+        got = sorted({int(s) for s in done[(done.task == t) & (done.label == lab)]["seed"]})
+        bad = sorted({int(s) for s in excl[(excl.task == t) & (excl.label == lab)]["seed"].dropna()})
+        missing = [s for s in want if s not in got]
+        rows.append({"task": t, "label": lab, "expected": len(want), "done": len(got),
+                     "excluded": len([s for s in bad if s in want]), "missing_seeds": missing})
+    return pd.DataFrame(rows)

@@ -1,0 +1,63 @@
+"""``locobench run EXP --profile P``: run an experiment matrix, skipping finished runs."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
+    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
+    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="runs executed at once (default: os.cpu_count()); a method's own workers "
+                        "(the EA's) come on top, so use --jobs 1 to give each run the whole machine")
+    p.add_argument("--backend", choices=["local", "ray", "inline"], default="local",
+                   help="local process pool (default), Ray (optional dependency), or inline (this process)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
+    p.add_argument("--only-task", action="append", default=None, metavar="T", help="run only task T (repeatable)")
+    p.add_argument("--only-method", action="append", default=None, metavar="M",
+                   help="run only method label or name M (repeatable)")
+    p.add_argument("--dry-run", action="store_true", help="list the runs, their ids and states; run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from bench import runner
+    from bench.spec import ExperimentError, load_experiment
+
+    if args.jobs is not None and args.jobs < 1:
+        print(f"locobench run: --jobs={args.jobs} must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        exp = load_experiment(args.experiment)
+        specs = runner.select(runner.expand(exp, args.profile), args.only_task, args.only_method)
+    except ExperimentError as e:
+        print(f"locobench run: {e}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        st = runner.states(specs, args.results)
+        print(f"{'run_id':<16}  {'state':<8}  {'task':<24}  {'label':<12}  {'seed':>4}  {'env_steps':>12}")
+        for s in specs:
+            print(f"{s.run_id:<16}  {st[s.run_id]:<8}  {s.task:<24}  {s.label:<12}  {s.seed:>4}  "
+                  f"{s.budget['env_steps']:>12,}")
+        counts = {k: sum(v == k for v in st.values()) for k in ("done", "running", "failed", "pending", "corrupt")}
+        print(f"{len(specs)} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+        return 0
+    try:
+        res = runner.run_matrix(exp, args.profile, results=args.results, jobs=args.jobs or os.cpu_count(),
+                                backend=args.backend, address=args.address, only_task=args.only_task,
+                                only_method=args.only_method, progress=not args.no_progress,
+                                log=(lambda m: print(m, file=sys.stderr, flush=True)) if args.no_progress else None)
+    except (ExperimentError, RuntimeError, ValueError) as e:
+        print(f"locobench run: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("locobench run: interrupted; finished runs are kept, run the same command again to resume",
+              file=sys.stderr)
+        return 130
+    n_done = sum(v == "done" for v in res.states.values())
+    print(f"{exp.name}/{args.profile}: {n_done}/{len(specs)} done, {len(res.executed)} executed now, "
+          f"{len(res.failed)} failed, {len(res.skipped_running)} running elsewhere", file=sys.stderr)
+    return 1 if res.failed else 0

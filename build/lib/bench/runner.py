@@ -1,0 +1,480 @@
+"""The matrix runner: expand an experiment into runs, execute them, record the results.
+
+* :func:`expand` turns (experiment, profile) into :class:`RunSpec` s, one per
+  (seed, task, method row); each has a content-addressed :func:`run_id`.
+* :func:`compute_record` executes one run (the same function on every backend)
+  and returns its record files as bytes; the *driver* holds the run's lock and
+  writes the record (:mod:`bench.store`), status.json last. A killed driver thus
+  leaves at most an incomplete record, which the next invocation redoes.
+* :func:`run_matrix` skips finished runs, runs the rest on a local process pool
+  or on Ray, and shows progress.
+
+Concurrency: ``jobs`` runs execute at once, each in a fresh process (forked from a
+forkserver that preloaded numpy/torch/mujoco) with
+``torch.set_num_threads(1)`` and ``OMP_NUM_THREADS=1``. A method that starts its
+own workers (the EA's population evaluation) adds those on top; the
+environment variable ``LOCOBENCH_JOBS`` tells it how many runs share the machine,
+and ``--jobs 1`` gives one run the whole machine.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import os
+import random
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from bench import store
+from bench.spec import Experiment, ExperimentError, budget_for, load_experiment, profile_seeds
+
+BACKENDS = ("local", "ray", "inline")
+CURVE_COLUMNS = ("curve", "env_steps", "wall_s", "return_mean", "return_std", "return_min", "return_max",
+                 "length_mean")
+SCALAR_COLUMNS = ("env_steps", "wall_s")
+#: Environment every run process gets (set before numpy/torch load in the worker).
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run: a cell (task x method row) at one seed and budget."""
+
+    run_id: str
+    experiment: str
+    profile: str
+    task: str
+    method: str
+    label: str
+    variant: str | None
+    seed: int
+    config: dict
+    budget: dict
+    versions: dict
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunSpec":
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+
+    def short(self) -> str:
+        return f"{self.task} {self.label} s{self.seed}"
+
+
+def canonical(obj: Any) -> Any:
+    """JSON-normal form (tuples -> lists, numpy -> Python) for hashing and spec.json."""
+    return json.loads(json.dumps(obj, sort_keys=True, default=store._json_default))
+
+
+def run_id(task: str, method: str, label: str, config: dict, seed: int, budget: dict, versions: dict) -> str:
+    """16 hex digits of sha256 over the resolved spec and the versions that change its numbers."""
+    key = {"task": task, "method": method, "label": label, "config": config, "seed": int(seed),
+           "budget": budget, "versions": versions}
+    blob = json.dumps(canonical(key), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def versions_for(task_spec: Any, method: Any) -> dict:
+    from bench.provenance import locobench_version, mujoco_version
+
+    return {"locobench": locobench_version(), "mujoco": mujoco_version(),
+            "task": str(task_spec.version), "method": str(method.version)}
+
+
+def _experiment(exp: Experiment | str | Path) -> Experiment:
+    return exp if isinstance(exp, Experiment) else load_experiment(exp)
+
+
+def expand(experiment: Experiment | str | Path, profile: str) -> list[RunSpec]:
+    """All runs of ``experiment`` at ``profile``, seed-major (every cell gets seed 0 first)."""
+    from algorithms.registry import get_method
+    from tasks.registry import get_task
+
+    exp = _experiment(experiment)
+    prof = exp.profile(profile)
+    tasks = [t for t in exp.tasks if prof.tasks is None or t in prof.tasks]
+    rows = [m for m in exp.methods if prof.methods is None or m.row in prof.methods]
+    task_specs = {t: get_task(t) for t in tasks}
+    methods = {m.method: get_method(m.method) for m in rows}
+    out = []
+    for seed in profile_seeds(exp, prof):
+        for t in tasks:
+            for m in rows:
+                if m.tasks is not None and t not in m.tasks:
+                    continue
+                method = methods[m.method]
+                config = canonical(method.resolve_config(task_specs[t], m.config))
+                budget = budget_for(prof, t, m.row)
+                vers = versions_for(task_specs[t], method)
+                variant = config.get("policy") if isinstance(config.get("policy"), str) else None
+                rid = run_id(t, m.method, m.row, config, seed, budget, vers)
+                out.append(RunSpec(run_id=rid, experiment=exp.name, profile=profile, task=t, method=m.method,
+                                   label=m.row, variant=variant, seed=seed, config=config, budget=budget,
+                                   versions=vers, overrides=canonical(m.config)))
+    return out
+
+
+def select(specs: list[RunSpec], only_task: Iterable[str] | None = None,
+           only_method: Iterable[str] | None = None) -> list[RunSpec]:
+    """Restrict to tasks / method rows (label or registry name); unknown names are errors."""
+    only_task, only_method = list(only_task or []), list(only_method or [])
+    tasks = sorted({s.task for s in specs})
+    names = sorted({s.label for s in specs} | {s.method for s in specs})
+    bad = [f"--only-task={t!r} is not a task of this profile; allowed: {tasks}" for t in only_task if t not in tasks]
+    bad += [f"--only-method={m!r} is not a method label or name of this profile; allowed: {names}"
+            for m in only_method if m not in names]
+    if bad:
+        raise ExperimentError("selection", bad)
+    return [s for s in specs if (not only_task or s.task in only_task)
+            and (not only_method or s.label in only_method or s.method in only_method)]
+
+
+# -- executing one run -------------------------------------------------------------
+#: Imported once by the forkserver, so each fresh run process starts in milliseconds.
+PRELOAD = ["numpy", "torch", "pandas", "pyarrow.parquet", "gymnasium", "mujoco", "stable_baselines3",
+           "tasks.registry", "algorithms.registry", "bench.runner"]
+
+
+def _watch_parent(ppid: int) -> None:
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != ppid:  # the driver died (kill -9): its record will be redone
+            os._exit(3)
+
+
+def worker_init(watch_parent: bool = True) -> None:
+    """Per-process setup: one thread for BLAS/torch, and exit if the parent (driver or forkserver) dies."""
+    for k, v in WORKER_ENV.items():
+        os.environ.setdefault(k, v)
+    if watch_parent:
+        threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+
+
+def _seed_everything(seed: int) -> None:
+    import numpy as np
+
+    random.seed(seed)
+    np.random.seed(seed)
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+
+
+def compute_record(spec_d: dict) -> dict:
+    """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
+    from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, TrainingDiverged, evaluate_policy
+    from bench.provenance import Clock, collect
+
+    spec = RunSpec.from_dict(spec_d)
+    clock = Clock()
+    status: dict[str, Any] = {"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
+                              "diverged": False}
+    files: dict[str, bytes] = {"spec.json": store.json_bytes(spec.to_dict())}
+    log = budget = None
+    try:
+        _seed_everything(spec.seed)
+        from algorithms.registry import get_method
+        from tasks.registry import get_task
+
+        task = get_task(spec.task)
+        method = get_method(spec.method)
+        config = method.resolve_config(task, spec.overrides)
+        here = canonical(config)
+        if here != spec.config:
+            diff = sorted(k for k in set(here) | set(spec.config)
+                          if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
+            raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
+                               f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
+        budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
+        eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
+        log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
+        policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
+        final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
+        files["policy.npz"] = store.npz_bytes(policy.to_arrays())
+        # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
+        for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
+            files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
+        status.update(state="done", final_return_mean=float(final["return_mean"]))
+    except Exception as e:  # a failed run is recorded, the matrix goes on
+        status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
+                      diverged=isinstance(e, TrainingDiverged))
+        for k in [k for k in files if k.endswith(".npz")]:
+            files.pop(k)
+    clock.stop()
+    if log is not None:
+        try:
+            files["curve.parquet"] = store.parquet_bytes(log.curve, CURVE_COLUMNS)
+            files["scalars.parquet"] = store.parquet_bytes(log.scalar_rows, SCALAR_COLUMNS)
+            for name, rows in log.extras.items():
+                files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
+        except Exception as e:
+            for k in [k for k in files if k.endswith(".parquet") or k.endswith(".npz")]:
+                files.pop(k)
+            status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
+                          traceback=traceback.format_exc(), final_return_mean=None)
+    steps = budget.meter.count if budget is not None else 0
+    files["provenance.json"] = store.json_bytes(collect(clock, steps))
+    return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
+
+
+def _safe(name: str) -> str:
+    from bench.spec import safe_name
+
+    return safe_name(str(name))
+
+
+def crashed_record(spec: RunSpec, error: str) -> dict:
+    """The record of a run whose worker process died (segfault, OOM kill)."""
+    status = {"state": "failed", "error": error, "traceback": None, "final_return_mean": None, "diverged": False}
+    return {"files": {"spec.json": store.json_bytes(spec.to_dict())}, "status": status, "wall_s": 0.0,
+            "env_steps": 0}
+
+
+# -- the matrix ---------------------------------------------------------------------
+@dataclasses.dataclass
+class MatrixResult:
+    """What one invocation did: final state per run and the runs it executed."""
+
+    states: dict[str, str]
+    executed: list[str]
+    failed: list[str]
+    skipped_running: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def states(specs: list[RunSpec], results: str | Path) -> dict[str, str]:
+    """``run_id -> state`` for every spec."""
+    return {s.run_id: store.read_state(store.run_dir(results, s.experiment, s.profile, s.run_id)) for s in specs}
+
+
+class _Driver:
+    """Holds locks of in-flight runs and writes their records."""
+
+    def __init__(self, results: str | Path, bar: Any, say: Callable[[str], None]) -> None:
+        self.results, self.bar, self.say = results, bar, say
+        self.locks: dict[str, store.RunLock] = {}
+        self.started: dict[str, float] = {}
+        self.names: dict[str, str] = {}
+        self.res = MatrixResult({}, [], [], [])
+
+    def claim(self, spec: RunSpec) -> bool:
+        """Lock the run dir and clear an earlier attempt; False if done or locked elsewhere."""
+        rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
+        try:
+            lock = store.RunLock(rd).acquire()
+        except store.RunLocked:
+            self.res.skipped_running.append(spec.run_id)
+            self.res.states[spec.run_id] = "running"
+            self.say(f"skip    {spec.short()} [{spec.run_id}]: another runner holds it")
+            self.bar.update(1)
+            return False
+        st = store.read_status(rd)
+        if st is not None and st.get("state") == "done" and store.check_record(rd) is None:
+            lock.release()  # finished meanwhile by another runner
+            self.res.states[spec.run_id] = "done"
+            self.bar.update(1)
+            return False
+        store.clear_run_dir(rd)
+        self.locks[spec.run_id] = lock
+        self.started[spec.run_id] = time.monotonic()
+        self.names[spec.run_id] = spec.short()
+        self._postfix()
+        return True
+
+    def finish(self, spec: RunSpec, record: dict) -> None:
+        rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
+        try:
+            store.write_record(rd, record["files"], record["status"])
+        finally:
+            self.locks.pop(spec.run_id).release()
+            self.started.pop(spec.run_id, None)
+        st = record["status"]
+        self.res.states[spec.run_id] = st["state"]
+        self.res.executed.append(spec.run_id)
+        if st["state"] == "done":
+            self.say(f"done    {spec.short()} [{spec.run_id}] return {st['final_return_mean']:.4g} "
+                     f"({record['env_steps']} steps, {record['wall_s']:.1f} s)")
+        else:
+            self.res.failed.append(spec.run_id)
+            self.say(f"FAILED  {spec.short()} [{spec.run_id}]: {st['error']}")
+        self.bar.update(1)
+        self._postfix()
+
+    def release_all(self) -> None:
+        for lock in self.locks.values():
+            lock.release()
+        self.locks.clear()
+
+    def _postfix(self) -> None:
+        now = time.monotonic()
+        cur = [f"{self.names.get(r, r)} {now - t0:.0f}s" for r, t0 in self.started.items()]
+        self.bar.set_postfix_str(("running: " + ", ".join(cur)) if cur else "", refresh=True)
+
+
+def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
+    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)  # failing imports are skipped by the forkserver
+    else:
+        ctx = mp.get_context("spawn")
+    queue, suspects = list(todo), []
+    while queue or suspects:
+        # After a worker died, each run that was in flight is retried alone: a crash then is its own.
+        solo = bool(suspects)
+        batch = [suspects.pop(0)] if solo else queue
+        inflight: dict[Any, RunSpec] = {}
+        broken = False
+        pool = ProcessPoolExecutor(max_workers=1 if solo else jobs, mp_context=ctx, max_tasks_per_child=1,
+                                   initializer=worker_init)
+        try:
+            while (batch or inflight) and not broken:
+                while batch and len(inflight) < (1 if solo else jobs):
+                    spec = batch.pop(0)
+                    if drv.claim(spec):
+                        inflight[pool.submit(compute_record, spec.to_dict())] = spec
+                if not inflight:
+                    continue
+                done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
+                drv._postfix()
+                for fut in done:
+                    spec = inflight.pop(fut)
+                    try:
+                        record = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        if not solo:
+                            inflight[fut] = spec  # requeued below with the others
+                            continue
+                        record = crashed_record(spec, "the run's worker process died (segfault, or killed, "
+                                                      "e.g. out of memory)")
+                    except Exception as e:
+                        record = crashed_record(spec, f"{type(e).__name__}: {e}")
+                    drv.finish(spec, record)
+        except BaseException:  # Ctrl-C: drop queued work; in-flight records stay incomplete and are redone
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+        for spec in inflight.values():  # lost with a broken pool
+            drv.locks.pop(spec.run_id).release()
+            drv.started.pop(spec.run_id, None)
+            suspects.append(spec)
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--backend ray needs the optional dependency ray: pip install 'locobench[ray]'") from None
+    return ray
+
+
+def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) -> None:
+    ray = _import_ray()
+    owned = False
+    if not ray.is_initialized():
+        env = dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs))
+        if address is None:
+            paths = [str(Path(__file__).resolve().parents[1]), os.getcwd()] + \
+                [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+            env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
+            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})
+        else:
+            ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env})
+        owned = True
+    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(_ray_compute)
+    queue = list(todo)
+    inflight: dict[Any, RunSpec] = {}
+    try:
+        while queue or inflight:
+            while queue and len(inflight) < jobs:
+                spec = queue.pop(0)
+                if drv.claim(spec):
+                    inflight[remote.remote(spec.to_dict())] = spec
+            if not inflight:
+                continue
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
+            drv._postfix()
+            for ref in ready:
+                spec = inflight.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except Exception as e:  # worker crashed / node lost
+                    record = crashed_record(spec, f"ray task failed: {type(e).__name__}: {e}")
+                drv.finish(spec, record)
+    finally:
+        if owned:
+            ray.shutdown()
+
+
+def _ray_compute(spec_d: dict) -> dict:
+    worker_init(False)
+    return compute_record(spec_d)
+
+
+def _run_inline(todo: list[RunSpec], drv: _Driver) -> None:
+    for spec in todo:
+        if drv.claim(spec):
+            drv.finish(spec, compute_record(spec.to_dict()))
+
+
+def run_matrix(experiment: Experiment | str | Path, profile: str, results: str | Path = "results",
+               jobs: int | None = None, backend: str = "local", address: str | None = None,
+               only_task: Iterable[str] | None = None, only_method: Iterable[str] | None = None,
+               progress: bool = True, log: Callable[[str], None] | None = None) -> MatrixResult:
+    """Run every unfinished run of (experiment, profile); finished ones are skipped.
+
+    ``backend``: ``local`` (process pool of ``jobs`` spawn workers, one fresh
+    process per run), ``ray`` (``address`` or a local instance with ``jobs``
+    CPUs), or ``inline`` (this process, for debugging). Failed runs are redone.
+    """
+    from tqdm import tqdm
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r}; allowed: {list(BACKENDS)}")
+    jobs = int(jobs or os.cpu_count() or 1)
+    if jobs < 1:
+        raise ValueError(f"jobs={jobs} must be >= 1")
+    exp = _experiment(experiment)
+    specs = select(expand(exp, profile), only_task, only_method)
+    before = states(specs, results)
+    todo = [s for s in specs if before[s.run_id] != "done"]
+    for k, v in dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs)).items():
+        os.environ.setdefault(k, v)  # inherited by spawned workers before they import numpy
+    os.environ["LOCOBENCH_JOBS"] = str(jobs)
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{exp.name}/{profile}", unit="run",
+               file=sys.stderr, disable=not progress, dynamic_ncols=True)
+    say = log or (lambda m: tqdm.write(m, file=sys.stderr))
+    drv = _Driver(results, bar, say)
+    drv.res.states.update({r: s for r, s in before.items() if s == "done"})
+    try:
+        if todo:
+            if backend == "local":
+                _run_local(todo, min(jobs, len(todo)), drv)
+            elif backend == "ray":
+                _run_ray(todo, jobs, drv, address)
+            else:
+                _run_inline(todo, drv)
+    finally:
+        drv.release_all()
+        bar.close()
+    return drv.res

@@ -1,0 +1,335 @@
+"""Experiment files: pydantic models, loading, and up-front validation.
+
+An experiment is a YAML file (``bench/experiments/<name>.yaml``) naming tasks,
+methods (with config overrides), seeds and per-profile budgets. Everything is
+checked before any run starts -- unknown keys, task and method names, config
+keys, types, budgets, duplicates -- and every problem is reported at once in an
+:class:`ExperimentError` whose lines name the field, its value and what is allowed.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+EXPERIMENTS_DIR = Path(__file__).resolve().parent / "experiments"
+PROFILES = ("smoke", "quick", "thesis")
+#: Training seeds must keep the evaluation seeds EVAL_SEED_BASE + 1000*seed + i below 2**31.
+MAX_SEED = 1_000_000
+
+PosInt = Annotated[int, Field(strict=True, gt=0)]
+PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Name = Annotated[str, Field(min_length=1)]
+
+
+class ExperimentError(ValueError):
+    """An invalid experiment file; ``problems`` lists one message per bad field."""
+
+    def __init__(self, source: str, problems: list[str]) -> None:
+        self.source, self.problems = source, list(problems)
+        super().__init__(f"invalid experiment {source}:\n" + "\n".join(f"  - {p}" for p in self.problems))
+
+
+class _Strict(BaseModel):
+    """Rejects unknown keys with a message listing the allowed ones."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            allowed = sorted(cls.model_fields)
+            unknown = [k for k in data if k not in cls.model_fields]
+            if unknown:
+                raise ValueError(f"unknown key(s) {unknown}; allowed keys: {allowed}")
+        return data
+
+
+def _seeds_shape(v: Any) -> Any:
+    """Seeds are a positive count or a list of integers; one clear message otherwise."""
+    ok = (isinstance(v, int) and not isinstance(v, bool) and v > 0) or (
+        isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool) for x in v))
+    if v is not None and not ok:
+        raise ValueError("must be a positive integer (a count: seeds 0..n-1) or a non-empty list of integers")
+    return v
+
+
+class BudgetModel(_Strict):
+    """A run budget (see :class:`algorithms.base.Budget`)."""
+
+    env_steps: PosInt
+    wall_s: PosFloat | None = None
+    eval_every: PosInt = 10_000
+    eval_episodes: PosInt = 5
+
+
+class BudgetOverride(_Strict):
+    """Per-task fields merged onto the profile's default budget."""
+
+    env_steps: PosInt | None = None
+    wall_s: PosFloat | None = None
+    eval_every: PosInt | None = None
+    eval_episodes: PosInt | None = None
+
+
+class ProfileModel(_Strict):
+    """Budgets of one profile, and optionally a subset of the matrix it runs."""
+
+    budget: BudgetModel
+    #: task -> fields overriding ``budget`` for that task
+    task_budgets: dict[str, BudgetOverride] = {}
+    #: label -> factor on ``env_steps``, ``eval_every`` and ``wall_s`` for that method row
+    method_scale: dict[str, PosFloat] = {}
+    #: restrict this profile to these tasks / labels / seeds (default: all)
+    tasks: list[Name] | None = None
+    methods: list[Name] | None = None
+    seeds: list[Annotated[int, Field(strict=True)]] | PosInt | None = None
+
+    _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
+
+
+class MethodEntry(_Strict):
+    """One leaderboard row: a method (registry name or ``module:object``) with overrides."""
+
+    method: Name
+    label: Name | None = None
+    config: dict[str, Any] = {}
+    tasks: list[Name] | None = None
+
+    @property
+    def row(self) -> str:
+        return self.label or self.method
+
+
+class Experiment(_Strict):
+    """A whole experiment file."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+    description: str = ""
+    tasks: Annotated[list[Name], Field(min_length=1)]
+    methods: Annotated[list[MethodEntry], Field(min_length=1)]
+    seeds: Annotated[list[Annotated[int, Field(strict=True)]], Field(min_length=1)] | PosInt
+    profiles: dict[Literal["smoke", "quick", "thesis"], ProfileModel]
+
+    _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+    def profile(self, name: str) -> ProfileModel:
+        if name not in self.profiles:
+            raise ExperimentError(f"{self.name!r}", [
+                f"profile={name!r} is not defined; defined profiles: {sorted(self.profiles)}"])
+        return self.profiles[name]
+
+
+# -- loading -------------------------------------------------------------------
+def find_experiment(name_or_path: str | Path) -> Path:
+    """A path to an experiment file, or the name of one in ``bench/experiments/``."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    for cand in (EXPERIMENTS_DIR / f"{name_or_path}.yaml", EXPERIMENTS_DIR / f"{name_or_path}.yml"):
+        if cand.is_file():
+            return cand
+    known = sorted(q.stem for q in EXPERIMENTS_DIR.glob("*.y*ml"))
+    raise ExperimentError(repr(str(name_or_path)), [
+        f"experiment={str(name_or_path)!r} is neither a file nor a name in {EXPERIMENTS_DIR}; "
+        f"known names: {known}"])
+
+
+def _loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("list[...]", "int", "constrained-int", "function-after", "function-before"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "<top>"
+
+
+def _pydantic_problems(err: ValidationError) -> list[str]:
+    seen, out = set(), []
+    for e in err.errors():
+        loc = _loc(tuple(p for p in e["loc"] if not (isinstance(p, str) and "[" in p)))
+        msg = e["msg"].removeprefix("Value error, ")
+        inp = e.get("input")
+        text = f"field {loc!r}: {msg}" if isinstance(inp, dict) else f"field {loc!r}={inp!r}: {msg}"
+        if text not in seen:
+            seen.add(text)
+            out.append(text)
+    return out
+
+
+def parse_experiment(data: Any, source: str = "<dict>") -> Experiment:
+    """Validate a loaded mapping: schema, then names, configs and duplicates."""
+    if not isinstance(data, dict):
+        raise ExperimentError(source, [f"top level must be a mapping, got {type(data).__name__}"])
+    try:
+        exp = Experiment.model_validate(data)
+    except ValidationError as e:
+        raise ExperimentError(source, _pydantic_problems(e)) from None
+    problems = check_experiment(exp)
+    if problems:
+        raise ExperimentError(source, problems)
+    return exp
+
+
+def load_experiment(name_or_path: str | Path) -> Experiment:
+    """Read (``yaml.safe_load``) and validate an experiment file."""
+    path = find_experiment(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ExperimentError(str(path), [f"not valid YAML: {e}"]) from None
+    return parse_experiment(data, str(path))
+
+
+# -- semantic checks -------------------------------------------------------------
+def _dupes(items: list) -> list:
+    seen, d = set(), []
+    for x in items:
+        if x in seen and x not in d:
+            d.append(x)
+        seen.add(x)
+    return d
+
+
+def _task_or_problem(name: str, field: str, problems: list[str]):
+    from tasks.registry import get_task
+
+    try:
+        return get_task(name)
+    except Exception as e:  # the registry's message names the allowed tasks
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        problems.append(f"field {field!r}={name!r}: {msg}")
+        return None
+
+
+def check_experiment(exp: Experiment) -> list[str]:
+    """Everything the schema cannot see; returns one message per problem."""
+    from algorithms.base import TaskNotSupported
+    from algorithms.registry import get_method
+
+    problems: list[str] = []
+    for d in _dupes(exp.tasks):
+        problems.append(f"field 'tasks': duplicate task {d!r}")
+    tasks = {}
+    for i, t in enumerate(exp.tasks):
+        spec = _task_or_problem(t, f"tasks[{i}]", problems)
+        if spec is not None:
+            tasks[t] = spec
+    labels = [m.row for m in exp.methods]
+    for d in _dupes(labels):
+        problems.append(f"field 'methods': duplicate label {d!r} (give each entry a distinct 'label')")
+    seeds = exp.seed_list
+    for d in _dupes(seeds):
+        problems.append(f"field 'seeds': duplicate seed {d!r}")
+    for s in seeds:
+        if not 0 <= s < MAX_SEED:
+            problems.append(f"field 'seeds': seed {s!r} out of range; allowed: 0 <= seed < {MAX_SEED}")
+    for i, m in enumerate(exp.methods):
+        try:
+            method = get_method(m.method)
+        except Exception as e:
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+            problems.append(f"field 'methods[{i}].method'={m.method!r}: {msg}")
+            continue
+        sub = m.tasks if m.tasks is not None else exp.tasks
+        for d in _dupes(m.tasks or []):
+            problems.append(f"field 'methods[{i}].tasks': duplicate task {d!r}")
+        for t in sub:
+            if t not in exp.tasks:
+                problems.append(f"field 'methods[{i}].tasks': task {t!r} is not in the experiment's "
+                                f"tasks {exp.tasks}")
+        for t in sub:
+            if t not in tasks:
+                continue
+            try:
+                method.resolve_config(tasks[t], m.config)
+            except TaskNotSupported as e:
+                problems.append(f"field 'methods[{i}].tasks' (method {m.method!r}): task {t!r} is not "
+                                f"supported: {e.args[0] if e.args else e}")
+                continue
+            except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges)
+                problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
+                                f"{e.args[0] if e.args else e}")
+                break
+            except Exception as e:
+                problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
+                                f"default_config failed: {type(e).__name__}: {e}")
+                break
+    for pname, prof in exp.profiles.items():
+        pre = f"profiles.{pname}"
+        for t in prof.task_budgets:
+            if t not in exp.tasks:
+                problems.append(f"field '{pre}.task_budgets'={t!r}: not one of the experiment's tasks {exp.tasks}")
+        for lab in prof.method_scale:
+            if lab not in labels:
+                problems.append(f"field '{pre}.method_scale'={lab!r}: not one of the method labels {labels}")
+        for key, allowed in (("tasks", exp.tasks), ("methods", labels)):
+            sub = getattr(prof, key)
+            if sub is None:
+                continue
+            for d in _dupes(sub):
+                problems.append(f"field '{pre}.{key}': duplicate entry {d!r}")
+            for x in sub:
+                if x not in allowed:
+                    problems.append(f"field '{pre}.{key}'={x!r}: not allowed; allowed: {allowed}")
+        if isinstance(prof.seeds, list):
+            for d in _dupes(prof.seeds):
+                problems.append(f"field '{pre}.seeds': duplicate seed {d!r}")
+            for s in prof.seeds:
+                if s not in seeds:
+                    problems.append(f"field '{pre}.seeds'={s!r}: not one of the experiment's seeds {seeds}")
+        elif isinstance(prof.seeds, int) and prof.seeds > len(seeds):
+            problems.append(f"field '{pre}.seeds'={prof.seeds!r}: more than the experiment's {len(seeds)} seeds")
+        for t in exp.tasks:
+            for lab in labels:
+                try:
+                    budget_for(prof, t, lab)
+                except ValueError as e:
+                    problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
+    return problems
+
+
+def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
+    """The resolved budget of one cell: default, then task fields, then the label's scale.
+
+    The scale multiplies ``env_steps``, ``eval_every`` (so every row gets the same
+    number of evaluation points) and ``wall_s``.
+    """
+    b = profile.budget.model_dump()
+    over = profile.task_budgets.get(task)
+    if over is not None:
+        b.update({k: v for k, v in over.model_dump().items() if v is not None})
+    scale = profile.method_scale.get(label)
+    if scale is not None and scale != 1.0:
+        for key in ("env_steps", "eval_every"):  # same number of evaluation points for every row
+            b[key] = int(round(b[key] * scale))
+            if b[key] <= 0:
+                raise ValueError(f"method_scale {scale!r} makes {key} {b[key]}; must stay > 0")
+        if b["wall_s"] is not None:
+            b["wall_s"] = float(b["wall_s"]) * scale
+    return BudgetModel(**b).model_dump()
+
+
+def profile_seeds(exp: Experiment, profile: ProfileModel) -> list[int]:
+    seeds = exp.seed_list
+    if profile.seeds is None:
+        return seeds
+    if isinstance(profile.seeds, int):
+        return seeds[:profile.seeds]
+    return list(profile.seeds)
+
+
+def safe_name(s: str) -> str:
+    """A string usable as a path component (for labels in file names)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", s)

@@ -1,0 +1,65 @@
+"""``locobench status EXP --profile P``: done/running/failed/pending runs per cell."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bench.store import STATES
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
+    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
+    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+
+
+def status(experiment: str, profile: str, results: str) -> dict:
+    """The ``--json`` object: every run with its state, totals and per-cell counts."""
+    from bench import runner
+    from bench.spec import load_experiment
+
+    exp = load_experiment(experiment)
+    specs = runner.expand(exp, profile)
+    st = runner.states(specs, results)
+    runs = [{"run_id": s.run_id, "task": s.task, "method": s.method, "label": s.label, "seed": s.seed,
+             "state": st[s.run_id]} for s in specs]
+    cells: dict[tuple[str, str], dict[str, int]] = {}
+    for r in runs:
+        c = cells.setdefault((r["task"], r["label"]), {k: 0 for k in STATES})
+        c[r["state"]] += 1
+    known = {r["run_id"] for r in runs}
+    runs_root = Path(results) / exp.name / profile / "runs"
+    other = sorted(p.name for p in runs_root.iterdir() if p.is_dir() and p.name not in known) \
+        if runs_root.is_dir() else []
+    return {"experiment": exp.name, "profile": profile, "runs": runs,
+            "other_run_ids": other,  # records of specs no longer in the experiment (old configs/versions)
+            "counts": {k: sum(r["state"] == k for r in runs) for k in STATES},
+            "cells": [{"task": t, "label": lab, **c} for (t, lab), c in cells.items()]}
+
+
+def main(args: argparse.Namespace) -> int:
+    from bench.spec import ExperimentError
+
+    try:
+        out = status(args.experiment, args.profile, args.results)
+    except ExperimentError as e:
+        print(f"locobench status: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    wt = max([len(c["task"]) for c in out["cells"]] + [4])
+    wl = max([len(c["label"]) for c in out["cells"]] + [5])
+    print(f"{out['experiment']} / {out['profile']}")
+    print(f"{'task':<{wt}}  {'label':<{wl}}  " + "  ".join(f"{k:>7}" for k in STATES))
+    for c in out["cells"]:
+        print(f"{c['task']:<{wt}}  {c['label']:<{wl}}  " + "  ".join(f"{c[k]:>7}" for k in STATES))
+    tot = out["counts"]
+    print(f"{'total':<{wt}}  {'':<{wl}}  " + "  ".join(f"{tot[k]:>7}" for k in STATES))
+    if out["other_run_ids"]:
+        print(f"({len(out['other_run_ids'])} other run records in the results dir are not part of this "
+              "experiment/profile any more: older configs or versions)")
+    return 0

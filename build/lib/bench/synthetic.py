@@ -1,0 +1,183 @@
+"""Synthetic results directories in the exact CONTRACTS.md layout, for tests and demos.
+
+Nothing here trains: curves are saturating exponentials with seeded noise, so a
+test can build a matrix whose statistics it knows in advance (who wins, by how
+much, when a threshold is reached).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+#: The thesis tasks and the theoretical/typical return levels the synthetic matrix uses.
+THESIS_TASKS = ("thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid")
+
+
+@dataclasses.dataclass
+class SynthRun:
+    """One synthetic run: the curve is ``final * (1 - exp(-steps / tau)) + noise``."""
+
+    task: str
+    method: str
+    seed: int
+    final: float
+    tau: float = 2e4
+    label: str | None = None
+    variant: str = "ffnn"
+    budget: int = 100_000
+    eval_every: int = 5_000
+    noise: float = 0.02
+    state: str = "done"
+    #: hybrid: (niche_id, final return) per candidate; EA: number of niches.
+    candidates: Sequence[tuple[int, float]] = ()
+    niches: int = 0
+    #: "ok", "no-status", "bad-curve", "bad-status", "running"
+    corrupt: str = "ok"
+    step_jitter: int = 0
+    policy: dict[str, np.ndarray] | None = None
+    wall_s: float = 60.0
+
+
+def run_id_of(r: SynthRun, experiment: str, profile: str) -> str:
+    key = json.dumps([experiment, profile, r.task, r.method, r.label or r.method, r.variant, r.seed,
+                      r.budget], sort_keys=True)
+    return hashlib.sha1(key.encode()).hexdigest()[:12]
+
+
+def _curve(r: SynthRun, rng: np.random.Generator, final: float, start: int = 0, tag: str = "main") -> pd.DataFrame:
+    steps = np.arange(start, r.budget + 1, r.eval_every, dtype=np.int64)
+    if r.step_jitter:
+        jit = rng.integers(0, r.step_jitter + 1, size=steps.size)
+        jit[0] = 0
+        steps = np.minimum(steps + jit, r.budget + r.step_jitter)
+        steps = np.maximum.accumulate(steps)
+    level = final * (1.0 - np.exp(-(steps - start) / r.tau))
+    noise = r.noise * abs(final) * rng.standard_normal(steps.size)
+    mean = level + noise
+    mean[-1] = final + r.noise * abs(final) * rng.standard_normal() * 0.1
+    std = np.abs(0.05 * mean) + 1e-3
+    return pd.DataFrame({
+        "curve": tag, "env_steps": steps, "wall_s": steps / max(1, r.budget) * r.wall_s,
+        "return_mean": mean, "return_std": std, "return_min": mean - 2 * std, "return_max": mean + 2 * std,
+        "length_mean": np.full(steps.size, 100.0),
+        "generation": np.arange(steps.size, dtype=np.int64) if r.method in ("ea", "hybrid") else -1,
+        "iteration": np.arange(steps.size, dtype=np.int64),
+    })
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float))
+    tmp.replace(path)
+
+
+def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: str = "smoke") -> Path:
+    """Write one run under ``root/<experiment>/<profile>/runs/<run_id>/``; return its directory."""
+    rid = run_id_of(r, experiment, profile)
+    d = Path(root) / experiment / profile / "runs" / rid
+    (d / "extras").mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(int(hashlib.sha1(rid.encode()).hexdigest()[:8], 16))
+    label = r.label or r.method
+    spec = {
+        "run_id": rid, "experiment": experiment, "profile": profile, "task": r.task, "method": r.method,
+        "label": label, "variant": r.variant, "seed": r.seed,
+        "config": {"policy": r.variant},
+        "budget": {"env_steps": r.budget, "wall_s": None, "eval_every": r.eval_every, "eval_episodes": 5},
+        "versions": {"locobench": "0.1.0", "synthetic": "1"},
+    }
+    _atomic_json(d / "spec.json", spec)
+    _atomic_json(d / "provenance.json", {
+        "versions": {"locobench": "0.1.0", "python": "3.11", "mujoco": "synthetic", "numpy": np.__version__},
+        "git_commit": "0" * 40, "git_dirty": False, "host": "synthetic-host", "cpu": "synthetic cpu",
+        "start": "2024-01-01T00:00:00", "end": "2024-01-01T00:01:00", "wall_s": r.wall_s,
+        "cpu_s": r.wall_s, "steps_per_s": r.budget / r.wall_s})
+    curve = _curve(r, rng, r.final)
+    cand_rows = []
+    if r.candidates:
+        handoff = int(r.budget * 0.3)
+        for k, (niche, fin) in enumerate(r.candidates):
+            c = _curve(r, rng, fin, start=handoff - handoff % r.eval_every, tag=f"candidate-{k}")
+            curve = pd.concat([curve, c], ignore_index=True)
+            cand_rows.append({"candidate": k, "niche_id": int(niche), "niche_rank": k,
+                              "ea_fitness": float(0.3 * fin + 100 * k), "handoff_return": float(0.3 * fin),
+                              "final_return": float(c["return_mean"].iloc[-1]), "curve": f"candidate-{k}"})
+        pd.DataFrame(cand_rows).to_parquet(d / "extras" / "candidates.parquet")
+    if r.niches:
+        rows = []
+        n_gen = 10
+        for g in range(n_gen):
+            n_alive = max(1, r.niches - g // 3)
+            for nid in range(n_alive):
+                best = r.final * (1 - np.exp(-(g + 1) / 3)) * (1 - 0.1 * nid)
+                rows.append({"generation": g, "env_steps": int((g + 1) * r.budget / n_gen), "niche_id": nid,
+                             "size": 128 // n_alive, "best": best, "mean": 0.8 * best, "std": 0.1 * abs(best),
+                             "mean_dist_to_others": 5.0 + nid, "min_dist_to_others": 4.0})
+        pd.DataFrame(rows).to_parquet(d / "extras" / "niches.parquet")
+    if r.corrupt == "bad-curve":
+        (d / "curve.parquet").write_bytes(b"not a parquet file")
+    else:
+        curve.to_parquet(d / "curve.parquet")
+    pd.DataFrame({"env_steps": [r.budget], "wall_s": [r.wall_s], "loss": [0.1]}).to_parquet(d / "scalars.parquet")
+    if r.policy is not None:
+        np.savez(d / "policy.npz", **r.policy)
+    final_mean = float(curve[curve["curve"] == "main"]["return_mean"].iloc[-1])
+    if r.corrupt in ("no-status", "running"):
+        return d
+    if r.corrupt == "bad-status":
+        (d / "status.json").write_text("{not json")
+        return d
+    status = {"state": r.state, "error": None if r.state == "done" else "synthetic failure",
+              "traceback": None, "final_return_mean": final_mean if r.state == "done" else None}
+    _atomic_json(d / "status.json", status)
+    return d
+
+
+def write_runs(root: Path, runs: Iterable[SynthRun], experiment: str = "synthetic",
+               profile: str = "smoke") -> Path:
+    """Write several runs; return ``root/<experiment>/<profile>``."""
+    for r in runs:
+        write_run(root, r, experiment, profile)
+    return Path(root) / experiment / profile
+
+
+def thesis_like_runs(seeds: int = 3, budget: int = 100_000, corrupt: bool = True) -> list[SynthRun]:
+    """A full thesis matrix whose outcomes follow the thesis (plus one failed and one corrupt run).
+
+    Double pendulum: EA and PPO both reach 7200 (EA faster); walker2d: PPO beats EA,
+    the best hybrid candidate beats PPO, RNN beats FFNN; quadruped: all alike;
+    humanoid: hybrid == PPO.
+    """
+    out: list[SynthRun] = []
+    dp, w, q, h = THESIS_TASKS
+    for s in range(seeds):
+        j = 0.01 * (s - (seeds - 1) / 2)  # small, symmetric seed-to-seed spread
+        out += [
+            SynthRun(dp, "ea", s, 7200 * (1 + j / 10), tau=3e3, niches=4, step_jitter=700),
+            SynthRun(dp, "ppo", s, 7200 * (1 + j / 10), tau=2e4),
+            SynthRun(w, "ea", s, 3000 * (1 + j), niches=5, step_jitter=700),
+            SynthRun(w, "ea", s, 3600 * (1 + j), label="ea_rnn", variant="rnn", niches=5, step_jitter=700),
+            SynthRun(w, "ppo", s, 7000 * (1 + j)),
+            SynthRun(w, "hybrid", s, 8000 * (1 + j), candidates=[(0, 8000 * (1 + j)), (2, 6500), (3, 2000)]),
+            SynthRun(q, "ea", s, 1500 * (1 + 5 * j), niches=3, step_jitter=700),
+            SynthRun(q, "ppo", s, 1500 * (1 - 5 * j)),
+            SynthRun(q, "hybrid", s, 1500 * (1 + 5 * j * (-1) ** s), candidates=[(0, 1500), (1, 1400)]),
+            SynthRun(h, "ea", s, 300 * (1 + j), niches=6, step_jitter=700),
+            SynthRun(h, "ppo", s, 400 * (1 + 5 * j)),
+            SynthRun(h, "hybrid", s, 400 * (1 - 5 * j), candidates=[(0, 400), (1, 380)]),
+        ]
+    if corrupt:
+        out += [SynthRun(dp, "ppo", seeds, 7000, state="failed"),
+                SynthRun(w, "ppo", seeds, 7000, corrupt="bad-curve")]
+    return out
+
+
+def make_thesis_results(root: Path, experiment: str = "thesis", profile: str = "smoke", seeds: int = 3,
+                        corrupt: bool = True, budget: int = 100_000) -> Path:
+    """Write :func:`thesis_like_runs` under ``root``; return ``root/<experiment>/<profile>``."""
+    return write_runs(root, thesis_like_runs(seeds, budget, corrupt), experiment, profile)
