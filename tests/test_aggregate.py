@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from synthetic import SynthRun, make_thesis_results, write_runs
 
-from bench import aggregate
-from bench.synthetic import SynthRun, make_thesis_results, write_runs
+from bench.analysis import aggregate
 
 
 @pytest.fixture(scope="module")

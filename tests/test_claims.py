@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import pytest
+from synthetic import SynthRun, make_thesis_results, write_runs
 
-from bench import aggregate, claims
-from bench.synthetic import SynthRun, make_thesis_results, write_runs
+from bench.analysis import aggregate, claims
 
 REPS = 200
 DP, W, Q, H = "thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid"

@@ -287,7 +287,7 @@ def test_learns_double_pendulum_within_20_generations():
 def test_perf_ea_reports_rates_and_ratio():
     import argparse
 
-    from bench import perf
+    from bench.perf import perf
     parser = argparse.ArgumentParser()
     perf.add_arguments(parser)
     args = parser.parse_args(["ea", "--task", "thesis/double_pendulum", "--population", "16", "--seconds", "0.5",
@@ -337,7 +337,7 @@ def test_walker_fitness_equals_gym_env_return_with_refill_and_compaction():
 def test_perf_ea_single_worker_counts_cpu_once():
     import argparse
 
-    from bench import perf
+    from bench.perf import perf
     parser = argparse.ArgumentParser()
     perf.add_arguments(parser)
     out = perf.run_ea_perf(parser.parse_args(["ea", "--task", "thesis/double_pendulum", "--population", "8",

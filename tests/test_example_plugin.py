@@ -33,7 +33,7 @@ def installed_plugin(tmp_path, monkeypatch):
 
 def test_plugin_trains_through_the_runner_and_gets_a_leaderboard_row(installed_plugin, tmp_path):
     from algorithms.registry import get_method, list_methods
-    from bench import aggregate, leaderboard
+    from bench.analysis import aggregate, leaderboard
 
     assert get_method("cem").name == "cem"
     assert any(n == "cem" and s.startswith("plugin") for n, s, _ in list_methods())
@@ -49,7 +49,7 @@ profiles:
   smoke:
     budget: {env_steps: 1500, eval_every: 500, eval_episodes: 1}
 """)
-    runner = pytest.importorskip("bench.runner")
+    runner = pytest.importorskip("bench.run.runner")
     res = runner.run_matrix(exp, "smoke", results=tmp_path / "results", backend="inline", progress=False)
     assert set(res.states.values()) == {"done"}, res.states
     tables = aggregate.load_tables(aggregate.results_dir(tmp_path / "results", "cem-test", "smoke"))
@@ -62,7 +62,7 @@ profiles:
 
 
 def test_plugin_check_refuses_bad_values_before_any_run(installed_plugin):
-    from bench.spec import ExperimentError, parse_experiment
+    from bench.run.spec import ExperimentError, parse_experiment
     doc = {"name": "cem-bad", "tasks": ["thesis/double_pendulum"],
            "methods": [{"method": "cem", "config": {"population": 1, "elite_frac": 0.25}}],
            "seeds": 1, "profiles": {"smoke": {"budget": {"env_steps": 100}}}}

@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from matplotlib.image import imread
+from synthetic import make_thesis_results
 
-from bench import aggregate, figures
-from bench.synthetic import make_thesis_results
+from bench.analysis import aggregate
+from bench.report import figures
 
 NAMES = ["fig5_2", "fig5_4", "fig5_5", "fig5_7", "fig5_9", "fig5_10", "fig6_2", "niches"]
 

@@ -1,14 +1,14 @@
 """The PDF report and the leaderboard CLI, read back."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from pypdf import PdfReader
+from synthetic import SynthRun, make_thesis_results, write_runs
 
-from bench import aggregate, leaderboard, report
+from bench.analysis import aggregate, leaderboard
 from bench.cli import main as cli_main
-from bench.synthetic import SynthRun, make_thesis_results, write_runs
+from bench.report import report
 
 
 def _text(pdf) -> list[str]:

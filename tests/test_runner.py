@@ -24,7 +24,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from algorithms.base import Method  # noqa: E402
-from bench import runner, store  # noqa: E402
+from bench.run import runner, store  # noqa: E402
 
 TASK = "gym/InvertedPendulum-v5"
 
@@ -241,7 +241,7 @@ def test_locked_run_shows_running_and_is_not_taken(tmp_path):
     spec = runner.expand(exp, "smoke")[0]
     rd = store.run_dir(tmp_path / "r", "tiny", "smoke", spec.run_id)
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; sys.path.insert(0, %r); from bench.store import RunLock; "
+        "import sys, time; sys.path.insert(0, %r); from bench.run.store import RunLock; "
         "from pathlib import Path; lock = RunLock(Path(%r)).acquire(); print('locked', flush=True); time.sleep(60)")
         % (str(REPO), str(rd))], stdout=subprocess.PIPE, text=True)
     try:

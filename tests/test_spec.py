@@ -12,8 +12,15 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench import cli, runner  # noqa: E402
-from bench.spec import EXPERIMENTS_DIR, ExperimentError, budget_for, load_experiment, parse_experiment  # noqa: E402
+from bench import cli
+from bench.run import runner
+from bench.run.spec import (
+    EXPERIMENTS_DIR,
+    ExperimentError,
+    budget_for,
+    load_experiment,
+    parse_experiment,
+)
 
 TINY = "tests.test_runner:tiny"
 GOOD = {

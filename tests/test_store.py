@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench import store  # noqa: E402
+from bench.run import store  # noqa: E402
 
 
 def make_record(rd: Path, state: str = "done", final=1.5) -> None:
@@ -98,7 +98,7 @@ def test_lock_is_exclusive_across_processes_and_dies_with_holder(tmp_path):
     rd = tmp_path / "r"
     with store.RunLock(rd):
         assert store.is_locked(rd) and store.read_state(rd) == "running"
-        code = ("import sys; sys.path.insert(0, %r); from pathlib import Path; from bench.store import RunLock, "
+        code = ("import sys; sys.path.insert(0, %r); from pathlib import Path; from bench.run.store import RunLock, "
                 "RunLocked\ntry:\n    RunLock(Path(%r)).acquire(retries=1)\n    print('got')\nexcept RunLocked:\n"
                 "    print('locked')") % (str(REPO), str(rd))
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -281,18 +281,18 @@ def steps_to_reach(curves: pd.DataFrame, run_id: str, threshold: float, curve: s
 
 # -- completeness ----------------------------------------------------------
 def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None, str]:
-    """The experiment's expected (task, label, seed) rows from ``bench.runner.expand``, and a note.
+    """The experiment's expected (task, label, seed) rows from ``bench.run.runner.expand``, and a note.
 
     Returns ``(None, note)`` when the runner is not importable or cannot expand the experiment.
     """
     try:
-        from bench.runner import expand  # type: ignore
+        from bench.run.runner import expand  # type: ignore
     except Exception as e:  # ImportError or an error inside a half-written runner
-        return None, f"bench.runner.expand is not importable ({type(e).__name__}); completeness is judged from what is on disk"
+        return None, f"bench.run.runner.expand is not importable ({type(e).__name__}); completeness is judged from what is on disk"
     try:
         items = list(expand(_SOURCES.get(experiment, experiment), profile))
     except Exception as e:
-        return None, f"bench.runner.expand({experiment!r}, {profile!r}) failed: {e}; completeness is judged from what is on disk"
+        return None, f"bench.run.runner.expand({experiment!r}, {profile!r}) failed: {e}; completeness is judged from what is on disk"
     rows = []
     for it in items:
         get = (lambda k, it=it: it.get(k)) if isinstance(it, dict) else (lambda k, it=it: getattr(it, k, None))
@@ -300,7 +300,7 @@ def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None,
         method = getattr(method, "name", method)
         rows.append({"run_id": get("run_id"), "task": get("task"), "label": get("label") or method,
                      "method": method, "seed": get("seed")})
-    return pd.DataFrame(rows), f"expected matrix from bench.runner.expand({experiment!r}, {profile!r})"
+    return pd.DataFrame(rows), f"expected matrix from bench.run.runner.expand({experiment!r}, {profile!r})"
 
 
 def completeness(tables: Tables, expected: pd.DataFrame | None = None) -> pd.DataFrame:

@@ -14,9 +14,9 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from bench import stats
-from bench.aggregate import Tables, final_returns, pick_label, steps_to_reach
-from bench.figures import DP, HUMANOID, QUAD, WALKER, max_return_of
+from bench.analysis import stats
+from bench.analysis.aggregate import Tables, final_returns, pick_label, steps_to_reach
+from bench.report.figures import DP, HUMANOID, QUAD, WALKER, max_return_of
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
 #: Fraction of the theoretical maximum that counts as "reaching" it.

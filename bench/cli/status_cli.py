@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from bench.store import STATES
+from bench.run.store import STATES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -18,8 +18,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def status(experiment: str, profile: str, results: str) -> dict:
     """The ``--json`` object: every run with its state, totals and per-cell counts."""
-    from bench import runner
-    from bench.spec import load_experiment
+    from bench.run import runner
+    from bench.run.spec import load_experiment
 
     exp = load_experiment(experiment)
     specs = runner.expand(exp, profile)
@@ -41,7 +41,7 @@ def status(experiment: str, profile: str, results: str) -> dict:
 
 
 def main(args: argparse.Namespace) -> int:
-    from bench.spec import ExperimentError
+    from bench.run.spec import ExperimentError
 
     try:
         out = status(args.experiment, args.profile, args.results)

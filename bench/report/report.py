@@ -14,13 +14,21 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.backends.backend_pdf import PdfPages  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.backends.backend_pdf import PdfPages
 
-from bench import claims, figures, leaderboard, stats  # noqa: E402
-from bench.aggregate import Tables, completeness, expected_matrix, load_tables, resolve_experiment, results_dir  # noqa: E402
+from bench.analysis import claims, leaderboard, stats
+from bench.analysis.aggregate import (
+    Tables,
+    completeness,
+    expected_matrix,
+    load_tables,
+    resolve_experiment,
+    results_dir,
+)
+from bench.report import figures
 
 matplotlib.rcParams["pdf.fonttype"] = 42  # TrueType text: searchable and extractable
 
@@ -83,7 +91,7 @@ def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]
 
 
 def _flat_provenance(p: dict) -> dict:
-    """provenance.json (bench/provenance.py: nested git/host/packages) -> flat fields for the report."""
+    """provenance.json (bench/run/provenance.py: nested git/host/packages) -> flat fields for the report."""
     git, host = p.get("git") or {}, p.get("host") or {}
     versions = dict(p.get("packages") or p.get("versions") or {})
     if p.get("python"):
@@ -193,7 +201,7 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
     strips: list[dict] = []
     if filmstrips:
         try:
-            from bench.filmstrip import render_best_policies
+            from bench.report.filmstrip import render_best_policies
             strips = render_best_policies(tables, strip_dir or out.with_suffix(""))
         except Exception as e:
             strips = [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]

@@ -53,7 +53,7 @@ def _arch_compat() -> None:
 
 _arch_compat()
 
-NORMALIZATION_DIR = Path(__file__).parent / "normalization"
+NORMALIZATION_DIR = Path(__file__).resolve().parents[1] / "normalization"
 DEFAULT_VERSION = "v1"
 DEFAULT_REPS = 2000
 DEFAULT_SEED = 0
@@ -229,7 +229,7 @@ def normalized_curve_matrix(tables, labels: Sequence[str], tasks: Sequence[str],
     Tasks have different budgets, so the x axis is the fraction of each run's
     own budget (env steps / budget env steps), 0..1.
     """
-    from bench.aggregate import interpolate
+    from bench.analysis.aggregate import interpolate
 
     table = load_normalization() if table is None else table
     frac = np.linspace(0.0, 1.0, n_points)

@@ -7,7 +7,7 @@ setting) for the same number of steps with the same network (tanh MLP
 Evaluation is excluded (a no-op evaluator). Returns ``sb3_steps_per_s``,
 ``steps_per_s`` and ``ratio`` (ours / SB3).
 
-Options (argparse, added by bench/perf.py): ``--task`` (gym/Walker2d-v5),
+Options (argparse, added by bench/perf/perf.py): ``--task`` (gym/Walker2d-v5),
 ``--steps`` (40960), ``--n-envs`` (2), ``--n-steps`` (1024), ``--minibatch`` (64),
 ``--epochs`` (1), ``--hidden`` ("64,64"), ``--subprocess`` (auto|yes|no),
 ``--seed`` (0), ``--json``.
@@ -26,7 +26,7 @@ DEFAULTS = {"task": "gym/Walker2d-v5", "steps": 40960, "n_envs": 2, "n_steps": 1
 
 
 def add_arguments(parser: Any) -> None:
-    """The options of ``locobench perf ppo`` (for bench/perf.py to call on its sub-parser)."""
+    """The options of ``locobench perf ppo`` (for bench/perf/perf.py to call on its sub-parser)."""
     parser.add_argument("--task", default=DEFAULTS["task"], help="task name (tasks.registry)")
     parser.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="env steps per trainer")
     parser.add_argument("--n-envs", dest="n_envs", type=int, default=DEFAULTS["n_envs"], help="parallel envs")

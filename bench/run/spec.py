@@ -15,7 +15,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-EXPERIMENTS_DIR = Path(__file__).resolve().parent / "experiments"
+EXPERIMENTS_DIR = Path(__file__).resolve().parents[1] / "experiments"
 PROFILES = ("smoke", "quick", "thesis")
 #: Training seeds must keep the evaluation seeds EVAL_SEED_BASE + 1000*seed + i below 2**31.
 MAX_SEED = 1_000_000

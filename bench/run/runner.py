@@ -4,7 +4,7 @@
   (seed, task, method row); each has a content-addressed :func:`run_id`.
 * :func:`compute_record` executes one run (the same function on every backend)
   and returns its record files as bytes; the *driver* holds the run's lock and
-  writes the record (:mod:`bench.store`), status.json last. A killed driver thus
+  writes the record (:mod:`bench.run.store`), status.json last. A killed driver thus
   leaves at most an incomplete record, which the next invocation redoes.
 * :func:`run_matrix` skips finished runs, runs the rest on a local process pool
   or on Ray, and shows progress.
@@ -31,8 +31,8 @@ import traceback
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from bench import store
-from bench.spec import Experiment, ExperimentError, budget_for, load_experiment, profile_seeds
+from bench.run import store
+from bench.run.spec import Experiment, ExperimentError, budget_for, load_experiment, profile_seeds
 
 BACKENDS = ("local", "ray", "inline")
 CURVE_COLUMNS = ("curve", "env_steps", "wall_s", "return_mean", "return_std", "return_min", "return_max",
@@ -84,7 +84,7 @@ def run_id(task: str, method: str, label: str, config: dict, seed: int, budget: 
 
 
 def versions_for(task_spec: Any, method: Any) -> dict:
-    from bench.provenance import locobench_version, mujoco_version
+    from bench.run.provenance import locobench_version, mujoco_version
 
     return {"locobench": locobench_version(), "mujoco": mujoco_version(),
             "task": str(task_spec.version), "method": str(method.version)}
@@ -141,7 +141,7 @@ def select(specs: list[RunSpec], only_task: Iterable[str] | None = None,
 # -- executing one run -------------------------------------------------------------
 #: Imported once by the forkserver, so each fresh run process starts in milliseconds.
 PRELOAD = ["numpy", "torch", "pandas", "pyarrow.parquet", "gymnasium", "mujoco", "stable_baselines3",
-           "tasks.registry", "algorithms.registry", "bench.runner"]
+           "tasks.registry", "algorithms.registry", "bench.run.runner"]
 
 
 def _watch_parent(ppid: int) -> None:
@@ -175,7 +175,7 @@ def _seed_everything(seed: int) -> None:
 def compute_record(spec_d: dict) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
     from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, TrainingDiverged, evaluate_policy
-    from bench.provenance import Clock, collect
+    from bench.run.provenance import Clock, collect
 
     spec = RunSpec.from_dict(spec_d)
     clock = Clock()
@@ -230,7 +230,7 @@ def compute_record(spec_d: dict) -> dict:
 
 
 def _safe(name: str) -> str:
-    from bench.spec import safe_name
+    from bench.run.spec import safe_name
 
     return safe_name(str(name))
 
@@ -394,7 +394,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
     if not ray.is_initialized():
         env = dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs))
         if address is None:
-            paths = [str(Path(__file__).resolve().parents[1]), os.getcwd()] + \
+            paths = [str(Path(__file__).resolve().parents[2]), os.getcwd()] + \
                 [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
             env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))
             ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env})

@@ -14,8 +14,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from bench import stats
-from bench.aggregate import Tables, load_tables, resolve_experiment, results_dir
+from bench.analysis import stats
+from bench.analysis.aggregate import (
+    Tables,
+    load_tables,
+    resolve_experiment,
+    results_dir,
+)
 
 FORMATS = ("md", "csv", "html")
 

@@ -24,8 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from bench import runner
-    from bench.spec import ExperimentError, load_experiment
+    from bench.run import runner
+    from bench.run.spec import ExperimentError, load_experiment
 
     if args.jobs is not None and args.jobs < 1:
         print(f"locobench run: --jobs={args.jobs} must be >= 1", file=sys.stderr)

@@ -16,7 +16,7 @@ The default population, 2048, is a mid-run EA generation: the population
 starts at appendix B's 128 and grows by its offspring (on thesis/walker2d
 quick-profile runs it reaches 2000-3300 individuals by generation 8-10).
 
-``ppo``: dispatched to :func:`bench.perf_ppo.run` (ours vs Stable-Baselines3).
+``ppo``: dispatched to :func:`bench.perf.perf_ppo.run` (ours vs Stable-Baselines3).
 """
 from __future__ import annotations
 
@@ -49,10 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print only the JSON object")
     q = sub.add_parser("ppo", help="this PPO vs Stable-Baselines3 PPO, same settings")
     try:
-        from bench import perf_ppo
+        from bench.perf import perf_ppo
         perf_ppo.add_arguments(q)
     except ModuleNotFoundError as e:  # written by another helper
-        if e.name != "bench.perf_ppo":
+        if e.name != "bench.perf.perf_ppo":
             raise
         q.add_argument("--json", action="store_true")
 
@@ -227,7 +227,7 @@ def run_ea_perf(args: Any) -> dict:
 
 def main(args: Any) -> int:
     if args.which == "ppo":
-        from bench import perf_ppo
+        from bench.perf import perf_ppo
         perf_ppo.run(args)
         return 0
     out = run_ea_perf(args)

@@ -14,7 +14,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 #: distribution name -> reported key
 PACKAGES = {"numpy": "numpy", "mujoco": "mujoco", "gymnasium": "gymnasium", "dm-control": "dm_control",
             "torch": "torch", "stable-baselines3": "stable_baselines3", "pandas": "pandas",

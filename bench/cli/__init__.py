@@ -10,13 +10,13 @@ import sys
 
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("bench.run_cli", "run an experiment matrix (seeds x methods x tasks) at a profile"),
-    "status": ("bench.status_cli", "show done/running/failed/pending runs of an experiment"),
-    "leaderboard": ("bench.leaderboard", "rank methods on an experiment's results (IQM with 95% CIs)"),
-    "report": ("bench.report", "write the PDF report of an experiment's results"),
-    "perf": ("bench.perf", "throughput benchmarks against a baseline measured in the same run"),
-    "tasks": ("bench.tasks_cli", "list the registered tasks with their sizes"),
-    "methods": ("bench.methods_cli", "list the registered methods, plugins included"),
+    "run": ("bench.cli.run_cli", "run an experiment matrix (seeds x methods x tasks) at a profile"),
+    "status": ("bench.cli.status_cli", "show done/running/failed/pending runs of an experiment"),
+    "leaderboard": ("bench.analysis.leaderboard", "rank methods on an experiment's results (IQM with 95% CIs)"),
+    "report": ("bench.report.report", "write the PDF report of an experiment's results"),
+    "perf": ("bench.perf.perf", "throughput benchmarks against a baseline measured in the same run"),
+    "tasks": ("bench.cli.tasks_cli", "list the registered tasks with their sizes"),
+    "methods": ("bench.cli.methods_cli", "list the registered methods, plugins included"),
 }
 
 

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from bench.aggregate import Tables, mean_std_curve, pick_label  # noqa: E402
+from bench.analysis.aggregate import Tables, mean_std_curve, pick_label  # noqa: E402
 
 DP, WALKER, QUAD, HUMANOID = ("thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid")
 COLORS = {"ea": "tab:green", "ppo": "tab:blue", "hybrid": "tab:red", "rnn": "tab:purple", "ffnn": "tab:green"}
@@ -329,7 +329,7 @@ def draw_niches(tables: Tables, task: str | None = None) -> Figure:
 # -- rliable plots ------------------------------------------------------------
 def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     """IQM/mean/median with 95% CIs across thesis tasks, performance profiles, sample efficiency."""
-    from bench import stats
+    from bench.analysis import stats
 
     fig, (a, b, c) = _new(3, "Aggregate statistics over tasks with normalisation (rliable, 95% stratified-bootstrap CIs)",
                           width=4.4)

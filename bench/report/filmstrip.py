@@ -18,7 +18,7 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bench.aggregate import Tables  # noqa: E402
+from bench.analysis.aggregate import Tables  # noqa: E402
 
 NETWORK_KEYS = {"flat", "layers", "recurrent"}
 

@@ -1,0 +1,1 @@
+"""Throughput benchmarks (``locobench perf``), apart from the results data path."""
