@@ -1,7 +1,7 @@
 """requirements.lock: parsed exactly, drift named package by package, and `make install` honoured."""
 from __future__ import annotations
 
-from bench import envlock
+from bench.run import envlock
 
 
 def test_read_lock_parses_pins_and_skips_comments(tmp_path):
@@ -32,3 +32,21 @@ def test_repository_lock_pins_the_numerical_stack_and_is_installed():
     stack = {r["package"]: r for r in envlock.drift() if r["package"] in
              {"mujoco", "mujoco-core", "dm-control", "gymnasium", "numpy", "torch", "stable-baselines3", "scipy"}}
     assert stack == {}, f"installed packages differ from requirements.lock (run make install): {stack}"
+
+
+def test_report_flags_packages_that_differ_from_the_lock():
+    from bench.report.report import lock_lines
+
+    assert lock_lines([{}]) == ["environment vs requirements.lock: not recorded by these runs"]
+    assert "identical in all 2 runs" in lock_lines([{"lock_drift": []}, {"lock_drift": []}])[0]
+    lines = lock_lines([{"lock_drift": []}, {"lock_drift": [{"package": "mujoco", "locked": "4.1.0",
+                                                             "installed": "4.0.0"}]}])
+    assert lines[0].startswith("environment vs requirements.lock: DIFFERS")
+    assert lines[1:] == ["  ! mujoco: locked 4.1.0, installed 4.0.0"]
+
+
+def test_provenance_records_the_drift():
+    from bench.run import provenance
+
+    rec = provenance.collect(provenance.Clock().stop(), 0)
+    assert rec["lock_drift"] == envlock.drift()

@@ -87,7 +87,19 @@ def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]
               "budgets (env steps) per task and method:"]
     b = r.groupby(["task", "label"]).agg(budget_env_steps=("budget_env_steps", "max"), seeds=("seed", "nunique"),
                                          mean_wall_s=("wall_s", "mean")).reset_index()
-    return lines + ["  " + x for x in _table_lines(b)]
+    return lines + ["  " + x for x in _table_lines(b)] + [""] + lock_lines(tables.provenance)
+
+
+def lock_lines(provenance: list[dict]) -> list[str]:
+    """The environment against requirements.lock: every package that differed in any run, flagged."""
+    seen = [p["lock_drift"] for p in provenance if "lock_drift" in p]
+    if not seen:
+        return ["environment vs requirements.lock: not recorded by these runs"]
+    rows = {(d["package"], d["locked"], d["installed"]) for drift in seen for d in drift}
+    if not rows:
+        return [f"environment vs requirements.lock: identical in all {len(seen)} runs that recorded it"]
+    return ["environment vs requirements.lock: DIFFERS (results may not match the reference):"] + [
+        f"  ! {pkg}: locked {locked}, installed {inst or 'missing'}" for pkg, locked, inst in sorted(rows, key=str)]
 
 
 def _flat_provenance(p: dict) -> dict:

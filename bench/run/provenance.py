@@ -52,6 +52,14 @@ def mujoco_version() -> str:
         return package_version("mujoco") or "unknown"
 
 
+@functools.lru_cache(maxsize=1)
+def lock_drift() -> list[dict[str, str | None]]:
+    """Installed packages that differ from requirements.lock (bench/run/envlock.py); [] when it matches."""
+    from bench.run import envlock
+
+    return envlock.drift()
+
+
 def packages() -> dict[str, str | None]:
     return {key: package_version(dist) for dist, key in PACKAGES.items()}
 
@@ -120,6 +128,7 @@ def collect(clock: Clock, env_steps: int) -> dict[str, Any]:
     return {
         "python": sys.version.split()[0],
         "packages": packages(),
+        "lock_drift": lock_drift(),
         "git": git_state(),
         "host": host(),
         "start": clock.start_iso,
