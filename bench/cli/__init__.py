@@ -11,6 +11,7 @@ import sys
 #: subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("bench.cli.run_cli", "run an experiment matrix (seeds x methods x tasks) at a profile"),
+    "plan": ("bench.cli.plan_cli", "expected env steps and wall time of an experiment, before any compute"),
     "status": ("bench.cli.status_cli", "show done/running/failed/pending runs of an experiment"),
     "leaderboard": ("bench.analysis.leaderboard", "rank methods on an experiment's results (IQM with 95% CIs)"),
     "report": ("bench.report.report", "write the PDF report of an experiment's results"),

@@ -36,6 +36,7 @@ def main(args: argparse.Namespace) -> int:
     except ExperimentError as e:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2
+    print(_plan_line(specs, args), flush=True)
     if args.dry_run:
         st = runner.states(specs, args.results)
         print(f"{'run_id':<16}  {'state':<8}  {'task':<24}  {'label':<12}  {'seed':>4}  {'env_steps':>12}")
@@ -61,3 +62,13 @@ def main(args: argparse.Namespace) -> int:
     print(f"{exp.name}/{args.profile}: {n_done}/{len(specs)} done, {len(res.executed)} executed now, "
           f"{len(res.failed)} failed, {len(res.skipped_running)} running elsewhere", file=sys.stderr)
     return 1 if res.failed else 0
+
+
+def _plan_line(specs: list, args: argparse.Namespace) -> str:
+    """``locobench plan``'s summary for these runs (or why there is none), the first line ``run`` prints."""
+    from bench.run import plan
+
+    try:
+        return plan.summary_line(plan.make_plan(specs, plan.load_rates(), backend=args.backend, jobs=args.jobs))
+    except (plan.RateTableError, ValueError) as e:
+        return f"plan: {len(specs)} runs, {sum(int(s.budget['env_steps']) for s in specs):,} env steps; no time estimate ({e})"

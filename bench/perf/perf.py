@@ -55,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if e.name != "bench.perf.perf_ppo":
             raise
         q.add_argument("--json", action="store_true")
+    from bench.perf import rates
+    rates.add_arguments(sub.add_parser("rates", help="the planner's rate table, from an experiment's finished runs"))
 
 
 def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, queue: Any) -> None:
@@ -226,6 +228,9 @@ def run_ea_perf(args: Any) -> dict:
 
 
 def main(args: Any) -> int:
+    if args.which == "rates":
+        from bench.perf import rates
+        return rates.main(args)
     if args.which == "ppo":
         from bench.perf import perf_ppo
         perf_ppo.run(args)
