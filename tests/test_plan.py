@@ -2,7 +2,6 @@
 checked against a measured run (within a factor of 2)."""
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path

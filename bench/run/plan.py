@@ -166,8 +166,8 @@ def plan_lines(plan: Plan) -> list[str]:
         lines.append(f"{c.task:<24} {c.label:<10} {c.runs:>4} {c.env_steps:>16,} "
                      f"{(f'{c.rate:,.0f}' if c.rate else '-'):>9} {fmt_duration(c.seconds):>12}")
     lines += ["-" * len(head),
-              f"{'total':<35} {sum(c.runs for c in plan.cells):>4} {plan.env_steps:>16,} {'':>9} "
-              f"{fmt_duration(plan.run_seconds):>12}  (sum of run times)", "",
+              (f"{'total':<35} {sum(c.runs for c in plan.cells):>4} {plan.env_steps:>16,} {'':>9} "
+               f"{fmt_duration(plan.run_seconds):>12}  (sum of run times)"), "",
               summary_line(plan)]
     if plan.backend == "ray":
         per = plan.table.machine.get("cores", 0) / max(1, plan.table.jobs)
