@@ -33,10 +33,10 @@ LOCK_VENV := /tmp/locobench-lock-venv
 lock:
 	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
 	$(LOCK_VENV)/bin/pip install --quiet --upgrade pip
-	$(LOCK_VENV)/bin/pip install --quiet -c constraints.txt ".[dev,ray]"
+	$(LOCK_VENV)/bin/pip install --quiet -c constraints.txt -e ".[dev,ray]"
 	{ echo "# The whole dependency tree of locobench[dev,ray], exact versions. Regenerate: make lock"; \
 	  echo "# Resolved on $$(date -u +%Y-%m-%d) with $$($(LOCK_VENV)/bin/python --version) on $$(uname -m)."; \
-	  $(LOCK_VENV)/bin/pip freeze --exclude locobench; } > requirements.lock
+	  $(LOCK_VENV)/bin/pip freeze --exclude-editable --exclude locobench; } > requirements.lock
 	rm -rf $(LOCK_VENV)
 
 test: install
