@@ -23,8 +23,60 @@ from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
+# -- seed ranges -----------------------------------------------------------------
+# Three disjoint ranges of Gym reset seeds, all below 2**31 (what every env and
+# numpy's legacy seeding accept), for a run seed 0 <= seed < MAX_RUN_SEED:
+#
+#   training    [0, TRAIN_SEED_LIMIT)                 a method's own episodes (EA episode seeds,
+#                                                     PPO/SB3 rollout envs 1000*seed + i, CEM, ...)
+#   evaluation  [EVAL_SEED_BASE, EVAL_SEED_BASE + 1000*MAX_RUN_SEED)
+#                                                     the harness's score: EVAL_SEED_BASE + 1000*seed + i,
+#                                                     i < EVAL_EPISODES_MAX (bench/runner.py)
+#   validation  [VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + 100*MAX_RUN_SEED)
+#                                                     a method's own model selection (the hybrid's
+#                                                     returned candidate): VALIDATION_SEED_BASE + 100*seed + i,
+#                                                     i < VALIDATION_EPISODES_MAX
+#
+# Selection never sees the evaluation seeds: a method chooses (checkpoints,
+# candidates) on validation or training episodes only, and the harness scores the
+# chosen policy on evaluation episodes nobody chose on (tests/test_contract_base.py
+# asserts the ranges are disjoint).
+
+#: Run seeds lie in [0, MAX_RUN_SEED) (bench.spec.MAX_SEED is the same number).
+MAX_RUN_SEED = 1_000_000
+#: Training episodes use seeds below this.
+TRAIN_SEED_LIMIT = 1_000_000_000
 #: Evaluation seeds start here; training seeds must stay below it.
 EVAL_SEED_BASE = 1_000_000_000
+EVAL_EPISODES_MAX = 1000
+#: Validation seeds (a method's own selection episodes) start here, above every evaluation seed.
+VALIDATION_SEED_BASE = 2_000_000_000
+VALIDATION_EPISODES_MAX = 100
+
+
+def _check_seed(seed: int, n: int, limit: int, what: str) -> None:
+    if not 0 <= int(seed) < MAX_RUN_SEED:
+        raise ValueError(f"{what} seeds: run seed={seed!r} must lie in [0, {MAX_RUN_SEED})")
+    if not 0 <= int(n) <= limit:
+        raise ValueError(f"{what} seeds: n={n!r} episodes must lie in [0, {limit}]")
+
+
+def eval_seeds(seed: int, n: int) -> list[int]:
+    """The harness's evaluation seeds of run seed ``seed``: ``EVAL_SEED_BASE + 1000*seed + i``."""
+    _check_seed(seed, n, EVAL_EPISODES_MAX, "evaluation")
+    return [EVAL_SEED_BASE + 1000 * int(seed) + i for i in range(int(n))]
+
+
+def validation_seeds(seed: int, n: int) -> list[int]:
+    """A method's validation seeds of run seed ``seed``: ``VALIDATION_SEED_BASE + 100*seed + i``."""
+    _check_seed(seed, n, VALIDATION_EPISODES_MAX, "validation")
+    return [VALIDATION_SEED_BASE + 100 * int(seed) + i for i in range(int(n))]
+
+
+def training_seed(*keys: int, span: int = 1000) -> int:
+    """A training seed hashed from ``keys``, so that ``training_seed(...) + i`` stays a training seed for ``i < span``."""
+    state = np.random.SeedSequence([int(k) for k in keys]).generate_state(1)
+    return int(state[0]) % (TRAIN_SEED_LIMIT - int(span))
 
 
 class BudgetError(ValueError):
@@ -192,6 +244,17 @@ class RunLog:
         self.extras: dict[str, list[dict]] = {}
         self.meta: dict[str, Any] = {}
         self._next_eval: dict[str, int] = {}
+        self._clock: dict[str, tuple[int, int, str | None]] = {}  # curve -> (origin, every, origin column)
+
+    def start_curve(self, curve: str, every: int | None = None, origin_column: str | None = None) -> None:
+        """Clock curve ``curve`` from the current meter count: points every ``every`` steps from here
+        (default ``eval_every``); with ``origin_column``, each point records its steps since here in
+        that column (the hybrid's ``ppo_steps``: PPO env steps since a candidate's hand-off)."""
+        every = int(self.budget.eval_every if every is None else every)
+        if every <= 0:
+            raise ValueError(f"RunLog.start_curve: every={every} must be > 0")
+        self._clock[curve] = (int(self.budget.meter.count), every, origin_column)
+        self._next_eval.pop(curve, None)
 
     def _stamp(self) -> dict[str, float]:
         return {"env_steps": int(self.budget.meter.count), "wall_s": float(self.budget.elapsed())}
@@ -218,8 +281,11 @@ class RunLog:
             raise RuntimeError("RunLog has no evaluator")
         res = self.evaluator(policy)
         row = {"curve": curve, **self._stamp(), **res.summary(), **tags}
-        every = int(self.budget.eval_every)
-        self._next_eval[curve] = (row["env_steps"] // every + 1) * every
+        origin, every, column = self._clock.get(curve, (0, int(self.budget.eval_every), None))
+        since = row["env_steps"] - origin
+        if column is not None:
+            row[column] = int(since)
+        self._next_eval[curve] = origin + (since // every + 1) * every
         if not math.isfinite(row["return_mean"]):
             raise TrainingDiverged(f"evaluation return is {row['return_mean']} at env_steps={row['env_steps']}")
         self.curve.append(row)
@@ -244,7 +310,9 @@ def merge_config(method: str, defaults: Mapping[str, Any], overrides: Mapping[st
     cfg = dict(defaults)
     for k, v in (overrides or {}).items():
         if k not in cfg:
-            raise KeyError(f"{method}: unknown config key {k!r}; allowed keys: {sorted(cfg)}")
+            hint = "" if cfg else (" (the method declares no config keys; a method that takes arbitrary keys "
+                                   "says so with Method(accepts_any_config=True))")
+            raise KeyError(f"{method}: unknown config key {k!r}; allowed keys: {sorted(cfg)}{hint}")
         cfg[k] = v
     return cfg
 
@@ -258,7 +326,8 @@ class Method:
 
     ``default_config(task) -> dict`` gives the per-task defaults (appendix B);
     experiment overrides are merged on top. Keys not in the defaults are
-    rejected (so typos fail before any compute).
+    rejected (so typos fail before any compute), also when the defaults are
+    empty, unless the method opts in with ``accepts_any_config=True``.
     """
 
     name: str
@@ -269,14 +338,30 @@ class Method:
     version: str = "0"
     #: ``check(task, config)`` raises ``ValueError`` naming the bad field (value ranges, a task the
     #: method cannot run); called on every resolved config, so an experiment fails before any compute.
+    #: If it returns a mapping, that is the resolved config (the hybrid embeds its EA and PPO configs).
     check: Callable[[Any, dict], Any] | None = None
+    #: True: config keys not in ``default_config`` are passed through (the method reads what it
+    #: knows); False (the default): they are refused before compute, naming the allowed keys.
+    accepts_any_config: bool = False
+    #: ``check_budget(task, config, budget)`` raises ``ValueError`` naming the numbers when a resolved
+    #: config cannot run within a cell's budget (``budget``: the spec's mapping with ``env_steps``,
+    #: ``eval_every``, ...); called when an experiment is validated, for every cell a profile runs.
+    check_budget: Callable[[Any, dict, Mapping[str, Any]], Any] | None = None
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
+        """The defaults for ``task`` with ``overrides`` merged on top, checked (``check``)."""
         defaults = self.default_config(task)
-        if not defaults:  # a method without declared defaults takes any keys
-            cfg = dict(overrides or {})
+        if self.accepts_any_config:
+            cfg = {**defaults, **dict(overrides or {})}
         else:
             cfg = merge_config(f"method {self.name!r}", defaults, overrides)
         if self.check is not None:
-            self.check(task, cfg)
+            out = self.check(task, cfg)
+            if isinstance(out, Mapping):  # a composed method fills in its parts' resolved configs
+                cfg = dict(out)
         return cfg
+
+    def validate_budget(self, task: Any, config: dict, budget: Mapping[str, Any]) -> None:
+        """Run ``check_budget`` (if any) on a resolved config and a cell's budget mapping."""
+        if self.check_budget is not None:
+            self.check_budget(task, config, budget)

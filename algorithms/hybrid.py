@@ -1,65 +1,138 @@
 """The hybrid EA -> PPO method (thesis section 4.3, algorithm 3; section 6.4).
 
-1. Run the EA (algorithm 1) for ``ea_fraction`` of the step budget, evaluating in
-   float64 unless ``ea.precision`` says otherwise (the ea method's default is float32),
-   so that PPO's float64 network starts from exactly the policy whose fitness was measured.
-2. Select ``n_candidates`` candidates from distinct niches (``selection``).
-3. For each candidate in turn, on its equal share of the remaining budget:
-   load it as PPO's mean network with sigma outside the network (figure 2.8);
-   burn in for ``burn_in_iterations`` batches updating only the value network,
-   with the raised ``burn_in_sigma``; then PPO until the share is spent.
+1. Run the EA (algorithm 1) for whole generations that fit its share of the step
+   budget, evaluating in float64 unless ``ea.precision`` says otherwise (the ea
+   method's default is float32), so that PPO's float64 network starts from exactly
+   the policy whose fitness was measured.
+2. Select ``n_candidates`` candidates from distinct niches (``selection``), by the
+   EA's fitness (its own training episodes).
+3. For each candidate in turn: validate it (``validation_episodes`` deterministic
+   episodes on validation seeds, metered), load it as PPO's mean network with sigma
+   outside the network (figure 2.8); burn in for ``burn_in_iterations`` batches
+   updating only the value network, with the raised ``burn_in_sigma``; then PPO on
+   the candidate's PPO budget; validate again.
+4. Return the candidate with the best final **validation** return. The validation
+   seeds (:func:`algorithms.base.validation_seeds`) are disjoint from the training
+   seeds and from the harness's evaluation seeds, so the leaderboard's score of the
+   returned policy is measured on episodes that took no part in choosing it.
+
+Budget protocols (config ``candidate_budget``; B = the run's env-step budget, the
+one the meter honours and the leaderboard reports; f = ``ea_fraction``, K =
+``n_candidates``, H = the task's horizon):
+
+* ``each`` (the thesis, figure 5.5: every candidate a PPO-length run). Every
+  candidate gets exactly the same PPO budget P = floor((1 - f) B / K) (burn-in
+  included); the EA phase and all validation episodes come out of the rest,
+  B - K P. So B = EA share + K P: an experiment that wants PPO-length candidates
+  gives the hybrid row K / (1 - f) times plain PPO's budget (thesis.yaml:
+  ``method_scale`` 12.5 with f = 0.6, K = 5, so P is exactly PPO's budget). Steps
+  the EA phase does not use are not spent.
+* ``shared`` (one total budget, the behaviour before issue 13): the EA phase as
+  above, then the candidates one after another, each on an equal split of what is
+  left (the EA phase's unused steps included), the last taking the rest.
+
+In both, the validation reserve R = 2 K ``validation_episodes`` H (a hand-off and a
+final validation per candidate, each episode at most H steps) comes out of the EA's
+share S = B - K P; the EA runs G = floor((S - R) / (population x H x
+episodes_per_eval)) whole generations (capped by ``ea.max_generations``), each
+costing at most population x H x episodes_per_eval steps in its first generation
+(the EA's own hard budget cuts a grown population at the share). A config whose
+share cannot fit one generation (G = 0) is refused before any compute
+(:func:`check_budget`, naming the numbers). The hybrid thus always reaches PPO.
 
 Every phase's steps are metered on the run's one budget. Each candidate logs its
-own curve (``candidate-<k>``) and a row in the ``candidates`` extra table (niche
-id, niche rank, EA fitness at hand-off, hand-off and final return), so figure 5.5
-(PPO mean +/- std against each niche's hybrid curve) can be drawn. The ``main``
-curve is the run's best policy so far: the EA's best during the EA phase, then
-the best candidate after each candidate's PPO phase. The best candidate (by its
-final evaluation) is returned.
+own curve (``candidate-<k>``), clocked from its hand-off: its points carry
+``ppo_steps`` (PPO env steps since the hand-off, burn-in included; 0 at the
+hand-off) and come every ``eval_every x P / B`` PPO steps (as many points per
+candidate as the run has), so a candidate's curve lies on the same "PPO env
+steps" axis as plain PPO's ``env_steps``. Each candidate has a row in the
+``candidates`` extra table (niche id and rank, EA fitness, hand-off and final
+return on the harness's evaluation *and* on validation, its PPO budget and steps,
+whether it was returned) and its validation episodes are rows of the
+``validation`` extra table (seed, return, length). The ``main`` curve is the run's
+choice so far: the EA's best (by EA fitness) during the EA phase, then the best
+candidate by final validation return after each candidate.
+
+The method's run-id version composes the versions of the methods it runs
+(``hybrid-<v>+ea-<v>+ppo-<v>``), and its resolved config embeds the fully
+resolved ``ea`` and ``ppo`` configs, so a change in either moves the hybrid's run
+ids.
+
+Version history: 1 -- first version. 2 -- validation-based choice, ``candidate_budget``,
+EA phase in whole generations, ``ppo_steps``, composed version and embedded sub-configs.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from fractions import Fraction
+from typing import Any, Mapping
 
 import numpy as np
 
 from algorithms import ea as ea_mod
 from algorithms import ppo as ppo_mod
-from algorithms.base import Budget, Method, RunLog, merge_config
+from algorithms.base import (VALIDATION_EPISODES_MAX, Budget, BudgetError, EvalResult, Method, RunLog,
+                             evaluate_policy, merge_config, training_seed, validation_seeds)
 from algorithms.policies import NetworkPolicy
 from algorithms.registry import register
 
-VERSION = "1"
+VERSION = "2"
+#: The run-id version: the hybrid's own and those of the methods it composes.
+COMPOSED_VERSION = f"hybrid-{VERSION}+ea-{ea_mod.VERSION}+ppo-{ppo_mod.VERSION}"
 
 SELECTIONS = ("best_niches", "spread")
+CANDIDATE_BUDGETS = ("each", "shared")
 
 CONFIG_DOC: dict[str, str] = {
-    "ea_fraction": "share of the step budget spent in the EA phase (0 < f < 1)",
+    "candidate_budget": "'each': every candidate the same PPO budget (1 - ea_fraction) x budget / n_candidates "
+                        "(the thesis protocol); 'shared': candidates split what the EA phase leaves, one after another",
+    "ea_fraction": "share of the step budget for the EA phase and the validation episodes (0 < f < 1)",
     "n_candidates": "candidates handed to PPO, each from a distinct niche (thesis: 5)",
     "selection": "candidate rule: 'best_niches' (best individual of each of the K best niches) "
                  "or 'spread' (K niches evenly spaced over the niche ranking)",
+    "validation_episodes": "deterministic episodes on validation seeds per candidate at hand-off and at the end "
+                           "(metered); the returned candidate is the best final validation return",
     "burn_in_iterations": "value-only PPO batches before the policy is trained (appendix B: 1000)",
-    "burn_in_max_fraction": "cap on burn-in as a fraction of each candidate's step share",
+    "burn_in_max_fraction": "cap on burn-in as a fraction of each candidate's PPO budget",
     "burn_in_sigma": "exploration sigma during burn-in (raised, section 4.3)",
-    "ea": "EA config overrides (see the ea method)",
-    "ppo": "PPO config overrides (see the ppo method); sigma_mode must keep sigma outside the network",
+    "ea": "EA config overrides (see the ea method); resolved in full into the hybrid's config",
+    "ppo": "PPO config overrides (see the ppo method; sigma_mode must keep sigma outside the network); "
+           "resolved in full into the hybrid's config",
     "policy": "policy network: 'ffnn' or 'rnn' (applies to both phases)",
 }
 
 
 def default_config(task: Any) -> dict:
-    return {"ea_fraction": 0.3, "n_candidates": 5, "selection": "best_niches",
-            "burn_in_iterations": 1000, "burn_in_max_fraction": 0.25, "burn_in_sigma": 0.8,
-            "ea": {}, "ppo": {}, "policy": "ffnn"}
+    """The hybrid's own defaults; ``ea`` and ``ppo`` hold overrides until :func:`resolve_config` fills them in."""
+    return {"candidate_budget": "each", "ea_fraction": 0.6, "n_candidates": 5, "selection": "best_niches",
+            "validation_episodes": 3, "burn_in_iterations": 1000, "burn_in_max_fraction": 0.25,
+            "burn_in_sigma": 0.8, "ea": {}, "ppo": {}, "policy": "ffnn"}
+
+
+def _sub_config(cfg: dict, key: str, fixed: dict) -> dict:
+    """The ``ea``/``ppo`` overrides with the hybrid's own settings; a conflicting ``policy`` is refused."""
+    sub = dict(cfg[key])
+    if "policy" in sub and sub["policy"] != cfg["policy"]:
+        raise ValueError(f"config '{key}.policy'={sub['policy']!r} differs from the hybrid's 'policy'="
+                         f"{cfg['policy']!r}; set 'policy' once, it applies to both phases")
+    return {**fixed, **sub, "policy": cfg["policy"]}
 
 
 def resolve_config(task: Any, config: dict | None) -> dict:
+    """Defaults with ``config`` on top, checked; ``ea`` and ``ppo`` become the phases' fully resolved configs.
+
+    Idempotent: resolving a resolved config gives it back (the runner re-resolves in the worker).
+    """
     cfg = merge_config("hybrid", default_config(task), config)
+    if cfg["candidate_budget"] not in CANDIDATE_BUDGETS:
+        raise ValueError(f"config 'candidate_budget'={cfg['candidate_budget']!r} is not allowed; "
+                         f"allowed values: {list(CANDIDATE_BUDGETS)}")
     if not 0.0 < float(cfg["ea_fraction"]) < 1.0:
         raise ValueError(f"config 'ea_fraction'={cfg['ea_fraction']!r} must lie in (0, 1)")
-    if int(cfg["n_candidates"]) < 1:
-        raise ValueError(f"config 'n_candidates'={cfg['n_candidates']!r} must be an integer >= 1")
+    for key, hi in (("n_candidates", None), ("validation_episodes", VALIDATION_EPISODES_MAX)):
+        v = cfg[key]
+        if isinstance(v, bool) or int(v) != v or v < 1 or (hi is not None and v > hi):
+            raise ValueError(f"config {key!r}={v!r} must be an integer >= 1" + (f" and <= {hi}" if hi else ""))
     if cfg["selection"] not in SELECTIONS:
         raise ValueError(f"config 'selection'={cfg['selection']!r} is not allowed; allowed values: {list(SELECTIONS)}")
     if int(cfg["burn_in_iterations"]) < 0:
@@ -69,15 +142,68 @@ def resolve_config(task: Any, config: dict | None) -> dict:
     if not float(cfg["burn_in_sigma"]) > 0:
         raise ValueError(f"config 'burn_in_sigma'={cfg['burn_in_sigma']!r} must be > 0")
     for k in ("ea", "ppo"):
-        if not isinstance(cfg[k], dict):
+        if not isinstance(cfg[k], Mapping):
             raise ValueError(f"config {k!r}={cfg[k]!r} must be a mapping of {k} config overrides")
+    if cfg["policy"] not in ("ffnn", "rnn"):
+        raise ValueError(f"config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
     if cfg["ppo"].get("sigma_mode", "decay") == "network":
         raise ValueError("config 'ppo.sigma_mode'='network' is not allowed for the hybrid: the EA's networks "
                          "output only means, sigma is handled outside (figure 2.8); allowed: ['decay', 'param']")
-    # the two phases' own checks (unknown keys, ranges, a task the EA cannot run), before any compute
-    ea_mod.resolve_config(task, _ea_config(cfg))
-    ppo_mod.resolve_config(task, {"policy": cfg["policy"], **cfg["ppo"]})
+    # the two phases' own checks (unknown keys, ranges, a task the EA cannot run), before any compute;
+    # float64 by default in both: the elites' measured fitness is exactly what PPO's float64 net starts from
+    cfg["ea"] = ea_mod.resolve_config(task, _sub_config(cfg, "ea", {"precision": "float64"}))
+    cfg["ppo"] = ppo_mod.resolve_config(task, _sub_config(cfg, "ppo", {"dtype": "float64"}))
     return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """How a budget B splits (module doc): the EA's share, its whole generations, the candidates' PPO budget."""
+
+    env_steps: int            # B
+    candidate_budget: str
+    n_candidates: int         # K
+    ppo_budget: int           # P = floor((1 - f) B / K): each candidate's PPO steps ('each'; nominal for 'shared')
+    ea_share: int             # S = B - K P: the EA phase plus every validation episode
+    validation_reserve: int   # R = 2 K validation_episodes H
+    validation_one: int       # one validation's worst case, validation_episodes x H
+    generation_steps: int     # a generation's worst case, population x H x episodes_per_eval
+    generations: int          # G = floor((S - R) / generation_steps), capped by ea.max_generations
+    ea_steps: int             # S - R: the EA phase's hard cap
+    candidate_every: int      # evaluation interval of a candidate curve, in PPO steps
+
+
+def plan(task: Any, cfg: dict, env_steps: int, eval_every: int) -> Plan:
+    """The budget layout of a resolved config (module doc); ``BudgetError`` naming the numbers if one
+    EA generation, or any PPO step, does not fit."""
+    B, K, H = int(env_steps), int(cfg["n_candidates"]), int(task.horizon)
+    f = float(cfg["ea_fraction"])
+    P = int((1 - Fraction(repr(f))) * B // K)  # exact: 0.6 is 3/5, not 0.59999...
+    S = B - K * P
+    one = int(cfg["validation_episodes"]) * H
+    R = 2 * K * one
+    gen = int(cfg["ea"]["population"]) * H * int(cfg["ea"]["episodes_per_eval"])
+    G = max(0, (S - R) // gen)
+    where = (f"budget env_steps={B}, ea_fraction={f}, n_candidates={K}, candidate_budget="
+             f"{cfg['candidate_budget']!r} on {getattr(task, 'name', task)!r} (horizon {H})")
+    if G < 1:
+        raise BudgetError(
+            f"hybrid: the EA phase cannot fit one generation: its share B - K*P = {B} - {K}*{P} = {S} steps, minus "
+            f"the validation reserve 2 x n_candidates x validation_episodes x horizon = {R}, leaves {S - R}, "
+            f"fewer than one generation's worst case ea.population x horizon x ea.episodes_per_eval = "
+            f"{cfg['ea']['population']} x {H} x {cfg['ea']['episodes_per_eval']} = {gen} ({where}); raise the "
+            f"budget or ea_fraction, or lower ea.population, n_candidates or validation_episodes")
+    if P < 1:
+        raise BudgetError(f"hybrid: no PPO steps per candidate: (1 - ea_fraction) x B / K = {P} ({where})")
+    if cfg["ea"].get("max_generations") is not None:
+        G = min(G, int(cfg["ea"]["max_generations"]))
+    every = max(1, int(eval_every) * P // B)
+    return Plan(B, cfg["candidate_budget"], K, P, S, R, one, gen, G, S - R, every)
+
+
+def check_budget(task: Any, config: dict, budget: Mapping[str, Any]) -> None:
+    """``Method.check_budget``: refuse a config whose EA phase cannot fit one generation in this cell's budget."""
+    plan(task, config, int(budget["env_steps"]), int(budget.get("eval_every", 10_000)))
 
 
 @dataclasses.dataclass
@@ -110,74 +236,107 @@ def _sub_budget(budget: Budget, until: int) -> Budget:
 
 
 def _ea_config(cfg: dict) -> dict:
-    ecfg = {"policy": cfg["policy"], **cfg["ea"]}
-    ecfg.setdefault("precision", "float64")  # the elites' fitness is what PPO's float64 net starts from
-    return ecfg
+    """The EA phase's resolved config (float64 evaluation unless overridden)."""
+    return dict(cfg["ea"])
 
 
-def _ppo_config(cfg: dict, task: Any) -> dict:
-    pcfg = {"policy": cfg["policy"], **cfg["ppo"]}
-    pcfg.setdefault("dtype", "float64")  # exact hand-off: the EA's float64 genomes load bit for bit
-    return pcfg
+def _ppo_config(cfg: dict, task: Any = None) -> dict:
+    """The candidates' resolved PPO config (float64 nets unless overridden: the EA's genomes load bit for bit)."""
+    return dict(cfg["ppo"])
+
+
+def validate(policy: NetworkPolicy, budget: Budget, seeds: list[int]) -> EvalResult:
+    """Deterministic episodes of ``policy`` on metered envs reset with ``seeds`` (the hybrid's own selection)."""
+    return evaluate_policy(lambda s: budget.make_env(s), policy, seeds)
 
 
 def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> tuple[NetworkPolicy, list[dict]]:
+    """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows."""
     cfg = resolve_config(task, config)
+    p = plan(task, cfg, int(budget.env_steps), int(budget.eval_every))  # before any compute
     total = int(budget.env_steps)
-    # 1. EA phase
-    ea_until = int(round(float(cfg["ea_fraction"]) * total))
-    ea_res = ea_mod.run_ea(task, _sub_budget(budget, ea_until), seed, _ea_config(cfg), log)
-    best_policy, best_return = ea_res.policy, -np.inf
-    # 2. candidates from distinct niches
+    val_seeds = validation_seeds(int(seed), int(cfg["validation_episodes"]))
+    # 1. EA phase: at most G whole generations within S - R steps
+    ea_cfg = {**_ea_config(cfg), "max_generations": p.generations}
+    ea_res = ea_mod.run_ea(task, _sub_budget(budget, int(budget.meter.count) + p.ea_steps), seed, ea_cfg, log)
+    ea_used = int(budget.meter.count)
+    best_policy: NetworkPolicy = ea_res.policy
+    best_val, best_k = -np.inf, None
+    # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
     cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
     rows: list[dict] = []
+    val_rows: list[dict] = []
     finals: dict[str, NetworkPolicy] = {}
-    start = int(budget.meter.count)
-    share = max(1, (total - start) // max(1, len(cands)))
-    pcfg = _ppo_config(cfg, task)
+    pcfg = _ppo_config(cfg)
+    K = len(cands)
+
+    def validation(policy: NetworkPolicy, c: Candidate, phase: str) -> float:
+        start = int(budget.meter.count)
+        res = validate(policy, budget, val_seeds)
+        for s, r, n in zip(val_seeds, res.returns, res.lengths):
+            val_rows.append({"candidate": c.index, "niche_id": c.niche_id, "phase": phase, "seed": int(s),
+                             "return": float(r), "length": int(n), "env_steps": start})
+        return float(np.mean(res.returns))
+
     for c in cands:
-        if budget.spent():
-            break
-        until = total if c.index == len(cands) - 1 else min(total, start + share * (c.index + 1))
         curve = f"candidate-{c.index}"
-        sub = _sub_budget(budget, until)
         tags = {"niche_id": c.niche_id}
-        learner = ppo_mod.PPO(task, sub, int(seed) * 1000 + c.index + 1, pcfg, log, init_flat=c.flat,
-                              curve=curve, env_seed=1_000_000 + 1000 * int(seed) + 100 * c.index, eval_tags=tags)
+        start_policy = NetworkPolicy(ea_res.state.spec, c.flat)
+        handoff_val = validation(start_policy, c, "handoff")
+        # the candidate's PPO budget; what is left must still cover its final validation and the later candidates'
+        reserve = p.validation_one * (1 + 2 * (K - c.index - 1))
+        avail = total - int(budget.meter.count) - reserve
+        alloc = min(p.ppo_budget, avail) if p.candidate_budget == "each" else avail // (K - c.index)
+        alloc = max(0, alloc)
+        start = int(budget.meter.count)
+        until = start + alloc
+        log.start_curve(curve, every=p.candidate_every, origin_column="ppo_steps")
+        learner = ppo_mod.PPO(task, _sub_budget(budget, until), int(seed) * 1000 + c.index + 1, pcfg, log,
+                              init_flat=c.flat, curve=curve, env_seed=training_seed(int(seed), 0x4879, c.index),
+                              eval_tags=tags)
         try:
             handoff = log.evaluate(learner.deterministic_policy(), curve=curve, phase="handoff", **tags)
-            # 3a. burn-in: value net only, raised sigma, capped to a fraction of the share
-            burn_until = int(budget.meter.count) + int(float(cfg["burn_in_max_fraction"])
-                                                        * (until - int(budget.meter.count)))
+            # 3a. burn-in: value net only, raised sigma, capped to a fraction of the candidate's PPO budget
+            burn_until = start + int(float(cfg["burn_in_max_fraction"]) * alloc)
             if burn_until > budget.meter.count and int(cfg["burn_in_iterations"]) > 0:
+                sub = learner.budget
                 learner.budget = _sub_budget(budget, burn_until)
                 learner.burn_in(int(cfg["burn_in_iterations"]), float(cfg["burn_in_sigma"]))
                 learner.budget = sub
-            # 3b. PPO on the rest of the share
-            policy = learner.learn(until=until)
+            # 3b. PPO on the rest of the candidate's budget
+            policy = learner.learn(until=until) if alloc > 0 else learner.deterministic_policy()
         finally:
             learner.close()
         final = log.evaluate(policy, curve=curve, phase="final", **tags)
+        ppo_steps = int(budget.meter.count) - start
+        final_val = validation(policy, c, "final")
         rows.append({"candidate": c.index, "niche_id": c.niche_id, "niche_rank": c.niche_rank,
                      "ea_fitness": c.ea_fitness, "handoff_return": handoff["return_mean"],
-                     "final_return": final["return_mean"], "curve": curve,
-                     "env_steps_start": handoff["env_steps"], "env_steps_end": final["env_steps"]})
+                     "handoff_validation": handoff_val, "final_return": final["return_mean"],
+                     "final_validation": final_val, "curve": curve, "env_steps_start": start,
+                     "env_steps_end": start + ppo_steps, "ppo_budget": int(alloc), "ppo_steps": ppo_steps,
+                     "ea_steps": ea_used, "selected": False})
         finals[f"candidate-{c.index}-niche-{c.niche_id}"] = policy
-        if final["return_mean"] > best_return:
-            best_return, best_policy = final["return_mean"], policy
+        if final_val > best_val:  # the choice sees validation returns only, never the harness's evaluation
+            best_val, best_policy, best_k = final_val, policy, c.index
         log.evaluate(best_policy, curve="main", phase=f"after-candidate-{c.index}")
+    for r in rows:
+        r["selected"] = r["candidate"] == best_k
     log.extra("candidates", rows)
-    best_policy.meta.update({"method": "hybrid"})
+    log.extra("validation", val_rows)
+    best_policy.meta.update({"method": "hybrid", "candidate": best_k, "validation_return": best_val})
     best_policy.extra_policies = finals  # saved as policy-candidate-<k>-niche-<id>.npz (filmstrips)
     return best_policy, rows
 
 
 def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> NetworkPolicy:
-    """Hybrid EA -> PPO (algorithm 3) through the method contract: the best candidate."""
+    """Hybrid EA -> PPO (algorithm 3) through the method contract: the candidate best on validation."""
     return run_hybrid(task, budget, seed, config, log)[0]
 
 
 METHOD = register(Method(name="hybrid", train=train, default_config=default_config, check=resolve_config,
+                         check_budget=check_budget,
                          description="thesis hybrid: EA, then PPO seeded from the best individuals of distinct "
-                                     "niches after a value-only burn-in (algorithm 3)",
-                         version=VERSION))
+                                     "niches after a value-only burn-in (algorithm 3); returns the candidate "
+                                     "best on validation episodes",
+                         version=COMPOSED_VERSION))

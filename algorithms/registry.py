@@ -2,11 +2,13 @@
 
 Plugins register through the entry-point group ``locobench.algorithms``; the
 object an entry point (or a ``module:object`` path) names may be a
-:class:`~algorithms.base.Method`, or a bare ``train`` function (then wrapped
-with no defaults), or a zero-argument factory returning a ``Method``.
+:class:`~algorithms.base.Method` (kept whole, its checks included, under any
+name), or a bare ``train`` function (then wrapped with no config keys: any key
+is refused), or a zero-argument factory returning a ``Method``.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from importlib import metadata
 from typing import Any, Callable
@@ -48,9 +50,10 @@ def _load_builtins() -> None:
 
 
 def _as_method(obj: Any, name: str) -> Method:
+    """``obj`` as a Method called ``name``: a Method keeps every field (``check``, ``check_budget``,
+    ``accepts_any_config``, ...) under any registered name; a bare train function gets no config keys."""
     if isinstance(obj, Method):
-        return obj if obj.name == name else Method(name=name, train=obj.train, default_config=obj.default_config,
-                                                  description=obj.description, version=obj.version)
+        return obj if obj.name == name else dataclasses.replace(obj, name=name)
     if callable(obj):
         try:
             import inspect

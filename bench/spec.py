@@ -235,6 +235,7 @@ def check_experiment(exp: Experiment) -> list[str]:
     for s in seeds:
         if not 0 <= s < MAX_SEED:
             problems.append(f"field 'seeds': seed {s!r} out of range; allowed: 0 <= seed < {MAX_SEED}")
+    resolved: dict[tuple[str, str], tuple[Any, dict]] = {}  # (label, task) -> (method, resolved config)
     for i, m in enumerate(exp.methods):
         try:
             method = get_method(m.method)
@@ -253,7 +254,7 @@ def check_experiment(exp: Experiment) -> list[str]:
             if t not in tasks:
                 continue
             try:
-                method.resolve_config(tasks[t], m.config)
+                resolved[(m.row, t)] = (method, method.resolve_config(tasks[t], m.config))
             except TaskNotSupported as e:
                 problems.append(f"field 'methods[{i}].tasks' (method {m.method!r}): task {t!r} is not "
                                 f"supported: {e.args[0] if e.args else e}")
@@ -294,9 +295,17 @@ def check_experiment(exp: Experiment) -> list[str]:
         for t in exp.tasks:
             for lab in labels:
                 try:
-                    budget_for(prof, t, lab)
+                    budget = budget_for(prof, t, lab)
                 except ValueError as e:
                     problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
+                    continue
+                runs = (prof.tasks is None or t in prof.tasks) and (prof.methods is None or lab in prof.methods)
+                if runs and (lab, t) in resolved:  # the method's own budget check (the hybrid's EA generations)
+                    method, cfg = resolved[(lab, t)]
+                    try:
+                        method.validate_budget(tasks[t], cfg, budget)
+                    except ValueError as e:
+                        problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
     return problems
 
 

@@ -20,7 +20,11 @@ methods:
   # Figure 6.2: the same EA with a 16-unit tanh recurrent layer, on walker2d.
   - {method: ea, label: ea_rnn, config: {policy: rnn}, tasks: [thesis/walker2d]}
   - {method: ppo, label: ppo}
-  - {method: hybrid, label: hybrid}
+  # Figure 5.5's protocol (algorithms/hybrid.py): the EA phase, then every candidate a PPO-length
+  # run. `each` gives each of the 5 candidates (1 - 0.6) / 5 = 8% of the row's budget, so the
+  # profiles scale the hybrid row by 12.5 (method_scale): every candidate gets exactly plain PPO's
+  # budget, and the leaderboard shows the 12.5x the hybrid spent (EA phase, 5 PPO runs, validation).
+  - {method: hybrid, label: hybrid, config: {candidate_budget: each, ea_fraction: 0.6}}
   - {method: sb3_ppo, label: sb3_ppo}
   # learning_starts 1000 (SB3 default 100, rl-zoo 10000) so short profiles still train.
   - {method: sb3_sac, label: sb3_sac, config: {learning_starts: 1000}}
@@ -44,7 +48,7 @@ profiles:
     task_budgets:
       thesis/double_pendulum: {env_steps: 480_000_000, eval_every: 2_400_000}
       thesis/humanoid: {env_steps: 2_560_000_000, eval_every: 12_800_000}
-    method_scale: {sb3_sac: 0.003}
+    method_scale: {sb3_sac: 0.003, hybrid: 12.5}
 
   # ---------------------------------------------------------------------------
   # quick: the whole matrix within 2 hours on a 2-core machine (`make reproduce`).
@@ -87,15 +91,21 @@ profiles:
       thesis/double_pendulum: {eval_episodes: 3}
       thesis/quadruped: {env_steps: 120_000, eval_every: 24_000}
       thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
-    method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015}
+    # hybrid 12.5x (candidate_budget each): EA 1-4 whole generations (worst case 128 x horizon
+    # steps each) then 5 PPO-length candidates: ~5x the PPO row's time, ~+45 min with --jobs 2
+    # by the rates above (an estimate; re-measure).
+    method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015, hybrid: 12.5}
 
   # ---------------------------------------------------------------------------
-  # smoke: CI, a few minutes: 2 tasks x 4 methods x 2 seeds = 16 runs at 20k steps
-  # (sb3_ppo 10k): ~ (1 + 9 + 8 + 17) s per task and seed at the rates above,
+  # smoke: CI, a few minutes: 2 tasks x 3 methods x 2 seeds = 12 runs at 20k steps
+  # (sb3_ppo 10k): ~ (1 + 9 + 17) s per task and seed at the rates above,
   # plus ~2 s start-up per run -> ~3 min with --jobs 1, less with --jobs 2.
+  # The hybrid is not in smoke: one appendix-B EA generation alone may take 128 x 6000 (double
+  # pendulum) or 128 x 2000 (walker2d) steps, far beyond a smoke budget; tests/test_hybrid.py and
+  # tests/test_golden.py run it on small configs.
   smoke:
     tasks: [thesis/double_pendulum, thesis/walker2d]
-    methods: [ea, ppo, hybrid, sb3_ppo]
+    methods: [ea, ppo, sb3_ppo]
     seeds: 2
     budget: {env_steps: 20_000, eval_every: 10_000, eval_episodes: 2}
     method_scale: {sb3_ppo: 0.5}
