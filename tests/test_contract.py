@@ -76,3 +76,37 @@ def test_builtins_registered():
     assert {"ppo", "sb3_ppo", "sb3_sac", "sb3_td3"} <= names
     with pytest.raises(registry.UnknownMethodError, match="no_such_method"):
         registry.get_method("no_such_method")
+
+
+def _positive_step(task, config):
+    if not config["step"] > 0:
+        raise ValueError(f"config 'step'={config['step']!r} must be > 0")
+
+
+CHECKED = Method(name="hill_climb_checked", train=hill_climb, default_config=lambda task: {"step": 0.1},
+                 check=_positive_step, check_budget=lambda t, c, b: None, version="7",
+                 description="test plugin with a check")
+
+
+def test_plugin_keeps_its_check_under_any_name(tmp_path, monkeypatch):
+    """By module path (named by the path) and under an entry-point alias, the Method is the same but its name."""
+    dist = tmp_path / "locobench_alias-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: locobench-alias\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINT_GROUP}]\nsome_alias = {__name__}:CHECKED\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for name in (f"{__name__}:CHECKED", "some_alias"):
+        m = registry.get_method(name)
+        assert m.name == name and m.check is _positive_step and m.check_budget is CHECKED.check_budget
+        assert (m.version, m.description, m.accepts_any_config) == ("7", "test plugin with a check", False)
+        with pytest.raises(ValueError, match="'step'=-1 must be > 0"):
+            m.resolve_config(None, {"step": -1})
+        with pytest.raises(KeyError, match="stepp"):
+            m.resolve_config(None, {"stepp": 1})
+
+
+def test_a_bare_train_function_takes_no_config_keys():
+    bare = registry.get_method(f"{__name__}:hill_climb")
+    assert bare.resolve_config(None, {}) == {}
+    with pytest.raises(KeyError, match=r"'step'; allowed keys: \[\]"):
+        bare.resolve_config(None, {"step": 0.2})
