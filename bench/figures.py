@@ -184,8 +184,16 @@ def draw_5_4(tables: Tables) -> Figure:
     return _finish(fig, (ax,))
 
 
+def _since_handoff(g: pd.DataFrame) -> np.ndarray:
+    """A candidate curve's PPO env steps since its hand-off: the ``ppo_steps`` column, else env steps
+    minus the curve's first point (records written before the column existed)."""
+    if "ppo_steps" in g.columns and g["ppo_steps"].notna().all():
+        return g["ppo_steps"].to_numpy(float)
+    return (g["env_steps"] - g["env_steps"].iloc[0]).to_numpy(float)
+
+
 def _candidate_curves(ax, tables: Tables, task: str, smooth: int) -> int:
-    """Each hybrid candidate's curve (one line per candidate per seed); returns the count."""
+    """Each hybrid candidate's curve from its hand-off at 0 (one line per candidate per seed); returns the count."""
     label = pick_label(tables.runs, task, "hybrid")
     runs = _runs(tables, task, label)
     cur = tables.curves[tables.curves.run_id.isin(runs.run_id) & tables.curves.curve.str.startswith("candidate-")]
@@ -204,7 +212,7 @@ def _candidate_curves(ax, tables: Tables, task: str, smooth: int) -> int:
             if len(row) and "niche_id" in row:
                 niche = f", niche {int(row.niche_id.iloc[0])}"
         lab = f"hybrid {cname.split('-', 1)[1]}{niche}" + (f" (seed {seed})" if runs.seed.nunique() > 1 else "")
-        ax.plot(g.env_steps, _smooth(g.return_mean.to_numpy(float), smooth), lw=1.0,
+        ax.plot(_since_handoff(g), _smooth(g.return_mean.to_numpy(float), smooth), lw=1.0,
                 ls=styles[seeds.index(seed) % len(styles)],
                 color=cmap(kinds.index(cname) / max(1, len(kinds) - 1) * 0.85), label=lab)
         n += 1
@@ -212,17 +220,24 @@ def _candidate_curves(ax, tables: Tables, task: str, smooth: int) -> int:
 
 
 def draw_5_5(tables: Tables, smooth: int = 9) -> Figure:
-    """Fig 5.5: walker2d PPO mean +/- std against each hybrid candidate's curve (smoothed)."""
+    """Fig 5.5: walker2d PPO mean +/- std against each hybrid candidate's curve (smoothed), on one
+    "PPO env steps" axis as the thesis drew it: plain PPO's env steps, each candidate's from its hand-off at 0."""
     fig, (ax,) = _new(1, f"Fig 5.5 - walker2d: PPO vs hybrid candidates (smoothed over {smooth} points)", width=7)
     n_ppo = mean_std_panel(ax, tables, WALKER, pick_label(tables.runs, WALKER, "ppo"), "PPO", "navy", smooth)
     n_c = _candidate_curves(ax, tables, WALKER, smooth)
     if n_ppo == 0 and n_c == 0:
         placeholder(ax, f"no finished PPO or hybrid runs with candidate curves on {WALKER}")
     else:
+        ax.set_xlabel("PPO env steps (hybrid candidates: since hand-off)")
         missing = [n for n, k in (("PPO", n_ppo), ("hybrid candidates", n_c)) if k == 0]
-        ax.set_title(_budget_text(tables.runs[(tables.runs.task == WALKER)
-                                              & tables.runs.method.isin(["ppo", "hybrid"])])
-                     + (f"; missing: {', '.join(missing)}" if missing else ""), fontsize=9)
+        runs = tables.runs[(tables.runs.task == WALKER) & tables.runs.method.isin(["ppo", "hybrid"])]
+        ca = tables.candidates
+        ea_cost = ""
+        if n_c and "ea_steps" in ca.columns and ca.run_id.isin(runs.run_id).any():
+            ea = ca[ca.run_id.isin(runs.run_id)].groupby("run_id")["ea_steps"].first()
+            ea_cost = f"; hybrid EA phase before hand-off: {ea.mean():,.0f} env steps (mean)"
+        ax.set_title(_budget_text(runs) + ea_cost + (f"; missing: {', '.join(missing)}" if missing else ""),
+                     fontsize=9)
     return _finish(fig, (ax,))
 
 

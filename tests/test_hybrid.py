@@ -312,3 +312,37 @@ def test_hybrid_meter_and_final_evaluation_stay_within_the_budget():
         pol, _ = hybrid.run_hybrid(SHORT, b, 2, {**TINY, "candidate_budget": mode}, log)
         final = log.evaluate(pol)
         assert b.used <= 20_000 and final["env_steps"] <= 20_000, mode
+
+
+def test_figure_5_5_draws_candidates_from_their_hand_off_on_the_ppo_axis():
+    """Candidates start at 0 PPO steps (their ``ppo_steps``), plain PPO at its env steps, on one axis."""
+    import types
+
+    try:
+        from bench.report import figures
+    except ImportError:  # bench/ before its stage folders
+        from bench import figures
+    w = figures.WALKER
+    runs = pd.DataFrame({"run_id": ["p0", "h0"], "task": [w, w], "label": ["ppo", "hybrid"],
+                         "method": ["ppo", "hybrid"], "variant": ["ffnn", "ffnn"], "seed": [0, 0],
+                         "budget_env_steps": [1000, 12_500], "final_return_mean": [1.0, 2.0]})
+    ppo = pd.DataFrame({"run_id": "p0", "seed": 0, "curve": "main", "env_steps": [0, 500, 1000],
+                        "return_mean": [0.0, 1.0, 2.0]})
+    cand = pd.DataFrame({"run_id": "h0", "seed": 0, "curve": ["candidate-0"] * 3 + ["candidate-1"] * 2,
+                         "env_steps": [7000, 7600, 8010, 9000, 10_000], "ppo_steps": [0, 600, 1010, 0, 1000],
+                         "return_mean": [5.0, 6.0, 7.0, 3.0, 4.0]})
+    curves = pd.concat([ppo.assign(ppo_steps=np.nan), cand], ignore_index=True)
+    cands = pd.DataFrame({"run_id": "h0", "candidate": [0, 1], "niche_id": [4, 9],
+                          "curve": ["candidate-0", "candidate-1"], "ea_steps": [6500, 6500]})
+    tables = types.SimpleNamespace(runs=runs, curves=curves, candidates=cands)
+    fig = figures.draw_5_5(tables, smooth=1)
+    ax = fig.axes[0]
+    xs = {ln.get_label(): list(ln.get_xdata()) for ln in ax.lines}
+    assert xs["hybrid 0, niche 4"] == [0, 600, 1010] and xs["hybrid 1, niche 9"] == [0, 1000]
+    ppo_x = next(v for k, v in xs.items() if k.startswith("PPO"))
+    assert ppo_x[0] == 0 and ppo_x[-1] == 1000
+    assert "PPO env steps" in ax.get_xlabel() and "6,500 env steps" in ax.get_title()
+    # records without the column: env steps since the curve's first point
+    tables.curves = curves.drop(columns=["ppo_steps"])
+    ax = figures.draw_5_5(tables, smooth=1).axes[0]
+    assert [list(ln.get_xdata()) for ln in ax.lines if ln.get_label() == "hybrid 0, niche 4"] == [[0, 600, 1010]]
