@@ -301,13 +301,17 @@ def test_real_methods_smoke_matrix(tmp_path):
 
     have = {n for n, _, _ in list_methods()}
     rows = [{"method": m, "label": m} for m in ("ea", "ppo", "hybrid", "sb3_ppo") if m in have]
+    # the hybrid's EA phase must fit one whole generation (2 x 6000 steps) plus its validation reserve
+    # (2 x 1 x 6000): 10x the budget, K = 1, f = 0.8 (its config is checked against the budget, issue 13)
+    hyb = {"n_candidates": 1, "validation_episodes": 1, "ea_fraction": 0.8, "ea": {"population": 2}}
+    rows = [dict(r, config=hyb) if r["method"] == "hybrid" else r for r in rows]
     if "sb3_sac" in have:
         rows.append({"method": "sb3_sac", "label": "sb3_sac", "config": {"learning_starts": 100}})
     if not rows:
         pytest.skip("no built-in methods registered yet")
     doc = {"name": "real", "tasks": ["thesis/double_pendulum"], "methods": rows, "seeds": 1,
            "profiles": {"smoke": {"budget": {"env_steps": 3000, "eval_every": 1500, "eval_episodes": 1},
-                                  "method_scale": {"sb3_sac": 0.1} if "sb3_sac" in have else {}}}}
+                                  "method_scale": {"hybrid": 10.0, **({"sb3_sac": 0.1} if "sb3_sac" in have else {})}}}}
     exp = tmp_path / "real.yaml"
     exp.write_text(yaml.safe_dump(doc))
     res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=2, progress=False)
@@ -317,7 +321,12 @@ def test_real_methods_smoke_matrix(tmp_path):
     for s in runner.expand(exp, "smoke"):
         rd = store.run_dir(tmp_path / "r", "real", "smoke", s.run_id)
         prov = json.loads((rd / "provenance.json").read_text())
-        assert prov["env_steps"] >= s.budget["env_steps"], s.label
+        if s.method == "hybrid":  # it keeps a worst-case reserve for its validation episodes: within, not at
+            from algorithms import ppo
+            slack = 0 if ppo.VERSION != "1" else 16 * 6000  # PPO before its hard budget: one batch past
+            assert 0 < prov["env_steps"] <= s.budget["env_steps"] + slack, s.label
+        else:
+            assert prov["env_steps"] >= s.budget["env_steps"], s.label
         curve = pd.read_parquet(rd / "curve.parquet")
         assert (curve.curve == "main").sum() >= 2, s.label
         if s.method == "ea":
