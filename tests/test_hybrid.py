@@ -346,3 +346,22 @@ def test_figure_5_5_draws_candidates_from_their_hand_off_on_the_ppo_axis():
     tables.curves = curves.drop(columns=["ppo_steps"])
     ax = figures.draw_5_5(tables, smooth=1).axes[0]
     assert [list(ln.get_xdata()) for ln in ax.lines if ln.get_label() == "hybrid 0, niche 4"] == [[0, 600, 1010]]
+
+
+def test_thesis_matrix_gives_every_hybrid_candidate_a_ppo_length_run_after_whole_ea_generations():
+    """thesis.yaml: quick and thesis profiles, every task: G >= 1 EA generation, and P = the ppo row's budget."""
+    from bench import runner
+
+    specs = [s for p in ("quick", "thesis") for s in runner.expand("thesis", p) if s.seed == 0]
+    ppo_budget = {(s.profile, s.task): s.budget["env_steps"] for s in specs if s.label == "ppo"}
+    hyb = [s for s in specs if s.label == "hybrid"]
+    assert len(hyb) == 8
+    for s in hyb:
+        assert s.config["candidate_budget"] == "each"
+        p = hybrid.plan(get_task(s.task), s.config, s.budget["env_steps"], s.budget["eval_every"])
+        assert p.generations >= 1, s.short()
+        assert p.ppo_budget == ppo_budget[(s.profile, s.task)], s.short()
+        # and the candidates are evaluated as often as plain PPO is
+        ppo_every = next(q.budget["eval_every"] for q in specs if q.label == "ppo" and q.task == s.task
+                         and q.profile == s.profile)
+        assert p.candidate_every == ppo_every, s.short()
