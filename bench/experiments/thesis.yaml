@@ -93,7 +93,9 @@ profiles:
       thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
     # hybrid 12.5x (candidate_budget each): EA 1-4 whole generations (worst case 128 x horizon
     # steps each) then 5 PPO-length candidates: ~5x the PPO row's time, ~+45 min with --jobs 2
-    # by the rates above (an estimate; re-measure).
+    # by the rates above (an estimate; re-measure). Measured on this branch under load (load
+    # average 6-8, EA and PPO still soft-budgeted): the quadruped seed-0 cell took 919 s wall, EA 2
+    # generations (835k steps), 5 candidates.
     method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015, hybrid: 12.5}
 
   # ---------------------------------------------------------------------------
