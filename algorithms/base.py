@@ -42,7 +42,7 @@ import numpy as np
 # chosen policy on evaluation episodes nobody chose on (tests/test_contract_base.py
 # asserts the ranges are disjoint).
 
-#: Run seeds lie in [0, MAX_RUN_SEED) (bench.spec.MAX_SEED is the same number).
+#: Run seeds lie in [0, MAX_RUN_SEED) (bench.run.spec.MAX_SEED is the same number).
 MAX_RUN_SEED = 1_000_000
 #: Training episodes use seeds below this.
 TRAIN_SEED_LIMIT = 1_000_000_000

@@ -90,7 +90,7 @@ def test_step_meter_refuses_negative():
 def test_training_evaluation_and_validation_seed_ranges_are_disjoint():
     from algorithms import base
     from algorithms.population_eval import episode_seed
-    from bench.spec import MAX_SEED
+    from bench.run.spec import MAX_SEED
 
     assert MAX_SEED == base.MAX_RUN_SEED
     last = base.MAX_RUN_SEED - 1

@@ -68,7 +68,7 @@ def run_golden(method_name: str) -> dict[str, Any]:
     """The golden run of ``method_name`` through the train contract; its numbers as a JSON-able dict."""
     from algorithms.base import Budget, RunLog, eval_seeds, evaluate_policy
     from algorithms.registry import get_method
-    from bench.runner import _seed_everything
+    from bench.run.runner import _seed_everything
     from tasks.registry import get_task
 
     overrides, budget_d = RUNS[method_name]

@@ -200,7 +200,7 @@ def test_a_share_without_one_generation_is_refused_with_the_numbers():
                    "ea_fraction"):
         assert needle in msg, (needle, msg)
     # ... and an experiment with that cell is refused at validation, before any run
-    from bench.spec import ExperimentError, parse_experiment
+    from bench.run.spec import ExperimentError, parse_experiment
     doc = {"name": "h", "tasks": ["thesis/quadruped"], "methods": [{"method": "hybrid"}], "seeds": 1,
            "profiles": {"quick": {"budget": {"env_steps": 120_000}}}}
     with pytest.raises(ExperimentError, match=r"profiles\.quick.*thesis/quadruped.*cannot fit one generation"):
@@ -220,7 +220,7 @@ def test_resolved_config_embeds_the_phases_and_the_version_composes_theirs():
     assert hybrid.resolve_config(TASK, cfg) == cfg  # idempotent: the runner re-resolves in the worker
     assert hybrid.METHOD.resolve_config(TASK, {"ea": {"population": 16}})["ea"]["population"] == 16
     assert hybrid.METHOD.version == f"hybrid-{hybrid.VERSION}+ea-{ea_mod.VERSION}+ppo-{ppo_mod.VERSION}"
-    from bench import runner
+    from bench.run import runner
     assert runner.versions_for(TASK, hybrid.METHOD)["method"] == hybrid.METHOD.version
     # a changed EA or PPO default moves the hybrid's run id even with identical overrides
     base = runner.run_id("t", "hybrid", "hybrid", hybrid.METHOD.resolve_config(TASK, {}), 0, {}, {})
@@ -318,10 +318,7 @@ def test_figure_5_5_draws_candidates_from_their_hand_off_on_the_ppo_axis():
     """Candidates start at 0 PPO steps (their ``ppo_steps``), plain PPO at its env steps, on one axis."""
     import types
 
-    try:
-        from bench.report import figures
-    except ImportError:  # bench/ before its stage folders
-        from bench import figures
+    from bench.report import figures
     w = figures.WALKER
     runs = pd.DataFrame({"run_id": ["p0", "h0"], "task": [w, w], "label": ["ppo", "hybrid"],
                          "method": ["ppo", "hybrid"], "variant": ["ffnn", "ffnn"], "seed": [0, 0],
@@ -350,7 +347,7 @@ def test_figure_5_5_draws_candidates_from_their_hand_off_on_the_ppo_axis():
 
 def test_thesis_matrix_gives_every_hybrid_candidate_a_ppo_length_run_after_whole_ea_generations():
     """thesis.yaml: quick and thesis profiles, every task: G >= 1 EA generation, and P = the ppo row's budget."""
-    from bench import runner
+    from bench.run import runner
 
     specs = [s for p in ("quick", "thesis") for s in runner.expand("thesis", p) if s.seed == 0]
     ppo_budget = {(s.profile, s.task): s.budget["env_steps"] for s in specs if s.label == "ppo"}
