@@ -51,7 +51,9 @@ from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
 from algorithms.population_eval import PopulationEvaluator, episode_seed
 from algorithms.registry import register
 
-VERSION = "2"  # 2: float32 inference in the population evaluation (config "precision")
+VERSION = "3"  # 2: float32 inference in the population evaluation (config "precision")
+# 3: niches per figure 2.4 (merge when merge circles intersect), the cap applied after clustering
+#    (generation 0 ends with max_niches niches; splits at the cap), hard budget in the last generation
 
 
 def default_config(task: Any = None) -> dict:
@@ -404,10 +406,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
                     observations[i] = res.observations[j]
             # update niches
             if g == 0:
-                labels = niches.init_each(X)
-                niche_counts = {"opened": len(X), "merges": 0, "splits": 0}
-                niches.update_centres(X, fitness, labels)
-                labels, niche_counts["merges"] = niches.merge(X, fitness, labels)
+                labels, niche_counts = niches.initial(X, fitness)
             else:
                 labels, niche_counts = niches.update(X, fitness, labels, rng)
             state = EAState(spec, X, M, fitness, labels, niches, g, observations, lengths=lengths)

@@ -1,25 +1,41 @@
-"""Dynamic niche clustering (thesis 2.2.6): assign, re-centre (eq 2.10), merge, split, grow.
+"""Dynamic niche clustering (thesis 2.2.6): assign, re-centre (eq 2.10), merge, split, cap, grow.
 
 Membership is one label per individual (its niche id), so every individual is in
 exactly one niche by construction. Each niche has a centre and its own two radii:
-``r_niche`` (a new member joins when closer than it) and ``r_merge`` (two niches
-merge when their centres are closer than the smaller of their merge radii).
+``r_niche`` (the solid circle of figure 2.4: a new member joins when closer than it)
+and ``r_merge`` (the dashed circle: two niches merge when their dashed circles intersect).
+
+The merge rule. Step 3 of 2.2.6 reads "merge any two niches whose midpoints are closer
+than r_merge"; the caption of figure 2.4 reads "if the dashed circles intersect the
+corresponding niches are merged". Step 1 gives every niche "a merge radius", and a
+circle's radius is its radius, so we follow the figure: niches i and j merge when
+``|c_i - c_j| < r_merge_i + r_merge_j`` (twice the text's reach for equal radii; the
+text's rule is the figure's with dashed circles of radius r_merge / 2).
+
+The cap. ``max_niches`` bounds how many niches exist *after* a generation's clustering,
+not whether clustering happens: merges and splits proceed whatever the count, and if
+more than ``max_niches`` remain, the closest pair of centres is merged, again and again,
+until the count holds (:meth:`NicheSet.enforce_cap`). At the start every individual has
+its own niche (algorithm 1, 128 > 100), so generation 0 ends with ``max_niches`` niches.
+A split made at the cap therefore survives only if its halves are farther apart than
+the closest other pair (the cap merge rejoins them otherwise; ``undone`` counts that).
 
 Choices where the thesis leaves a detail open (all config fields):
 
 * New members join the *nearest* niche whose centre is within its ``r_niche``;
   else a new niche is opened (centre = the individual) while fewer than
-  ``max_niches`` exist; else they join the nearest niche. At the start every
-  individual has its own niche (algorithm 1), even when that is > ``max_niches``.
+  ``max_niches`` exist; else they join the nearest niche (step 2 as written).
 * Eq 2.10 needs positive fitness. When a niche's fitness has a value <= 0, it is
   shifted to ``f - min f + eps`` with ``eps = 1e-3 (max f - min f)`` (``1`` when all
   are equal), so the worst member keeps a small weight; positive fitness is used as is.
-* A merged niche takes the smaller id, both radii are the larger of the two.
+* A merged niche takes the smaller id and the larger merge radius of the two; its
+  ``r_niche`` is "found so that all individuals are included" (figure 2.4): the largest
+  of the two radii and the distance from the new (eq-2.10) centre to its farthest member.
 * A niche of more than ``split_size`` members tries a random split: two random
-  members seed two halves, every member goes to the nearer seed; the split is
-  kept when the two eq-2.10 centres are at least ``split_merge_factor * r_merge``
-  apart, and both halves get that decreased merge radius. The half with the best
-  member keeps the id. No split when ``max_niches`` niches exist.
+  members seed two halves, every member goes to the nearer seed; both halves get the
+  decreased merge radius ``split_merge_factor * r_merge``, and the split is kept when
+  their dashed circles do not intersect (centres at least twice that apart), so the
+  merge rule does not undo it at once. The half with the best member keeps the id.
 * Radii grow by the factor ``1 + radius_growth`` per generation (step 5).
 """
 from __future__ import annotations
@@ -136,17 +152,27 @@ class NicheSet:
             n.centre = centre_update(n.centre, X[idx], fitness[idx])
 
     # -- step 3: merge ---------------------------------------------------------------
+    def _join(self, keep: int, gone: int, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray) -> None:
+        """Merge niche ``gone`` into ``keep`` (in place): eq-2.10 centre, radii per the module doc."""
+        labels[labels == gone] = keep
+        k, g = self.niches[keep], self.niches.pop(gone)
+        idx = np.flatnonzero(labels == keep)
+        k.centre = centre_update(k.centre, X[idx], fitness[idx])
+        reach = float(np.linalg.norm(X[idx] - k.centre, axis=1).max()) if idx.size else 0.0
+        k.r_niche = max(k.r_niche, g.r_niche, reach)
+        k.r_merge = max(k.r_merge, g.r_merge)
+
     def merge(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, int]:
-        """Merge niches closer than the smaller merge radius, closest pairs first, until none are."""
+        """Merge niches whose merge circles intersect (figure 2.4: ``d < r_merge_i + r_merge_j``),
+        closest pairs first, until none do. Returns the labels and the number of merges."""
         labels = labels.copy()
         merges = 0
         while len(self.niches) > 1:
             ids = self.ids()
             d = pairwise_distances(self.centres(ids), self.centres(ids))
             rm = np.array([self.niches[i].r_merge for i in ids])
-            lim = np.minimum(rm[:, None], rm[None, :])
             np.fill_diagonal(d, np.inf)
-            close = np.argwhere(np.triu(d < lim, 1))
+            close = np.argwhere(np.triu(d < rm[:, None] + rm[None, :], 1))
             if close.size == 0:
                 break
             close = close[np.argsort(d[close[:, 0], close[:, 1]], kind="stable")]
@@ -155,23 +181,38 @@ class NicheSet:
                 if a in used or b in used:
                     continue
                 used.update((a, b))
-                keep, gone = ids[a], ids[b]  # ids sorted: a < b, the smaller id survives
-                labels[labels == gone] = keep
-                k, g = self.niches[keep], self.niches.pop(gone)
-                k.r_niche, k.r_merge = max(k.r_niche, g.r_niche), max(k.r_merge, g.r_merge)
-                idx = np.flatnonzero(labels == keep)
-                k.centre = centre_update(k.centre, X[idx], fitness[idx])
+                self._join(ids[a], ids[b], X, fitness, labels)  # ids sorted: a < b, the smaller id survives
                 merges += 1
         return labels, merges
 
+    # -- the cap -----------------------------------------------------------------------
+    def enforce_cap(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray,
+                    split_pairs: set[tuple[int, int]] | None = None) -> tuple[np.ndarray, int, int]:
+        """While more than ``max_niches`` niches exist, merge the pair with the closest centres.
+
+        Returns the labels, the number of such merges and how many of them rejoined the two
+        halves of a split in ``split_pairs`` (pairs of niche ids, smaller first)."""
+        labels = labels.copy()
+        merges = undone = 0
+        while len(self.niches) > self.cfg.max_niches:
+            ids = self.ids()
+            d = pairwise_distances(self.centres(ids), self.centres(ids))
+            np.fill_diagonal(d, np.inf)
+            a, b = np.unravel_index(int(np.argmin(d)), d.shape)  # first minimum in row-major order
+            keep, gone = ids[min(a, b)], ids[max(a, b)]
+            undone += int(split_pairs is not None and (keep, gone) in split_pairs)
+            self._join(keep, gone, X, fitness, labels)
+            merges += 1
+        return labels, merges, undone
+
     # -- step 4: split ---------------------------------------------------------------
-    def split(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray,
-              rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    def split(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray, rng: np.random.Generator,
+              pairs: set[tuple[int, int]] | None = None) -> tuple[np.ndarray, int]:
+        """Try a random split of every niche larger than ``split_size`` (module doc), whatever the
+        niche count. Adds ``(kept id, new id)`` of every split to ``pairs`` when given."""
         labels = labels.copy()
         splits = 0
         for nid in self.ids():
-            if len(self.niches) >= self.cfg.max_niches:
-                break
             idx = np.flatnonzero(labels == nid)
             if idx.size <= self.cfg.split_size:
                 continue
@@ -184,12 +225,15 @@ class NicheSet:
             ca = centre_update(n.centre, X[part_a], fitness[part_a])
             cb = centre_update(n.centre, X[part_b], fitness[part_b])
             r_new = n.r_merge * self.cfg.split_merge_factor
-            if np.linalg.norm(ca - cb) < r_new:
+            if np.linalg.norm(ca - cb) < 2.0 * r_new:  # the halves' merge circles would intersect
                 continue
             if fitness[part_b].max() > fitness[part_a].max():
                 part_a, part_b, ca, cb = part_b, part_a, cb, ca
             n.centre, n.r_merge = ca, r_new
-            labels[part_b] = self._open(cb, r_niche=n.r_niche, r_merge=r_new)
+            new_id = self._open(cb, r_niche=n.r_niche, r_merge=r_new)
+            labels[part_b] = new_id
+            if pairs is not None:
+                pairs.add((nid, new_id))
             splits += 1
         return labels, splits
 
@@ -200,14 +244,30 @@ class NicheSet:
             n.r_niche *= g
             n.r_merge *= g
 
+    def initial(self, X: np.ndarray, fitness: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+        """Generation 0: one niche per individual (step 1), eq 2.10, merge, then the cap."""
+        labels = self.init_each(X)
+        self.update_centres(X, fitness, labels)
+        labels, merges = self.merge(X, fitness, labels)
+        labels, cap_merges, _ = self.enforce_cap(X, fitness, labels)
+        return labels, {"opened": len(X), "merges": merges, "splits": 0, "cap_merges": cap_merges,
+                        "splits_undone": 0}
+
     def update(self, X: np.ndarray, fitness: np.ndarray, labels: np.ndarray,
                rng: np.random.Generator) -> tuple[np.ndarray, dict[str, int]]:
-        """One generation's niche update: assign, eq 2.10, merge, split, grow."""
+        """One generation's niche update: assign, eq 2.10, merge, split, cap, grow.
+
+        Counts: ``opened`` (step 2), ``merges`` (step 3), ``splits`` (step 4, kept ones),
+        ``cap_merges`` (closest-pair merges restoring ``max_niches``) and ``splits_undone``
+        (cap merges that rejoined the two halves of a split of this generation)."""
         opened_before = self._next_id
         labels = self.assign(X, labels)
         opened = self._next_id - opened_before
         self.update_centres(X, fitness, labels)
         labels, merges = self.merge(X, fitness, labels)
-        labels, splits = self.split(X, fitness, labels, rng)
+        pairs: set[tuple[int, int]] = set()
+        labels, splits = self.split(X, fitness, labels, rng, pairs)
+        labels, cap_merges, undone = self.enforce_cap(X, fitness, labels, pairs)
         self.grow()
-        return labels, {"opened": opened, "merges": merges, "splits": splits}
+        return labels, {"opened": opened, "merges": merges, "splits": splits, "cap_merges": cap_merges,
+                        "splits_undone": undone}
