@@ -10,9 +10,16 @@ niche's ``elitism`` best; offspring join the population (and a niche at the next
 update). Every individual, survivors included, is re-evaluated each generation
 on fresh episode seeds (``episode_seed(seed, generation, index)``), handed to the
 workers longest expected episode first (the parent's last length; the order changes
-no result, only how well the workers' batches stay full at the end of a generation). The budget
-is checked between generations: no new generation starts once
-``budget.spent()``, so the count may pass ``env_steps`` by one generation.
+no result, only how well the workers' batches stay full at the end of a generation).
+
+Hard budget: the meter never passes ``budget.env_steps``. An individual's evaluation costs at
+most ``horizon * episodes_per_eval`` steps; a generation is evaluated in rounds of as many
+individuals as that worst case lets fit in what remains (:func:`evaluate_within_budget`, one
+round when the whole generation fits), in order of the parent's last fitness, best first (so
+the elites are re-evaluated first). When not every individual fits, that generation is the
+last one: only its evaluated individuals are niched and recorded (``n_unevaluated`` counts the
+rest), and the best of them is returned. No generation is bred once less than one worst case
+remains; a budget below one worst case is refused before any compute.
 
 Precision: the genomes and every operator are float64; the population's forward
 pass runs in ``precision`` (float32 by default: half the weight bytes read per
@@ -45,10 +52,10 @@ from typing import Any
 import numpy as np
 
 from algorithms import operators as ops
-from algorithms.base import Budget, Method, RunLog, TaskNotSupported, merge_config
+from algorithms.base import Budget, BudgetError, Method, RunLog, TaskNotSupported, merge_config
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
 from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
-from algorithms.population_eval import PopulationEvaluator, episode_seed
+from algorithms.population_eval import ChunkResult, PopulationEvaluator, episode_seed
 from algorithms.registry import register
 
 VERSION = "3"  # 2: float32 inference in the population evaluation (config "precision")
@@ -63,6 +70,7 @@ def default_config(task: Any = None) -> dict:
         "max_niches": 100,
         "r_merge": 3.0,
         "r_niche": 4.0,
+        "merge_scale": 1.0,           # merge when d < merge_scale (r_merge_i + r_merge_j): 1 figure 2.4, 0.5 step 3's text
         "split_size": 64,             # niches larger than this try a split (chosen)
         "split_merge_factor": 0.5,    # merge radius of the two halves of a split (chosen)
         "radius_growth": 0.01,        # r_niche, r_merge *= 1.01 per generation (chosen)
@@ -180,7 +188,7 @@ def resolve_config(task: Any, config: dict | None) -> dict:
             raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be in [0, 1]")
     if float(cfg["momentum_decay"]) >= 1.0:
         raise ValueError(f"ea: config 'momentum_decay'={cfg['momentum_decay']!r} must be in [0, 1)")
-    for key in ("r_merge", "r_niche", "sigma", "momentum_gain", "momentum_max_frac", "split_merge_factor"):
+    for key in ("r_merge", "r_niche", "sigma", "momentum_gain", "momentum_max_frac", "split_merge_factor", "merge_scale"):
         if not float(cfg[key]) > 0:
             raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be > 0")
     if cfg["population"] > cfg["extinction_size"]:
@@ -206,7 +214,7 @@ def niche_config(cfg: dict) -> NicheConfig:
     return NicheConfig(max_niches=int(cfg["max_niches"]), r_merge=float(cfg["r_merge"]),
                        r_niche=float(cfg["r_niche"]), split_size=int(cfg["split_size"]),
                        split_merge_factor=float(cfg["split_merge_factor"]),
-                       radius_growth=float(cfg["radius_growth"]))
+                       radius_growth=float(cfg["radius_growth"]), merge_scale=float(cfg["merge_scale"]))
 
 
 def current_sigma(cfg: dict, generation: int) -> float:
@@ -362,6 +370,39 @@ def _fitness_from(returns: np.ndarray, episodes: int) -> np.ndarray:
     return f
 
 
+def evaluate_within_budget(evaluator: PopulationEvaluator, flats: np.ndarray, seeds: np.ndarray,
+                           order: np.ndarray, worst: int, budget: Budget, record: tuple[int, int] | None = None,
+                           priority: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
+    """Evaluate rows of ``flats`` in ``order`` while their worst case (``worst`` steps each) fits the budget.
+
+    Rounds: take the next ``budget.remaining // worst`` rows of ``order`` and evaluate them (one call,
+    metered); repeat until every row is done or not one more fits. Returns the evaluated rows (a
+    prefix of ``order``) and their :class:`~algorithms.population_eval.ChunkResult` in that order.
+    The meter never passes ``budget.env_steps``, and which rows run depends only on the (deterministic)
+    episode lengths, never on the worker count. When the whole population fits, it is a single call.
+    """
+    done: list[np.ndarray] = []
+    parts = []
+    pos = 0
+    while pos < len(order):
+        n_fit = budget.remaining // worst
+        if n_fit == 0:
+            break
+        rows = order[pos:pos + n_fit]
+        res = evaluator.evaluate(flats[rows], seeds[rows], record, None if priority is None else priority[rows])
+        budget.meter.add(int(res.lengths.sum()))
+        done.append(rows)
+        parts.append(res)
+        pos += len(rows)
+    rows = np.concatenate(done) if done else np.zeros(0, dtype=np.int64)
+    if len(parts) == 1:
+        return rows, parts[0]
+    obs = None if record is None else [o for r in parts for o in r.observations]
+    return rows, ChunkResult(np.concatenate([r.returns for r in parts]) if parts else np.zeros(0),
+                             np.concatenate([r.lengths for r in parts]) if parts else np.zeros(0, dtype=np.int64),
+                             obs, float(sum(r.cpu_s for r in parts)))
+
+
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
     """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
     cfg = resolve_config(task, config)  # refuses a task without a Body
@@ -369,6 +410,11 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     spec = policy_spec(task, cfg)
     rng = np.random.default_rng([int(seed), 0xEA])
     episodes = int(cfg["episodes_per_eval"])
+    worst = int(task.horizon) * episodes  # an individual's most expensive evaluation
+    if budget.remaining < worst:
+        raise BudgetError(f"ea: budget 'env_steps'={budget.env_steps} leaves {budget.remaining} steps, fewer than "
+                          f"one individual's evaluation can take (horizon {task.horizon} x episodes_per_eval "
+                          f"{episodes} = {worst})")
     record = None
     if cfg["safe_mutation"]:
         record = (int(cfg["sm_samples"]), 1 if spec.recurrent else int(cfg["sm_stride"]))
@@ -381,29 +427,42 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     g = 0
     with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
         while True:
-            # evaluate
+            # evaluate (within the budget: in order of the parent's fitness, best first)
             todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
             seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
+            seeds = seeds.reshape(len(todo), episodes)
+            first = np.arange(len(todo)) if off is None else \
+                np.argsort(-state.fitness[off.parent[todo]], kind="stable")
             # longest expected episodes first (the parent's last length; the hand-out order, not the results)
             priority = None if off is None else state.lengths[off.parent[todo]]
-            res = evaluator.evaluate(X[todo], seeds.reshape(len(todo), episodes), record, priority)
-            budget.meter.add(int(res.lengths.sum()))
+            rows, res = evaluate_within_budget(evaluator, X[todo], seeds, first, worst, budget, record, priority)
+            skipped = len(todo) - len(rows)
             fitness = np.empty(len(X))
             observations = [None] * len(X) if record is not None else None
+            keep = np.zeros(0, dtype=np.int64)
             if off is not None and not cfg["reevaluate"]:  # unchanged survivors keep their fitness
                 keep = np.flatnonzero(~off.changed)
                 fitness[keep] = state.fitness[off.origin[keep]]
                 if observations is not None:
                     for i in keep:
                         observations[i] = state.observations[off.origin[i]]
-            fitness[todo] = _fitness_from(res.returns, episodes)
+            evaluated = todo[rows]
+            fitness[evaluated] = _fitness_from(res.returns, episodes)
             lengths = np.zeros(len(X), dtype=np.int64)  # steps of each individual's last evaluation
-            lengths[todo] = res.lengths
-            if off is not None and not cfg["reevaluate"]:
+            lengths[evaluated] = res.lengths
+            if len(keep):
                 lengths[keep] = state.lengths[off.origin[keep]]
             if observations is not None:
-                for j, i in enumerate(todo):
+                for j, i in enumerate(evaluated):
                     observations[i] = res.observations[j]
+            if skipped:  # the budget's last generation: only the evaluated individuals go on
+                live = np.sort(np.concatenate([keep, evaluated]))
+                if live.size == 0:
+                    g -= 1
+                    break  # not one more evaluation fits: the last full generation stands
+                X, M, labels, fitness, lengths = X[live], M[live], labels[live], fitness[live], lengths[live]
+                if observations is not None:
+                    observations = [observations[i] for i in live]
             # update niches
             if g == 0:
                 labels, niche_counts = niches.initial(X, fitness)
@@ -413,12 +472,14 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             # records
             log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
                         mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
-                        evaluated=len(todo), mean_length=float(res.lengths.mean() / episodes) if len(todo) else 0.0,
+                        evaluated=len(rows), n_unevaluated=skipped,
+                        mean_length=float(res.lengths.mean() / episodes) if len(rows) else 0.0,
                         sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
                         **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
             log.extra("niches", niche_rows(state, budget.meter.count))
             log.maybe_evaluate(best_policy(state), generation=g)
-            if budget.spent() or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"])):
+            if (skipped or budget.spent() or budget.remaining < worst
+                    or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"]))):
                 break
             # breed the next generation
             off = breed(state, cfg, rng)

@@ -10,7 +10,12 @@ than r_merge"; the caption of figure 2.4 reads "if the dashed circles intersect 
 corresponding niches are merged". Step 1 gives every niche "a merge radius", and a
 circle's radius is its radius, so we follow the figure: niches i and j merge when
 ``|c_i - c_j| < r_merge_i + r_merge_j`` (twice the text's reach for equal radii; the
-text's rule is the figure's with dashed circles of radius r_merge / 2).
+text's rule is the figure's with dashed circles of radius r_merge / 2). ``merge_scale`` (default 1)
+multiplies the reach: ``d < merge_scale (r_merge_i + r_merge_j)``, so 0.5 is the text's rule.
+Measured (EA, double pendulum, horizon 600, seed 0, 12 generations): with 1, generation 1 merges
+100 niches into 4 (97 merges), splits and openings then grow them to 9 by generation 11; with 0.5
+the count stays at the cap, 100, one split and one cap merge per generation (most rejoining the
+split's own halves). On walker2d (initial genome distances ~15) no merge circles meet either way.
 
 The cap. ``max_niches`` bounds how many niches exist *after* a generation's clustering,
 not whether clustering happens: merges and splits proceed whatever the count, and if
@@ -61,6 +66,7 @@ class NicheConfig:
     split_size: int = 64
     split_merge_factor: float = 0.5
     radius_growth: float = 0.01
+    merge_scale: float = 1.0
 
 
 def positive_weights(fitness: np.ndarray) -> np.ndarray:
@@ -172,7 +178,7 @@ class NicheSet:
             d = pairwise_distances(self.centres(ids), self.centres(ids))
             rm = np.array([self.niches[i].r_merge for i in ids])
             np.fill_diagonal(d, np.inf)
-            close = np.argwhere(np.triu(d < rm[:, None] + rm[None, :], 1))
+            close = np.argwhere(np.triu(d < self.cfg.merge_scale * (rm[:, None] + rm[None, :]), 1))
             if close.size == 0:
                 break
             close = close[np.argsort(d[close[:, 0], close[:, 1]], kind="stable")]

@@ -193,17 +193,57 @@ def test_meter_equals_sum_of_episode_lengths():
     assert res.lengths[0] == min(gym.lengths[0], SHORT.horizon)
 
 
-def test_population_never_exceeds_cap_and_budget_stops_generations():
+def test_population_never_exceeds_cap_and_the_budget_is_hard():
     budget = Budget(env_steps=40_000, eval_every=10**9)
     log = _log(budget)
     res = ea.run_ea(SHORT, budget, 1, {"workers": 1, "population": 40, "extinction_size": 60}, log)
-    pops = [r["population"] for r in log.scalar_rows]
-    assert max(pops) <= 60 and pops[-1] == 60
-    # the last generation started before the budget was spent, and none after it
-    steps = [r["env_steps"] for r in log.scalar_rows]
-    assert steps[-1] >= 40_000 and all(s < 40_000 for s in steps[:-1])
-    assert any(r.get("n_dropped", 0) > 0 for r in log.scalar_rows)
+    rows = log.scalar_rows
+    pops = [r["population"] for r in rows]
+    assert max(pops) <= 60 and 60 in pops
+    assert any(r.get("n_dropped", 0) > 0 for r in rows)
     assert len(log.curve) >= 1 and log.curve[0]["generation"] == 0
+    # hard budget: the meter ends within it, less than one worst case (horizon 150) short of it
+    assert budget.meter.count == sum(int(r["eval_steps"]) for r in rows)
+    assert 0 <= 40_000 - budget.meter.count < SHORT.horizon
+    # every generation but the last evaluated everyone; the last one only what fit, and only those go on
+    assert all(r["n_unevaluated"] == 0 for r in rows[:-1])
+    last = rows[-1]
+    assert last["n_unevaluated"] > 0 and last["evaluated"] == last["population"] == len(res.state.X)
+    assert res.policy.meta["fitness"] == last["best"] == res.state.fitness.max()
+    assert log.evaluate(res.policy)["env_steps"] <= 40_000  # the harness's final point (bench/runner.py)
+
+
+def _budget_run(workers: int, env_steps: int, max_generations: int | None = None):
+    budget = Budget(env_steps=env_steps, eval_every=10**9)
+    log = _log(budget)
+    res = ea.run_ea(SHORT, budget, 5, {"workers": workers, "population": 30, "max_generations": max_generations}, log)
+    return budget, [{k: v for k, v in r.items() if k != "wall_s"} for r in log.scalar_rows], res
+
+
+def test_last_generation_within_budget_is_a_prefix_of_the_unbounded_run_and_worker_independent():
+    """The generations that fit are the unbounded run's, bit for bit; the cut generation evaluates the
+    first individuals by parent fitness, with the fitness they have in the unbounded run; 1 and 2
+    workers give identical records and policies."""
+    free_budget, free, free_res = _budget_run(1, 10**9, max_generations=4)
+    cut_at = int(free[2]["env_steps"]) + 2_000  # generation 3 does not fit (it takes ~4k steps here)
+    assert free[3]["eval_steps"] > 2_000 + SHORT.horizon
+    runs = [_budget_run(w, cut_at) for w in (1, 2)]
+    for budget, rows, res in runs:
+        assert budget.meter.count <= cut_at and len(rows) == 4
+        assert rows[:3] == free[:3]
+        assert rows[3]["n_unevaluated"] > 0 and rows[3]["evaluated"] == len(res.state.X)
+        assert rows[3]["eval_steps"] == budget.meter.count - free[2]["env_steps"]
+        # each evaluated individual has exactly the fitness it has in the unbounded generation 3
+        for x, f in zip(res.state.X, res.state.fitness):
+            i = np.flatnonzero((free_res.state.X == x).all(axis=1))
+            assert i.size >= 1 and free_res.state.fitness[i[0]] == f
+    assert runs[0][1] == runs[1][1]
+    assert np.array_equal(runs[0][2].policy.flat, runs[1][2].policy.flat)
+
+
+def test_budget_below_one_evaluation_is_refused_before_compute():
+    with pytest.raises(ValueError, match="env_steps.*149.*horizon 150"):
+        ea.run_ea(SHORT, Budget(env_steps=149), 0, {"workers": 1}, _log(Budget(env_steps=149)))
 
 
 def _state(rng, spec, sizes):
@@ -251,7 +291,9 @@ def test_breed_counts_follow_the_rules():
 
 def test_niche_elites_for_the_hybrid():
     budget = Budget(env_steps=10**9, eval_every=10**9)
-    res = ea.run_ea(SHORT, budget, 2, {"workers": 1, "max_generations": 3, "population": 20}, _log(budget))
+    # r_merge 1: the 20 initial nets (~8 apart) stay in several niches (at 3 they all merge by generation 2)
+    res = ea.run_ea(SHORT, budget, 2, {"workers": 1, "max_generations": 3, "population": 20, "r_merge": 1.0},
+                    _log(budget))
     summaries = ea.niche_elites(res.state, k=3)
     assert [s.rank for s in summaries] == [0, 1, 2]
     assert summaries[0].best_fitness == res.state.fitness.max() == res.policy.meta["fitness"]
