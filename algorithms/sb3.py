@@ -2,10 +2,16 @@
 
 Each trains on the budget's metered envs (``budget.make_vec_env``), evaluates via
 ``log.maybe_evaluate`` with a deterministic wrapper around ``model.predict``,
-and stops at the step budget: SB3's own loop runs to ``total_timesteps =
-budget.env_steps``, so PPO ends on the first whole rollout at or past the budget
-and SAC/TD3 (one env step per call) end exactly on it (with ``n_envs`` envs: the
-first multiple of ``n_envs`` at or past it). A wall-clock limit stops at the next step.
+and never passes the step budget (the harness's hard budget). SB3's PPO collects
+whole rollouts of ``n_steps * n_envs`` steps and checks ``total_timesteps`` only
+between them, so we pass the whole rollouts that fit: ``total_timesteps =
+floor(remaining / (n_steps n_envs)) n_steps n_envs`` (every step spent is learned
+from; up to one rollout of the budget stays unspent; a budget below one rollout is
+refused before any compute). SAC/TD3 step ``n_envs`` envs at a time: ``total_timesteps
+= floor(remaining / n_envs) n_envs``, and since SB3 collects ``train_freq`` steps before it
+checks ``total_timesteps``, the callback ends collection when the next step would pass the
+budget inside such a collection (with the default ``train_freq`` 1 that never triggers and
+the run ends exactly on ``total_timesteps``). A wall-clock limit stops at the next step.
 
 Defaults are RL Zoo's MuJoCo hyper-parameters (rl-baselines3-zoo
 ``hyperparams/{ppo,sac,td3}.yml``, the generic MuJoCo entries): PPO n_steps
@@ -23,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from algorithms.base import Budget, Method, RunLog, merge_config
+from algorithms.base import Budget, BudgetError, Method, RunLog, merge_config
 from algorithms.registry import register
 
-VERSION = "1"
+VERSION = "2"  # 2: hard budget (PPO whole rollouts that fit; SAC/TD3 never past it)
 
 CONFIG_DOC: dict[str, str] = {
     "policy": "network kind; SB3 baselines support 'ffnn' only (MlpPolicy)",
@@ -136,6 +142,15 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
 
     torch.set_num_threads(1)   # tiny nets: threads only add overhead and non-determinism
     cfg = _resolve(kind, task, config)
+    n_envs = int(cfg["n_envs"])
+    remaining = int(budget.env_steps) - budget.meter.count
+    chunk = int(cfg["n_steps"]) * n_envs if kind == "ppo" else n_envs   # steps SB3 takes between budget checks
+    total = remaining // chunk * chunk
+    if total <= 0:
+        raise BudgetError(f"sb3_{kind}: budget 'env_steps'={budget.env_steps} leaves {remaining} steps, fewer than "
+                          f"one {'rollout (n_steps x n_envs' if kind == 'ppo' else 'step of all envs (n_envs'} "
+                          f"= {chunk})")
+
     venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"])
     norm = None
     if kind == "ppo" and cfg["normalize"]:
@@ -152,8 +167,12 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     model = algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
     policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
 
+    def wall_over() -> bool:
+        return budget.wall_s is not None and budget.elapsed() >= budget.wall_s
+
     class Hook(BaseCallback):
-        """Evaluate after each update (PPO: at each rollout start; SAC/TD3: each step); stop on the wall limit."""
+        """Evaluate after each update (PPO: at each rollout start; SAC/TD3: each step); stop on the wall limit
+        and (SAC/TD3) before a ``train_freq`` collection would pass the budget."""
 
         def _on_rollout_start(self) -> None:
             if kind == "ppo":
@@ -165,11 +184,15 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
                 if self.num_timesteps % 1000 < int(cfg["n_envs"]):
                     _log_scalars(self.model, log)
                 log.maybe_evaluate(policy)
-            # the step budget ends SB3's own loop on a whole rollout; only a wall-clock limit stops here
-            return budget.meter.count >= budget.env_steps or not budget.spent()
+            if wall_over():
+                return False
+            if kind != "ppo" and budget.meter.count + n_envs > budget.env_steps:
+                # SB3 goes on collecting until train_freq steps are in; stop if this collection is not done
+                return int(self.locals.get("num_collected_steps", 0)) >= int(cfg["train_freq"])
+            return True   # PPO: total_timesteps ends SB3's own loop on the last whole rollout that fits
 
     try:
-        model.learn(total_timesteps=int(budget.env_steps) - budget.meter.count, callback=Hook(),
+        model.learn(total_timesteps=total, callback=Hook(),
                     reset_num_timesteps=True, progress_bar=False)
         _log_scalars(model, log)
     finally:

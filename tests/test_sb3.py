@@ -26,13 +26,14 @@ def _run(name, steps, cfg, seed=0, eval_every=None, episodes=1):
 
 
 @pytest.mark.parametrize("name,steps,expected", [
-    ("sb3_ppo", 150, 192),    # whole rollouts of 64: the first at or past 150
+    ("sb3_ppo", 150, 128),    # whole rollouts of 64 that fit in 150 (SB3 alone would end at 192)
     ("sb3_sac", 150, 150),    # one step per call: exact
     ("sb3_td3", 150, 150),
 ])
 def test_step_accounting(name, steps, expected):
     b, log, pol = _run(name, steps, TINY[name])
-    assert b.meter.count == expected
+    assert b.meter.count == expected <= b.env_steps
+    assert log.evaluate(pol)["env_steps"] == expected   # the harness's final point (bench/runner.py)
     assert log.curve and log.curve[0]["env_steps"] <= 1   # the starting point was evaluated
     arrays = pol.to_arrays()
     assert arrays and all(isinstance(v, np.ndarray) and v.dtype == np.float64 for v in arrays.values())
@@ -43,8 +44,25 @@ def test_step_accounting(name, steps, expected):
 
 
 def test_ppo_vec_envs_step_accounting():
-    b, _, _ = _run("sb3_ppo", 150, {**TINY["sb3_ppo"], "n_envs": 2, "subprocess_envs": False})
-    assert b.meter.count == 256   # rollouts of 2 x 64
+    b, log, _ = _run("sb3_ppo", 300, {**TINY["sb3_ppo"], "n_envs": 2, "subprocess_envs": False})
+    assert b.meter.count == 256   # rollouts of 2 x 64: two fit in 300 (SB3 alone: 384)
+    assert log.scalar_rows and log.scalar_rows[-1]["train_n_updates"] == 2   # both were learned from
+
+
+@pytest.mark.parametrize("name", ["sb3_sac", "sb3_td3"])
+@pytest.mark.parametrize("cfg,steps,expected", [
+    ({"train_freq": 4}, 150, 150),                             # SB3 alone: 38 collections of 4 = 152
+    ({"n_envs": 2, "subprocess_envs": False}, 151, 150),        # 75 steps of 2 envs (SB3 alone: 152)
+    ({"n_envs": 2, "subprocess_envs": False, "train_freq": 3}, 151, 150),  # SB3 alone: 13 x 3 x 2 = 156
+])
+def test_off_policy_never_passes_the_budget(name, cfg, steps, expected):
+    b, log, pol = _run(name, steps, {**TINY[name], **cfg})
+    assert b.meter.count == expected and log.evaluate(pol)["env_steps"] == expected
+
+
+def test_budget_below_one_rollout_is_refused_before_compute():
+    with pytest.raises(ValueError, match="env_steps.*63.*n_steps x n_envs.*= 64"):
+        _run("sb3_ppo", 63, TINY["sb3_ppo"])
 
 
 def test_learning_starts_capped_at_ten_percent():
