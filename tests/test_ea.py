@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from algorithms import ea
-from algorithms.base import Budget, RunLog, evaluate_policy
+from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, evaluate_policy
 from algorithms.niches import NicheConfig, NicheSet
 from algorithms.policies import PolicySpec
 from algorithms.population_eval import PopulationEvaluator, additive_gaussian_noise_std, episode_seed
@@ -311,17 +311,42 @@ def test_safe_mutation_runs_and_records_observations():
     assert len(obs) == len(res.state.X) and all(1 <= len(o) <= 5 and o.shape[1] == 6 for o in obs)
 
 
+def test_learns_double_pendulum_within_1_5m_steps():
+    """The fast suite's EA learning check (issue 14): appendix B defaults, seed 0, a hard 1.5M-step budget on
+    the full double pendulum (horizon 6000, max return 7200). The returned policy is scored by the harness's
+    protocol (5 deterministic episodes on evaluation seeds). Measured: generation 0's best net scores 574
+    (the random population's mean training return is 206), the returned policy 1371 (min 1095) after 32
+    generations (the last one cut by the budget), meter 1,494,071 <= 1.5M; 129 s measured under heavy load
+    (two other EA runs and other sessions on the 2 cores; `pytest -q -s -k 1_5m tests/test_ea.py`)."""
+    budget = Budget(env_steps=1_500_000, eval_every=10**12)
+    seeds = [EVAL_SEED_BASE + i for i in range(5)]
+    log = RunLog(budget, evaluator=lambda pol: evaluate_policy(PENDULUM.make_env, pol, seeds))
+    t0 = time.time()
+    res = ea.run_ea(PENDULUM, budget, 0, {}, log)
+    final = log.evaluate(res.policy)
+    first = log.curve[0]
+    print(f"EA double pendulum 1.5M: gen-0 best {first['return_mean']:.0f}, gen-0 mean training return "
+          f"{log.scalar_rows[0]['mean_fitness']:.0f}, final {final['return_mean']:.0f} (min {final['return_min']:.0f}), "
+          f"{len(log.scalar_rows)} generations, {budget.meter.count} steps, {time.time() - t0:.0f} s")
+    assert budget.meter.count <= 1_500_000 and final["env_steps"] <= 1_500_000
+    assert first["return_mean"] < 700
+    assert final["return_mean"] >= 1200 and final["return_mean"] >= 2 * first["return_mean"]
+
+
 @pytest.mark.slow
-def test_learns_double_pendulum_within_20_generations():
-    """Appendix B defaults, seed 0: the initial population (generation 0) plus 20 generations of breeding.
-    Measured: best 7164 / 7200 at generation 20 (float32 evaluation: 37 s and 14.7M steps on 2 idle cores)."""
-    budget = Budget(env_steps=10**10, eval_every=10**10)
+def test_solves_double_pendulum_within_4m_steps():
+    """Appendix B defaults, seed 0, a hard 4M-step budget: the best training return reaches 95 % of the maximum.
+    Measured (EA VERSION 3): best 3446 at 3.08M steps (generation 48), 7148 / 7200 at 3.20M (generation 49);
+    with the budget at 15M the returned policy scores 7199 on the evaluation seeds (611 s under load).
+    Before VERSION 3 (128 frozen niches, population ~6k) it took 21 generations and 14.7M steps."""
+    budget = Budget(env_steps=4_000_000, eval_every=10**10)
     log = _log(budget, PENDULUM)
     t0 = time.time()
-    res = ea.run_ea(PENDULUM, budget, 0, {"max_generations": 21}, log)
+    res = ea.run_ea(PENDULUM, budget, 0, {}, log)
     best = [r["best"] for r in log.scalar_rows]
     print(f"EA double pendulum: best per generation {np.round(best)}; {time.time() - t0:.0f} s, "
           f"{budget.meter.count} steps")
+    assert budget.meter.count <= 4_000_000
     assert max(best) >= 0.95 * PENDULUM.max_return
     assert res.policy.meta["fitness"] == best[-1]
 
