@@ -15,7 +15,10 @@ multiplies the reach: ``d < merge_scale (r_merge_i + r_merge_j)``, so 0.5 is the
 Measured (EA, double pendulum, horizon 600, seed 0, 12 generations): with 1, generation 1 merges
 100 niches into 4 (97 merges), splits and openings then grow them to 9 by generation 11; with 0.5
 the count stays at the cap, 100, one split and one cap merge per generation (most rejoining the
-split's own halves). On walker2d (initial genome distances ~15) no merge circles meet either way.
+split's own halves). On walker2d (seed 0, initial genome distances ~15): generation 0 ends at 100
+by 28 cap merges; generations 1-19 make one split and one cap merge each (6 of them rejoin the
+split's halves) and no circle merges; the radii's growth (1.01^g) lets circles meet from
+generation 73, and generation 75 merges 100 niches into 28 (74 merges); 28-31 niches after that.
 
 The cap. ``max_niches`` bounds how many niches exist *after* a generation's clustering,
 not whether clustering happens: merges and splits proceed whatever the count, and if

@@ -316,8 +316,8 @@ def test_learns_double_pendulum_within_1_5m_steps():
     the full double pendulum (horizon 6000, max return 7200). The returned policy is scored by the harness's
     protocol (5 deterministic episodes on evaluation seeds). Measured: generation 0's best net scores 574
     (the random population's mean training return is 206), the returned policy 1371 (min 1095) after 32
-    generations (the last one cut by the budget), meter 1,494,071 <= 1.5M; 129 s measured under heavy load
-    (two other EA runs and other sessions on the 2 cores; `pytest -q -s -k 1_5m tests/test_ea.py`)."""
+    generations (the last one cut by the budget), meter 1,494,071 <= 1.5M; 20 s at load average 5 on the
+    2 cores, 129 s under heavier load (`pytest -q -s -k 1_5m tests/test_ea.py`)."""
     budget = Budget(env_steps=1_500_000, eval_every=10**12)
     seeds = [EVAL_SEED_BASE + i for i in range(5)]
     log = RunLog(budget, evaluator=lambda pol: evaluate_policy(PENDULUM.make_env, pol, seeds))
@@ -338,7 +338,8 @@ def test_solves_double_pendulum_within_4m_steps():
     """Appendix B defaults, seed 0, a hard 4M-step budget: the best training return reaches 95 % of the maximum.
     Measured (EA VERSION 3): best 3446 at 3.08M steps (generation 48), 7148 / 7200 at 3.20M (generation 49);
     with the budget at 15M the returned policy scores 7199 on the evaluation seeds (611 s under load).
-    Before VERSION 3 (128 frozen niches, population ~6k) it took 21 generations and 14.7M steps."""
+    Before VERSION 3 (128 frozen niches, population ~6k) it took 21 generations and 14.7M steps.
+    This test: 7194 at the end, meter 3,996,290, 39 s at load average ~5 (`pytest -m slow -k 4m_steps`)."""
     budget = Budget(env_steps=4_000_000, eval_every=10**10)
     log = _log(budget, PENDULUM)
     t0 = time.time()
