@@ -352,6 +352,26 @@ def test_solves_double_pendulum_within_4m_steps():
     assert res.policy.meta["fitness"] == best[-1]
 
 
+@pytest.mark.slow
+def test_walker_niches_live_over_20_generations():
+    """Issue 13: a 20-generation EA run on thesis/walker2d (seed 0, appendix B defaults) merges and splits.
+    Measured: generation 0 opens 128 niches and ends at 100 by 28 cap merges; generations 1-19 make 1 split
+    and 1 cap merge each (6 cap merges rejoin that generation's split), 0 circle merges, 0 openings (the
+    count is at the cap); 8 of generation 19's 100 niches were born of splits; 533,534 env steps, 25-41 s
+    under load (`pytest -m slow -k niches_live`)."""
+    task = get_task("thesis/walker2d")
+    budget = Budget(env_steps=10**12, eval_every=10**12)
+    log = RunLog(budget, evaluator=lambda pol: evaluate_policy(task.make_env, pol, [EVAL_SEED_BASE]))
+    ea.run_ea(task, budget, 0, {"max_generations": 20}, log)
+    rows = log.scalar_rows
+    assert len(rows) == 20 and all(r["n_niches"] <= 100 for r in rows)
+    assert rows[0]["n_opened"] == 128 and rows[0]["n_cap_merges"] == 28 and rows[0]["n_niches"] == 100
+    assert sum(r["n_splits"] for r in rows) == 19 and sum(r["n_cap_merges"] for r in rows[1:]) == 19
+    assert sum(r["n_splits_undone"] for r in rows) == 6 and sum(r["n_merges"] for r in rows) == 0
+    ids = [{n["niche_id"] for n in log.extras["niches"] if n["generation"] == g} for g in (0, 19)]
+    assert len(ids[1] - ids[0]) == len(ids[0] - ids[1]) == 8   # 8 niches born of splits live on, 8 merged away
+
+
 def test_perf_ea_reports_rates_and_ratio():
     import argparse
 
