@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from algorithms import ea
-from algorithms.base import Budget, RunLog, evaluate_policy
+from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, evaluate_policy
 from algorithms.niches import NicheConfig, NicheSet
 from algorithms.policies import PolicySpec
 from algorithms.population_eval import PopulationEvaluator, additive_gaussian_noise_std, episode_seed
@@ -193,17 +193,57 @@ def test_meter_equals_sum_of_episode_lengths():
     assert res.lengths[0] == min(gym.lengths[0], SHORT.horizon)
 
 
-def test_population_never_exceeds_cap_and_budget_stops_generations():
+def test_population_never_exceeds_cap_and_the_budget_is_hard():
     budget = Budget(env_steps=40_000, eval_every=10**9)
     log = _log(budget)
     res = ea.run_ea(SHORT, budget, 1, {"workers": 1, "population": 40, "extinction_size": 60}, log)
-    pops = [r["population"] for r in log.scalar_rows]
-    assert max(pops) <= 60 and pops[-1] == 60
-    # the last generation started before the budget was spent, and none after it
-    steps = [r["env_steps"] for r in log.scalar_rows]
-    assert steps[-1] >= 40_000 and all(s < 40_000 for s in steps[:-1])
-    assert any(r.get("n_dropped", 0) > 0 for r in log.scalar_rows)
+    rows = log.scalar_rows
+    pops = [r["population"] for r in rows]
+    assert max(pops) <= 60 and 60 in pops
+    assert any(r.get("n_dropped", 0) > 0 for r in rows)
     assert len(log.curve) >= 1 and log.curve[0]["generation"] == 0
+    # hard budget: the meter ends within it, less than one worst case (horizon 150) short of it
+    assert budget.meter.count == sum(int(r["eval_steps"]) for r in rows)
+    assert 0 <= 40_000 - budget.meter.count < SHORT.horizon
+    # every generation but the last evaluated everyone; the last one only what fit, and only those go on
+    assert all(r["n_unevaluated"] == 0 for r in rows[:-1])
+    last = rows[-1]
+    assert last["n_unevaluated"] > 0 and last["evaluated"] == last["population"] == len(res.state.X)
+    assert res.policy.meta["fitness"] == last["best"] == res.state.fitness.max()
+    assert log.evaluate(res.policy)["env_steps"] <= 40_000  # the harness's final point (bench/runner.py)
+
+
+def _budget_run(workers: int, env_steps: int, max_generations: int | None = None):
+    budget = Budget(env_steps=env_steps, eval_every=10**9)
+    log = _log(budget)
+    res = ea.run_ea(SHORT, budget, 5, {"workers": workers, "population": 30, "max_generations": max_generations}, log)
+    return budget, [{k: v for k, v in r.items() if k != "wall_s"} for r in log.scalar_rows], res
+
+
+def test_last_generation_within_budget_is_a_prefix_of_the_unbounded_run_and_worker_independent():
+    """The generations that fit are the unbounded run's, bit for bit; the cut generation evaluates the
+    first individuals by parent fitness, with the fitness they have in the unbounded run; 1 and 2
+    workers give identical records and policies."""
+    free_budget, free, free_res = _budget_run(1, 10**9, max_generations=4)
+    cut_at = int(free[2]["env_steps"]) + 2_000  # generation 3 does not fit (it takes ~4k steps here)
+    assert free[3]["eval_steps"] > 2_000 + SHORT.horizon
+    runs = [_budget_run(w, cut_at) for w in (1, 2)]
+    for budget, rows, res in runs:
+        assert budget.meter.count <= cut_at and len(rows) == 4
+        assert rows[:3] == free[:3]
+        assert rows[3]["n_unevaluated"] > 0 and rows[3]["evaluated"] == len(res.state.X)
+        assert rows[3]["eval_steps"] == budget.meter.count - free[2]["env_steps"]
+        # each evaluated individual has exactly the fitness it has in the unbounded generation 3
+        for x, f in zip(res.state.X, res.state.fitness):
+            i = np.flatnonzero((free_res.state.X == x).all(axis=1))
+            assert i.size >= 1 and free_res.state.fitness[i[0]] == f
+    assert runs[0][1] == runs[1][1]
+    assert np.array_equal(runs[0][2].policy.flat, runs[1][2].policy.flat)
+
+
+def test_budget_below_one_evaluation_is_refused_before_compute():
+    with pytest.raises(ValueError, match="env_steps.*149.*horizon 150"):
+        ea.run_ea(SHORT, Budget(env_steps=149), 0, {"workers": 1}, _log(Budget(env_steps=149)))
 
 
 def _state(rng, spec, sizes):
@@ -251,7 +291,9 @@ def test_breed_counts_follow_the_rules():
 
 def test_niche_elites_for_the_hybrid():
     budget = Budget(env_steps=10**9, eval_every=10**9)
-    res = ea.run_ea(SHORT, budget, 2, {"workers": 1, "max_generations": 3, "population": 20}, _log(budget))
+    # r_merge 1: the 20 initial nets (~8 apart) stay in several niches (at 3 they all merge by generation 2)
+    res = ea.run_ea(SHORT, budget, 2, {"workers": 1, "max_generations": 3, "population": 20, "r_merge": 1.0},
+                    _log(budget))
     summaries = ea.niche_elites(res.state, k=3)
     assert [s.rank for s in summaries] == [0, 1, 2]
     assert summaries[0].best_fitness == res.state.fitness.max() == res.policy.meta["fitness"]
@@ -269,19 +311,65 @@ def test_safe_mutation_runs_and_records_observations():
     assert len(obs) == len(res.state.X) and all(1 <= len(o) <= 5 and o.shape[1] == 6 for o in obs)
 
 
+def test_learns_double_pendulum_within_1_5m_steps():
+    """The fast suite's EA learning check (issue 14): appendix B defaults, seed 0, a hard 1.5M-step budget on
+    the full double pendulum (horizon 6000, max return 7200). The returned policy is scored by the harness's
+    protocol (5 deterministic episodes on evaluation seeds). Measured: generation 0's best net scores 574
+    (the random population's mean training return is 206), the returned policy 1371 (min 1095) after 32
+    generations (the last one cut by the budget), meter 1,494,071 <= 1.5M; 20 s at load average 5 on the
+    2 cores, 129 s under heavier load (`pytest -q -s -k 1_5m tests/test_ea.py`)."""
+    budget = Budget(env_steps=1_500_000, eval_every=10**12)
+    seeds = [EVAL_SEED_BASE + i for i in range(5)]
+    log = RunLog(budget, evaluator=lambda pol: evaluate_policy(PENDULUM.make_env, pol, seeds))
+    t0 = time.time()
+    res = ea.run_ea(PENDULUM, budget, 0, {}, log)
+    final = log.evaluate(res.policy)
+    first = log.curve[0]
+    print(f"EA double pendulum 1.5M: gen-0 best {first['return_mean']:.0f}, gen-0 mean training return "
+          f"{log.scalar_rows[0]['mean_fitness']:.0f}, final {final['return_mean']:.0f} (min {final['return_min']:.0f}), "
+          f"{len(log.scalar_rows)} generations, {budget.meter.count} steps, {time.time() - t0:.0f} s")
+    assert budget.meter.count <= 1_500_000 and final["env_steps"] <= 1_500_000
+    assert first["return_mean"] < 700
+    assert final["return_mean"] >= 1200 and final["return_mean"] >= 2 * first["return_mean"]
+
+
 @pytest.mark.slow
-def test_learns_double_pendulum_within_20_generations():
-    """Appendix B defaults, seed 0: the initial population (generation 0) plus 20 generations of breeding.
-    Measured: best 7164 / 7200 at generation 20 (float32 evaluation: 37 s and 14.7M steps on 2 idle cores)."""
-    budget = Budget(env_steps=10**10, eval_every=10**10)
+def test_solves_double_pendulum_within_4m_steps():
+    """Appendix B defaults, seed 0, a hard 4M-step budget: the best training return reaches 95 % of the maximum.
+    Measured (EA VERSION 3): best 3446 at 3.08M steps (generation 48), 7148 / 7200 at 3.20M (generation 49);
+    with the budget at 15M the returned policy scores 7199 on the evaluation seeds (611 s under load).
+    Before VERSION 3 (128 frozen niches, population ~6k) it took 21 generations and 14.7M steps.
+    This test: 7194 at the end, meter 3,996,290, 39 s at load average ~5 (`pytest -m slow -k 4m_steps`)."""
+    budget = Budget(env_steps=4_000_000, eval_every=10**10)
     log = _log(budget, PENDULUM)
     t0 = time.time()
-    res = ea.run_ea(PENDULUM, budget, 0, {"max_generations": 21}, log)
+    res = ea.run_ea(PENDULUM, budget, 0, {}, log)
     best = [r["best"] for r in log.scalar_rows]
     print(f"EA double pendulum: best per generation {np.round(best)}; {time.time() - t0:.0f} s, "
           f"{budget.meter.count} steps")
+    assert budget.meter.count <= 4_000_000
     assert max(best) >= 0.95 * PENDULUM.max_return
     assert res.policy.meta["fitness"] == best[-1]
+
+
+@pytest.mark.slow
+def test_walker_niches_live_over_20_generations():
+    """Issue 13: a 20-generation EA run on thesis/walker2d (seed 0, appendix B defaults) merges and splits.
+    Measured: generation 0 opens 128 niches and ends at 100 by 28 cap merges; generations 1-19 make 1 split
+    and 1 cap merge each (6 cap merges rejoin that generation's split), 0 circle merges, 0 openings (the
+    count is at the cap); 8 of generation 19's 100 niches were born of splits; 533,534 env steps, 25-41 s
+    under load (`pytest -m slow -k niches_live`)."""
+    task = get_task("thesis/walker2d")
+    budget = Budget(env_steps=10**12, eval_every=10**12)
+    log = RunLog(budget, evaluator=lambda pol: evaluate_policy(task.make_env, pol, [EVAL_SEED_BASE]))
+    ea.run_ea(task, budget, 0, {"max_generations": 20}, log)
+    rows = log.scalar_rows
+    assert len(rows) == 20 and all(r["n_niches"] <= 100 for r in rows)
+    assert rows[0]["n_opened"] == 128 and rows[0]["n_cap_merges"] == 28 and rows[0]["n_niches"] == 100
+    assert sum(r["n_splits"] for r in rows) == 19 and sum(r["n_cap_merges"] for r in rows[1:]) == 19
+    assert sum(r["n_splits_undone"] for r in rows) == 6 and sum(r["n_merges"] for r in rows) == 0
+    ids = [{n["niche_id"] for n in log.extras["niches"] if n["generation"] == g} for g in (0, 19)]
+    assert len(ids[1] - ids[0]) == len(ids[0] - ids[1]) == 8   # 8 niches born of splits live on, 8 merged away
 
 
 def test_perf_ea_reports_rates_and_ratio():

@@ -72,7 +72,10 @@ def test_policy_at_ppo_start_acts_exactly_like_the_ea_elite():
 def test_steps_are_the_exact_sum_of_the_phases_and_candidates_are_distinct():
     b, log = _setup(30_000, eval_every=10_000)
     b.bind(lambda s: SHORT.make_env(s))
-    cfg = hybrid.resolve_config(SHORT, {**TINY, "n_candidates": 3, "burn_in_iterations": 2, "validation_episodes": 1})
+    # merge_scale 0.5 (step 3's "closer than r_merge"): figure 2.4's intersecting circles merge a population
+    # of 8 on the pendulum into one niche within a generation, and this test needs 3 distinct niches
+    cfg = hybrid.resolve_config(SHORT, {**TINY, "n_candidates": 3, "burn_in_iterations": 2, "validation_episodes": 1,
+                                        "ea": {**TINY["ea"], "merge_scale": 0.5}})
     policy, rows = hybrid.run_hybrid(SHORT, b, 0, cfg, log)
     sc = pd.DataFrame(log.scalar_rows)
     ea_steps = sc["eval_steps"].dropna().sum()
