@@ -1,4 +1,7 @@
-"""Synthetic results directories in the exact CONTRACTS.md layout, for tests and demos.
+"""Synthetic results directories in the exact CONTRACTS.md layout, for tests only.
+
+Records are written with the runner's own writer (:func:`bench.run.store.write_record`),
+so :func:`bench.run.store.unfinished_reason` judges them as it judges real runs.
 
 Nothing here trains: curves are saturating exponentials with seeded noise, so a
 test can build a matrix whose statistics it knows in advance (who wins, by how
@@ -14,6 +17,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
+
+from bench.run import store
 
 #: The thesis tasks and the theoretical/typical return levels the synthetic matrix uses.
 THESIS_TASKS = ("thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid")
@@ -42,6 +47,10 @@ class SynthRun:
     step_jitter: int = 0
     policy: dict[str, np.ndarray] | None = None
     wall_s: float = 60.0
+    #: env steps past the budget of the final evaluation (0: within budget)
+    over_budget: int = 0
+    #: spec.json overrides (e.g. another run_id for a stale record)
+    run_id: str | None = None
 
 
 def run_id_of(r: SynthRun, experiment: str, profile: str) -> str:
@@ -52,10 +61,12 @@ def run_id_of(r: SynthRun, experiment: str, profile: str) -> str:
 
 def _curve(r: SynthRun, rng: np.random.Generator, final: float, start: int = 0, tag: str = "main") -> pd.DataFrame:
     steps = np.arange(start, r.budget + 1, r.eval_every, dtype=np.int64)
+    if r.over_budget:
+        steps[-1] = r.budget + r.over_budget
     if r.step_jitter:
         jit = rng.integers(0, r.step_jitter + 1, size=steps.size)
         jit[0] = 0
-        steps = np.minimum(steps + jit, r.budget + r.step_jitter)
+        steps = np.minimum(steps + jit, r.budget + r.over_budget)
         steps = np.maximum.accumulate(steps)
     level = final * (1.0 - np.exp(-(steps - start) / r.tau))
     noise = r.noise * abs(final) * rng.standard_normal(steps.size)
@@ -71,15 +82,9 @@ def _curve(r: SynthRun, rng: np.random.Generator, final: float, start: int = 0, 
     })
 
 
-def _atomic_json(path: Path, obj: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float))
-    tmp.replace(path)
-
-
 def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: str = "smoke") -> Path:
     """Write one run under ``root/<experiment>/<profile>/runs/<run_id>/``; return its directory."""
-    rid = run_id_of(r, experiment, profile)
+    rid = r.run_id or run_id_of(r, experiment, profile)
     d = Path(root) / experiment / profile / "runs" / rid
     (d / "extras").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(int(hashlib.sha1(rid.encode()).hexdigest()[:8], 16))
@@ -91,8 +96,8 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
         "budget": {"env_steps": r.budget, "wall_s": None, "eval_every": r.eval_every, "eval_episodes": 5},
         "versions": {"locobench": "0.1.0", "synthetic": "1"},
     }
-    _atomic_json(d / "spec.json", spec)
-    _atomic_json(d / "provenance.json", {
+    files: dict[str, bytes] = {"spec.json": store.json_bytes(spec)}
+    files["provenance.json"] = store.json_bytes({
         "versions": {"locobench": "0.1.0", "python": "3.11", "mujoco": "synthetic", "numpy": np.__version__},
         "git_commit": "0" * 40, "git_dirty": False, "host": "synthetic-host", "cpu": "synthetic cpu",
         "start": "2024-01-01T00:00:00", "end": "2024-01-01T00:01:00", "wall_s": r.wall_s,
@@ -103,11 +108,12 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
         handoff = int(r.budget * 0.3)
         for k, (niche, fin) in enumerate(r.candidates):
             c = _curve(r, rng, fin, start=handoff - handoff % r.eval_every, tag=f"candidate-{k}")
+            c["ppo_steps"] = c["env_steps"] - c["env_steps"].iloc[0]
             curve = pd.concat([curve, c], ignore_index=True)
             cand_rows.append({"candidate": k, "niche_id": int(niche), "niche_rank": k,
                               "ea_fitness": float(0.3 * fin + 100 * k), "handoff_return": float(0.3 * fin),
                               "final_return": float(c["return_mean"].iloc[-1]), "curve": f"candidate-{k}"})
-        pd.DataFrame(cand_rows).to_parquet(d / "extras" / "candidates.parquet")
+        files["extras/candidates.parquet"] = _pq(pd.DataFrame(cand_rows))
     if r.niches:
         rows = []
         n_gen = 10
@@ -118,24 +124,35 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
                 rows.append({"generation": g, "env_steps": int((g + 1) * r.budget / n_gen), "niche_id": nid,
                              "size": 128 // n_alive, "best": best, "mean": 0.8 * best, "std": 0.1 * abs(best),
                              "mean_dist_to_others": 5.0 + nid, "min_dist_to_others": 4.0})
-        pd.DataFrame(rows).to_parquet(d / "extras" / "niches.parquet")
-    if r.corrupt == "bad-curve":
-        (d / "curve.parquet").write_bytes(b"not a parquet file")
-    else:
-        curve.to_parquet(d / "curve.parquet")
-    pd.DataFrame({"env_steps": [r.budget], "wall_s": [r.wall_s], "loss": [0.1]}).to_parquet(d / "scalars.parquet")
-    if r.policy is not None:
-        np.savez(d / "policy.npz", **r.policy)
+        files["extras/niches.parquet"] = _pq(pd.DataFrame(rows))
+    files["curve.parquet"] = b"not a parquet file" if r.corrupt == "bad-curve" else _pq(curve)
+    files["scalars.parquet"] = _pq(pd.DataFrame({"env_steps": [r.budget], "wall_s": [r.wall_s], "loss": [0.1]}))
+    files["policy.npz"] = store.npz_bytes(r.policy if r.policy is not None else {"flat": np.zeros(1)})
     final_mean = float(curve[curve["curve"] == "main"]["return_mean"].iloc[-1])
     if r.corrupt in ("no-status", "running"):
+        for rel, data in files.items():
+            store.atomic_write_bytes(d / rel, data)
         return d
     if r.corrupt == "bad-status":
+        for rel, data in files.items():
+            store.atomic_write_bytes(d / rel, data)
         (d / "status.json").write_text("{not json")
         return d
     status = {"state": r.state, "error": None if r.state == "done" else "synthetic failure",
               "traceback": None, "final_return_mean": final_mean if r.state == "done" else None}
-    _atomic_json(d / "status.json", status)
+    if r.corrupt == "bad-curve":  # status lists a file that does not parse, as a torn write would leave
+        store.write_record(d, files, status)
+        return d
+    store.write_record(d, files, status)
     return d
+
+
+def _pq(df: pd.DataFrame) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    df.to_parquet(buf)
+    return buf.getvalue()
 
 
 def write_runs(root: Path, runs: Iterable[SynthRun], experiment: str = "synthetic",
@@ -150,8 +167,8 @@ def thesis_like_runs(seeds: int = 3, budget: int = 100_000, corrupt: bool = True
     """A full thesis matrix whose outcomes follow the thesis (plus one failed and one corrupt run).
 
     Double pendulum: EA and PPO both reach 7200 (EA faster); walker2d: PPO beats EA,
-    the best hybrid candidate beats PPO, RNN beats FFNN; quadruped: all alike;
-    humanoid: hybrid == PPO.
+    the best hybrid candidate beats PPO, its worst is far worse, RNN beats FFNN;
+    quadruped: all alike; humanoid: EA == PPO == hybrid (fig 5.10's reading).
     """
     out: list[SynthRun] = []
     dp, w, q, h = THESIS_TASKS
@@ -167,7 +184,7 @@ def thesis_like_runs(seeds: int = 3, budget: int = 100_000, corrupt: bool = True
             SynthRun(q, "ea", s, 1500 * (1 + 5 * j), niches=3, step_jitter=700),
             SynthRun(q, "ppo", s, 1500 * (1 - 5 * j)),
             SynthRun(q, "hybrid", s, 1500 * (1 + 5 * j * (-1) ** s), candidates=[(0, 1500), (1, 1400)]),
-            SynthRun(h, "ea", s, 300 * (1 + j), niches=6, step_jitter=700),
+            SynthRun(h, "ea", s, 400 * (1 + j), niches=6, step_jitter=700),
             SynthRun(h, "ppo", s, 400 * (1 + 5 * j)),
             SynthRun(h, "hybrid", s, 400 * (1 - 5 * j), candidates=[(0, 400), (1, 380)]),
         ]
@@ -181,3 +198,22 @@ def make_thesis_results(root: Path, experiment: str = "thesis", profile: str = "
                         corrupt: bool = True, budget: int = 100_000) -> Path:
     """Write :func:`thesis_like_runs` under ``root``; return ``root/<experiment>/<profile>``."""
     return write_runs(root, thesis_like_runs(seeds, budget, corrupt), experiment, profile)
+
+
+def write_spec_runs(root: Path, experiment: str | Path, profile: str, finals: dict[tuple[str, str], float],
+                    **kw: Any) -> tuple[Path, list]:
+    """Synthetic records under the run ids the experiment's current expansion gives (task, label and
+    budget from each RunSpec; final return ``finals[(task, label)]``, seed-spread 1%); returns
+    (``root/<name>/<profile>``, the RunSpecs). Cells missing from ``finals`` are not written."""
+    from bench.run.runner import expand
+
+    specs = expand(experiment, profile)
+    for s in specs:
+        if (s.task, s.label) not in finals:
+            continue
+        b = int(s.budget["env_steps"])
+        write_run(root, SynthRun(s.task, s.method, s.seed, finals[(s.task, s.label)] * (1 + 0.01 * s.seed),
+                                 label=s.label, variant=s.variant or "ffnn", budget=b,
+                                 eval_every=int(s.budget.get("eval_every") or b // 4), run_id=s.run_id, **kw),
+                  specs[0].experiment, profile)
+    return Path(root) / specs[0].experiment / profile, specs

@@ -52,9 +52,9 @@ profiles:
     runner = pytest.importorskip("bench.run.runner")
     res = runner.run_matrix(exp, "smoke", results=tmp_path / "results", backend="inline", progress=False)
     assert set(res.states.values()) == {"done"}, res.states
-    tables = aggregate.load_tables(aggregate.results_dir(tmp_path / "results", "cem-test", "smoke"))
+    tables = aggregate.load_for_spec(tmp_path / "results", str(exp), "smoke")
     assert len(tables.runs) == 2 and tables.excluded.empty
-    assert (tables.runs.env_steps >= 1500).all()  # the metered budget was spent
+    assert (tables.runs.env_steps == 1500).all()  # the metered budget was spent, and not exceeded
     df, _ = leaderboard.leaderboard_table(tables, reps=200)
     row = df[df.label == "cem"].iloc[0]
     assert row["rank"] == 1 and row["tasks"] == "1/1"

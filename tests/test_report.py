@@ -2,9 +2,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas.testing as pd_testing
 import pytest
 from pypdf import PdfReader
-from synthetic import SynthRun, make_thesis_results, write_runs
+from synthetic import (
+    SynthRun,
+    make_thesis_results,
+    write_run,
+    write_runs,
+    write_spec_runs,
+)
 
 from bench.analysis import aggregate, leaderboard
 from bench.cli import main as cli_main
@@ -20,13 +27,18 @@ def test_report_has_every_section_and_figure(tmp_path):
     t = aggregate.load_tables(res, "exp", "smoke")
     out = report.write_report(t, tmp_path / "r.pdf", "exp", "smoke", reps=100, filmstrips=False)
     pages = _text(out)
-    # title, provenance, completeness, claims, leaderboard, 9 figures, filmstrips
-    assert len(pages) == 5 + 9 + 1
-    for i, title in enumerate(["locobench report", "Provenance", "Matrix completeness", "Thesis claims", "Leaderboard"]):
-        assert title in pages[i]
-    assert "[REPRODUCED] PPO beats EA on walker2d" in pages[3]
+    # title, provenance, completeness, claims (several pages), leaderboard, 9 figures, filmstrips
+    claims_pages = [p for p in pages if p.startswith("Thesis claims")]
+    assert len(pages) == 4 + len(claims_pages) + 9 + 1 and len(claims_pages) >= 1
+    starts = ["locobench report", "Provenance", "Matrix completeness", "Thesis claims"]
+    for i, title in enumerate(starts):
+        assert pages[i].startswith(title) or title in pages[i]
+    k = 3 + len(claims_pages)
+    assert pages[k].startswith("Leaderboard")
+    claims_text = "\n".join(claims_pages)
+    assert "[INCONCLUSIVE] PPO beats EA on walker2d" in claims_text and "needs >= 5" in claims_text
     assert "Excluded runs" in pages[2] and "synthetic failure" in pages[2]  # the failed run is listed
-    assert "Fig 5.2" in pages[5] and "Niche study" in pages[12]
+    assert "Fig 5.2" in pages[k + 1] and "Niche study" in pages[k + 8]
     assert "Gait filmstrips" in pages[-1]
 
 
@@ -45,18 +57,43 @@ def test_report_over_empty_results_says_what_is_missing(tmp_path):
     t = aggregate.load_tables(tmp_path / "nothing", "none", "smoke")
     pages = _text(report.write_report(t, tmp_path / "e.pdf", "none", "smoke", reps=50, filmstrips=False))
     assert "No finished runs" in pages[1] and "whole matrix is missing" in pages[2]
-    assert "no finished ea runs" in pages[3]
+    assert "no finished in-budget EA or PPO runs" in pages[3]
     assert sum("no data" in p for p in pages) >= 9
+
+
+SPEC = """
+name: {name}
+tasks: [thesis/double_pendulum, thesis/walker2d]
+methods:
+  - {{method: ea, label: ea}}
+  - {{method: ppo, label: ppo}}
+  - {{method: sb3_ppo, label: sb3_ppo}}
+seeds: 3
+profiles:
+  smoke:
+    budget: {{env_steps: 40_000, eval_every: 10_000, eval_episodes: 2}}
+    method_scale: {{sb3_ppo: 0.25}}
+"""
+
+
+def _spec(tmp_path, name="exp"):
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(SPEC.format(name=name))
+    return p
+
+
+FINALS = {("thesis/double_pendulum", "ea"): 7000.0, ("thesis/double_pendulum", "ppo"): 6000.0,
+          ("thesis/double_pendulum", "sb3_ppo"): 9000.0, ("thesis/walker2d", "ea"): 3000.0,
+          ("thesis/walker2d", "ppo"): 5000.0, ("thesis/walker2d", "sb3_ppo"): 6500.0}
 
 
 def test_report_cli_with_filmstrip(tmp_path):
     from algorithms.policies import NetworkPolicy, PolicySpec
     spec = PolicySpec((6, 32, 16, 1))
     pol = NetworkPolicy(spec, spec.xavier(np.random.default_rng(0))).to_arrays()
-    write_runs(tmp_path / "results", [SynthRun("thesis/double_pendulum", "ea", 0, 100.0, policy=pol),
-                                      SynthRun("thesis/double_pendulum", "sb3_ppo", 0, 90.0, policy={"w": np.zeros(2)})],
-               "fs", "smoke")
-    rc = cli_main(["report", "fs", "--profile", "smoke", "--results", str(tmp_path / "results"),
+    exp = _spec(tmp_path, "fs")
+    write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "ea"): 100.0}, policy=pol)
+    rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50"])
     assert rc == 0
     pdf = tmp_path / "reports" / "fs-smoke.pdf"
@@ -64,22 +101,114 @@ def test_report_cli_with_filmstrip(tmp_path):
     assert (strips / "thesis_double_pendulum-ea.png").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-ea.gif").stat().st_size > 1000
     text = "\n".join(_text(pdf))
-    assert "thesis/double_pendulum - ea" in text and "sb3_ppo" in text and "skipped" in text
+    assert "thesis/double_pendulum - ea" in text
 
 
-def test_leaderboard_cli_formats(tmp_path, capsys):
-    make_thesis_results(tmp_path / "results", experiment="exp", profile="smoke", seeds=3, corrupt=False)
+def test_leaderboard_cli_formats_budget_blocks_and_n(tmp_path):
+    exp = _spec(tmp_path)
+    write_spec_runs(tmp_path / "results", exp, "smoke", FINALS)
     for fmt in ("md", "csv", "html"):
-        rc = cli_main(["leaderboard", "exp", "--profile", "smoke", "--results", str(tmp_path / "results"),
+        rc = cli_main(["leaderboard", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                        "--reports", str(tmp_path / "reports"), "--format", fmt, "--reps", "100",
                        "--out", str(tmp_path / f"lb.{fmt}")])
         assert rc == 0
         assert (tmp_path / "reports" / f"exp-smoke-leaderboard.{fmt}").read_text() == (tmp_path / f"lb.{fmt}").read_text()
-    md = (tmp_path / "lb.md").read_text().splitlines()
-    assert md[2].startswith("| 1 | ppo |") and md[3].startswith("| 2 | ea |")
+    md = (tmp_path / "lb.md").read_text()
+    full, scaled = md.split("### scaled-down budget")
+    assert full.startswith("### full budget (double_pendulum 40,000, walker2d 40,000 env steps per run)")
+    rows = [r for r in full.splitlines() if r.startswith("| ")][1:]
+    assert rows[0].startswith("| 1 | ppo |") and rows[1].startswith("| 2 | ea |")
+    # sb3_ppo scores higher but at a quarter of the budget: its own block, ranked 1 there, never above ppo
+    assert scaled.startswith(", 0.25x the full rows (double_pendulum 10,000, walker2d 10,000")
+    assert "| 1 | sb3_ppo |" in scaled
+    assert "40,000 / 40,000" in full and "10,000 / 10,000" in scaled  # steps used / budget on every row
+    assert " n=3 (mean) !" in full  # 3 seeds: the IQM is a mean, flagged under 5
     import pandas as pd
     csv = pd.read_csv(tmp_path / "lb.csv")
-    assert list(csv.label[:2]) == ["ppo", "ea"] and (csv.aggregate_ci_low <= csv.aggregate_iqm).all()
+    assert list(csv.label) == ["ppo", "ea", "sb3_ppo"] and list(csv["rank"]) == [1, 2, 1]
+    assert (csv["thesis/walker2d budget"] == [40_000, 40_000, 10_000]).all()
+    assert (csv["thesis/walker2d n"] == 3).all() and (csv.aggregate_n == 6).all()
+
+
+def test_a_stale_run_from_another_spec_changes_no_leaderboard_number(tmp_path):
+    exp = _spec(tmp_path)
+    root, specs = write_spec_runs(tmp_path / "results", exp, "smoke", FINALS)
+    t1 = aggregate.load_for_spec(tmp_path / "results", str(exp), "smoke")
+    # a leftover of an older spec: same task, label and seed, another budget and run id, a huge score
+    write_run(tmp_path / "results", SynthRun("thesis/walker2d", "ea", 0, 1e6, budget=20_000, eval_every=5_000,
+                                             run_id="0123456789abcdef"), "exp", "smoke")
+    t2 = aggregate.load_for_spec(tmp_path / "results", str(exp), "smoke")
+    assert list(t2.stale.run_id) == ["0123456789abcdef"] and len(t2.runs) == len(t1.runs) == 18
+    l1, l2 = (leaderboard.leaderboard_table(t, reps=100)[0] for t in (t1, t2))
+    pd_testing.assert_frame_equal(l1, l2)
+    comp = aggregate.completeness(t2, t2.expected)
+    assert (comp.done == comp.expected).all()
+    lines = report.completeness_lines(t2, "exp", "smoke")
+    assert any("Not in the current spec (1 folder(s)" in x for x in lines)
+    from bench.cli.status_cli import status
+    assert status(str(exp), "smoke", str(tmp_path / "results"))["not_in_current_spec"] == ["0123456789abcdef"]
+
+
+def test_over_budget_runs_are_not_scored(tmp_path):
+    exp = _spec(tmp_path)
+    write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/walker2d", "ea"): 3000.0}, over_budget=5_000)
+    write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/walker2d", "ppo"): 3000.0})
+    t = aggregate.load_for_spec(tmp_path / "results", str(exp), "smoke")
+    assert set(t.runs.label) == {"ppo"} and len(t.excluded) == 3
+    assert all(r.startswith("over budget: final evaluation at 45,000 env steps, budget 40,000") for r in t.excluded.reason)
+    notes = leaderboard.excluded_notes(t)
+    assert "3 run(s) of the spec not scored" in notes[0] and "over budget" in notes[0]
+
+
+@pytest.mark.parametrize("argv,culprit", [
+    (["leaderboard", "{bad}", "--profile", "smoke"], "not valid YAML"),
+    (["report", "{bad}", "--profile", "smoke"], "not valid YAML"),
+    (["claims", "{bad}", "--profile", "smoke"], "not valid YAML"),
+    (["leaderboard", "{exp}", "--profile", "smok"], "profile='smok' is not defined; defined profiles: ['smoke']"),
+    (["report", "{exp}", "--profile", "smok"], "profile='smok' is not defined; defined profiles: ['smoke']"),
+    (["status", "{exp}", "--profile", "smok"], "profile='smok' is not defined"),
+    (["run", "{exp}", "--profile", "smok"], "profile='smok' is not defined"),
+    (["leaderboard", "{exp}", "--profile", "smoke", "--reps", "0"], "--reps=0 is not allowed; it must be an integer >= 1"),
+    (["report", "{exp}", "--profile", "smoke", "--reps", "0"], "--reps=0 is not allowed"),
+    (["claims", "{exp}", "--profile", "smoke", "--reps", "-3"], "--reps=-3 is not allowed"),
+    (["perf", "ea", "--task", "nope"], "--task='nope': unknown task 'nope'; available tasks: ['thesis/double_pendulum'"),
+    (["perf", "ea", "--task", "gym/Hopper-v5"], "the EA needs a thesis body; allowed values: ['thesis/double_pendulum'"),
+    (["leaderboard", "no_such_experiment", "--profile", "smoke"], "no_such_experiment"),
+])
+def test_bad_inputs_exit_2_naming_the_culprit_and_write_nothing(tmp_path, capsys, argv, culprit):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed\n")
+    exp = _spec(tmp_path)
+    argv = [a.format(bad=bad, exp=exp) for a in argv]
+    out = tmp_path / "reports"
+    extra = ["--results", str(tmp_path / "results")] if argv[0] != "perf" else []
+    extra += ["--reports", str(out)] if argv[0] in ("leaderboard", "report") else []
+    rc = cli_main(argv + extra)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert culprit in err and "Traceback" not in err
+    assert not out.exists() and not (tmp_path / "results").exists()
+
+
+def test_report_exits_non_zero_when_a_figure_or_claim_fails(tmp_path, monkeypatch, capsys):
+    from bench.analysis import claims
+    from bench.report import figures
+    exp = _spec(tmp_path)
+    write_spec_runs(tmp_path / "results", exp, "smoke", FINALS)
+
+    def broken(tables):
+        raise RuntimeError("synthetic figure bug")
+
+    def broken_claim(*a, **k):
+        raise RuntimeError("synthetic claim bug")
+    monkeypatch.setitem(figures.FIGURES, "fig5_7", (broken, "Figure 5.7 - quadruped, EA and PPO"))
+    monkeypatch.setattr(claims, "CLAIMS", [broken_claim] + claims.CLAIMS[1:])
+    rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
+                   "--reports", str(tmp_path / "reports"), "--reps", "50", "--no-filmstrips"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "synthetic figure bug" in err and "synthetic claim bug" in err
+    text = "\n".join(_text(tmp_path / "reports" / "exp-smoke.pdf"))
+    assert "ERROR drawing Figure 5.7" in text and "[ERROR]" in text and "synthetic claim bug" in text
 
 
 def test_leaderboard_numbers_do_not_move_when_a_method_is_added(tmp_path):

@@ -1,9 +1,12 @@
 """Tidy tables from run records: one row per run, one row per evaluation point.
 
-Reads only ``results/<experiment>/<profile>/runs/*/`` (CONTRACTS.md). A run
-enters the tables only when ``status.json`` says ``done`` and every file it
-needs parses; every other run directory is listed in :attr:`Tables.excluded`
-with the reason.
+Reads only ``results/<experiment>/<profile>/runs/*/`` (CONTRACTS.md), and of those
+only the runs in the experiment's current expansion (:func:`load_for_spec`): a
+folder whose id the spec no longer produces (an older config, budget or version)
+is listed in :attr:`Tables.stale` and never pooled. A run enters the tables only
+when :func:`bench.run.store.unfinished_reason` says it is finished (the runner's
+own test) and its final evaluation lies within its env-step budget; every other
+run of the spec is in :attr:`Tables.excluded` with the reason.
 """
 from __future__ import annotations
 
@@ -15,10 +18,15 @@ from typing import Any, Iterable
 import numpy as np
 import pandas as pd
 
+from bench.run import store
+
 #: Columns of :attr:`Tables.runs`; these identify a run in every other table.
 RUN_KEYS = ["run_id", "task", "label", "method", "variant", "seed"]
 RUN_COLUMNS = RUN_KEYS + ["state", "env_steps", "budget_env_steps", "eval_every", "wall_s",
                           "final_return_mean", "final_return_std", "n_eval_points", "run_dir"]
+EXCLUDED_COLUMNS = ["run_id", "task", "method", "label", "seed", "reason", "run_dir"]
+#: Reason prefix of a run whose final evaluation was taken past its budget (never scored).
+OVER_BUDGET = "over budget"
 
 
 @dataclasses.dataclass
@@ -34,6 +42,11 @@ class Tables:
     results_dir: Path | None = None
     experiment: str | None = None
     profile: str | None = None
+    #: run folders on disk whose id is not in the current expansion (listed, never pooled)
+    stale: pd.DataFrame = dataclasses.field(default_factory=lambda: pd.DataFrame(columns=EXCLUDED_COLUMNS))
+    #: the expansion the tables were read against (run_id, task, label, method, seed, budget_env_steps);
+    #: None when every folder on disk was read (tests, ad-hoc inspection)
+    expected: pd.DataFrame | None = None
 
     @property
     def empty(self) -> bool:
@@ -75,16 +88,14 @@ def _read_json(path: Path) -> dict:
 
 
 def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dict]:
-    """(run row, curve, extras, provenance) of one finished run; raises ValueError naming the problem."""
-    if not (d / "status.json").exists():
-        raise ValueError("no status.json (unfinished or interrupted)")
-    try:
-        status = _read_json(d / "status.json")
-    except (OSError, ValueError) as e:
-        raise ValueError(f"status.json does not parse: {e}") from e
-    if status.get("state") != "done":
-        err = status.get("error")
-        raise ValueError(f"state={status.get('state')!r}" + (f": {err}" if err else ""))
+    """(run row, curve, extras, provenance) of one finished run; raises ValueError naming the problem.
+
+    Finished means :func:`bench.run.store.unfinished_reason` is None (the runner's test);
+    a final evaluation past the run's env-step budget is refused (``over budget: ...``).
+    """
+    why = store.unfinished_reason(d)
+    if why is not None:
+        raise ValueError(why)
     try:
         spec = _read_json(d / "spec.json")
     except (OSError, ValueError) as e:
@@ -116,6 +127,10 @@ def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dic
         prov = {}
     budget = spec.get("budget") or {}
     last = main.sort_values("env_steps").iloc[-1]
+    cap = budget.get("env_steps")
+    if cap is not None and int(last["env_steps"]) > int(cap):
+        raise ValueError(f"{OVER_BUDGET}: final evaluation at {int(last['env_steps']):,} env steps, budget "
+                         f"{int(cap):,}; a policy trained past its budget is not scored")
     wall = prov.get("wall_s")
     row = {
         "run_id": spec.get("run_id", d.name), "task": spec["task"], "method": spec["method"],
@@ -139,26 +154,38 @@ def _with_keys(df: pd.DataFrame, row: dict) -> pd.DataFrame:
     return df[RUN_KEYS + [c for c in df.columns if c not in RUN_KEYS]]
 
 
-def load_tables(path: str | Path, experiment: str | None = None, profile: str | None = None) -> Tables:
-    """Tidy tables of every run under ``path`` (a ``results/<experiment>/<profile>`` directory).
+def _spec_info(d: Path) -> dict[str, Any]:
+    try:
+        spec = _read_json(d / "spec.json")
+    except (OSError, ValueError):
+        return {}
+    info = {k: spec.get(k) for k in ("task", "method", "label", "seed")}
+    info["label"] = info["label"] or info["method"]
+    return info
 
-    A missing or empty directory gives empty tables (the report says so instead of failing).
+
+def load_tables(path: str | Path, experiment: str | None = None, profile: str | None = None,
+                expected: pd.DataFrame | None = None) -> Tables:
+    """Tidy tables of the runs under ``path`` (a ``results/<experiment>/<profile>`` directory).
+
+    ``expected`` (columns run_id, task, label, method, seed; :func:`expected_matrix`) restricts
+    the tables to those run ids; every other folder goes to :attr:`Tables.stale`. Without it
+    every folder is read: tests and ad-hoc inspection only, the CLI readers use
+    :func:`load_for_spec`. A missing or empty directory gives empty tables.
     """
     path = Path(path)
-    runs, curves, excluded, niches, cands, provs = [], [], [], [], [], []
+    runs, curves, excluded, stale, niches, cands, provs = [], [], [], [], [], [], []
     run_dirs = sorted(p for p in (path / "runs").glob("*") if p.is_dir()) if (path / "runs").is_dir() else []
+    want = None if expected is None else set(expected["run_id"])
     for d in run_dirs:
+        if want is not None and d.name not in want:
+            stale.append({"run_id": d.name, "run_dir": str(d), **_spec_info(d),
+                          "reason": "not in the current spec (another config, budget or version)"})
+            continue
         try:
             row, curve, extras, prov = _load_run(d)
         except ValueError as e:
-            info: dict[str, Any] = {"run_id": d.name, "run_dir": str(d), "reason": str(e)}
-            try:
-                spec = _read_json(d / "spec.json")
-                info.update({k: spec.get(k) for k in ("task", "method", "label", "seed")})
-                info["label"] = info["label"] or info["method"]
-            except (OSError, ValueError):
-                pass
-            excluded.append(info)
+            excluded.append({"run_id": d.name, "run_dir": str(d), **_spec_info(d), "reason": str(e)})
             continue
         runs.append(row)
         curves.append(_with_keys(curve, row))
@@ -172,14 +199,23 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
         runs_df = runs_df.sort_values(["task", "label", "seed"]).reset_index(drop=True)
     curves_df = (pd.concat(curves, ignore_index=True) if curves
                  else pd.DataFrame(columns=RUN_KEYS + ["curve", "env_steps", "return_mean", "return_std"]))
-    excl_df = pd.DataFrame(excluded, columns=["run_id", "task", "method", "label", "seed", "reason", "run_dir"])
     return Tables(
-        runs=runs_df, curves=curves_df, excluded=excl_df,
+        runs=runs_df, curves=curves_df, excluded=pd.DataFrame(excluded, columns=EXCLUDED_COLUMNS),
         niches=pd.concat(niches, ignore_index=True) if niches else pd.DataFrame(columns=RUN_KEYS),
         candidates=pd.concat(cands, ignore_index=True) if cands else pd.DataFrame(columns=RUN_KEYS),
         provenance=provs, results_dir=path,
         experiment=experiment or (path.parent.name if path.parent.name else None),
-        profile=profile or path.name)
+        profile=profile or path.name, stale=pd.DataFrame(stale, columns=EXCLUDED_COLUMNS), expected=expected)
+
+
+def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Tables:
+    """The tables every reader uses: the runs of ``experiment``'s current expansion at ``profile``.
+
+    Raises :class:`bench.run.spec.ExperimentError` when the experiment or profile is invalid.
+    """
+    name = resolve_experiment(experiment)
+    exp = expansion(name, profile)
+    return load_tables(results_dir(results_root, name, profile), name, profile, expected=exp)
 
 
 # -- selections -----------------------------------------------------------
@@ -280,27 +316,23 @@ def steps_to_reach(curves: pd.DataFrame, run_id: str, threshold: float, curve: s
 
 
 # -- completeness ----------------------------------------------------------
-def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None, str]:
-    """The experiment's expected (task, label, seed) rows from ``bench.run.runner.expand``, and a note.
+def expansion(experiment: str, profile: str) -> pd.DataFrame:
+    """The experiment's runs at ``profile`` from ``bench.run.runner.expand``: run_id, task, label,
+    method, seed, budget_env_steps. Raises ExperimentError on a bad experiment or profile."""
+    from bench.run.runner import expand
 
-    Returns ``(None, note)`` when the runner is not importable or cannot expand the experiment.
-    """
+    rows = [{"run_id": s.run_id, "task": s.task, "label": s.label, "method": s.method, "seed": s.seed,
+             "budget_env_steps": s.budget.get("env_steps")}
+            for s in expand(_SOURCES.get(experiment, experiment), profile)]
+    return pd.DataFrame(rows, columns=["run_id", "task", "label", "method", "seed", "budget_env_steps"])
+
+
+def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None, str]:
+    """:func:`expansion` and a note, or ``(None, note)`` when the experiment cannot be expanded."""
     try:
-        from bench.run.runner import expand  # type: ignore
-    except Exception as e:  # ImportError or an error inside a half-written runner
-        return None, f"bench.run.runner.expand is not importable ({type(e).__name__}); completeness is judged from what is on disk"
-    try:
-        items = list(expand(_SOURCES.get(experiment, experiment), profile))
-    except Exception as e:
-        return None, f"bench.run.runner.expand({experiment!r}, {profile!r}) failed: {e}; completeness is judged from what is on disk"
-    rows = []
-    for it in items:
-        get = (lambda k, it=it: it.get(k)) if isinstance(it, dict) else (lambda k, it=it: getattr(it, k, None))
-        method = get("method")
-        method = getattr(method, "name", method)
-        rows.append({"run_id": get("run_id"), "task": get("task"), "label": get("label") or method,
-                     "method": method, "seed": get("seed")})
-    return pd.DataFrame(rows), f"expected matrix from bench.run.runner.expand({experiment!r}, {profile!r})"
+        return expansion(experiment, profile), f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
+    except Exception as e:  # an invalid experiment file: completeness is judged from what is on disk
+        return None, f"{experiment!r} at {profile!r} cannot be expanded ({e}); completeness is judged from what is on disk"
 
 
 def completeness(tables: Tables, expected: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -321,11 +353,18 @@ def completeness(tables: Tables, expected: pd.DataFrame | None = None) -> pd.Dat
         pairs = allr[["task", "label"]].drop_duplicates()
         expected = pd.DataFrame([{"task": t, "label": lab, "seed": s}
                                  for t, lab in pairs.itertuples(index=False) for s in seeds_per_task[t]])
+    by_id = "run_id" in expected.columns and expected["run_id"].notna().all()
     rows = []
     for (t, lab), g in expected.groupby(["task", "label"], sort=True):
         want = sorted({int(s) for s in g["seed"]})
-        got = sorted({int(s) for s in done[(done.task == t) & (done.label == lab)]["seed"]})
-        bad = sorted({int(s) for s in excl[(excl.task == t) & (excl.label == lab)]["seed"].dropna()})
+        if by_id:  # a seed counts only through its current run id (never a stale folder's)
+            ids = set(g["run_id"])
+            got = sorted({int(s) for s in tables.runs[tables.runs.run_id.isin(ids)]["seed"]})
+            ex = tables.excluded
+            bad = sorted({int(s) for s in ex[ex.run_id.isin(ids)]["seed"].dropna()})
+        else:
+            got = sorted({int(s) for s in done[(done.task == t) & (done.label == lab)]["seed"]})
+            bad = sorted({int(s) for s in excl[(excl.task == t) & (excl.label == lab)]["seed"].dropna()})
         missing = [s for s in want if s not in got]
         rows.append({"task": t, "label": lab, "expected": len(want), "done": len(got),
                      "excluded": len([s for s in bad if s in want]), "missing_seeds": missing})

@@ -1,15 +1,29 @@
-"""The thesis-claims check: each claim of chapters 5-6 as a statistic on the data with a verdict.
+"""The thesis-claims check: each claim of chapters 5-6 as a statistic on the data, with a verdict
+reached only under the evidence rule the claim states.
 
-Verdicts are computed, never written in: ``reproduced``, ``not reproduced`` or
-``inconclusive`` (at this budget / with these seeds; the reason says why).
-Comparisons use rliable's probability of improvement P(X > Y) with a 95%
-stratified-bootstrap CI: CI above 0.5 -> X better, below -> worse, containing
-0.5 -> no difference detected.
+Verdicts are computed, never written in: ``reproduced``, ``not reproduced``,
+``inconclusive`` (the reason names the missing evidence) or ``error`` (the claim's
+code raised; ``locobench report`` then exits non-zero). The rules every claim applies:
+
+- **Seeds.** A decided verdict needs at least :data:`MIN_SEEDS` (5) finished, in-budget
+  seeds per side; the thesis averages 5 runs.
+- **Budget.** Each claim's docstring states its budget rule, matching its wording:
+  "reaches the maximum" is decided positively once reached, at any budget, but
+  negatively only at the full thesis budget (appendix B, :data:`THESIS_BUDGETS`);
+  "in the long run" / "after training" claims need :data:`LONG_RUN_FRACTION` of the
+  thesis budget either way.
+- **Difference.** "X beats Y" is decided when the 95% stratified-bootstrap CI of
+  rliable's P(X > Y) excludes 0.5 *and* the exact two-sided Mann-Whitney U test agrees
+  (p < :data:`ALPHA`; with 5 vs 5 seeds the smallest p is 2/252 = 0.008). The bootstrap CI
+  alone collapses to [1, 1] whenever the samples do not overlap, whatever their size.
+- **Alike.** "X and Y are alike" is decided by equivalence (TOST, two one-sided Welch
+  t-tests, p < :data:`ALPHA`) within :data:`EQUIV_MARGIN` on normalised scores, never by
+  a failure to find a difference; a decided difference refutes it.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -18,249 +32,520 @@ from bench.analysis import stats
 from bench.analysis.aggregate import Tables, final_returns, pick_label, steps_to_reach
 from bench.report.figures import DP, HUMANOID, QUAD, WALKER, max_return_of
 
-REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE = "reproduced", "not reproduced", "inconclusive"
+REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, ERROR = "reproduced", "not reproduced", "inconclusive", "error"
+VERDICTS = (REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, ERROR)
+#: Seeds per side for any decided verdict (the thesis averages 5 runs).
+MIN_SEEDS = 5
+#: Significance level of the exact test (difference) and of TOST (equivalence).
+ALPHA = 0.05
+#: Equivalence margin on normalised scores ((score - random) / (reference - random), bench/normalization).
+EQUIV_MARGIN = 0.1
+#: "Far worse" (5.5): at least this gap in median normalised score, on top of a decided difference.
+FAR_MARGIN = 0.2
 #: Fraction of the theoretical maximum that counts as "reaching" it.
 REACH_FRACTION = 0.95
-#: A "no difference" claim needs at least this many seeds per method to mean anything.
-MIN_SEEDS_FOR_NULL = 3
 #: Appendix B's step budget per task (PPO iterations x trajectories per batch x horizon; thesis.yaml).
-THESIS_BUDGETS = {DP: 5000 * 16 * 6000, WALKER: 15000 * 32 * 2000, QUAD: 12000 * 32 * 2500, HUMANOID: 40000 * 32 * 2000}
-#: Below this fraction of the thesis budget a negative result only says "inconclusive at this budget".
-MIN_BUDGET_FRACTION = 0.5
+THESIS_BUDGETS = {DP: 5000 * 16 * 6000, WALKER: 15000 * 32 * 2000, QUAD: 12000 * 32 * 2500,
+                  HUMANOID: 40000 * 32 * 2000}
+#: "In the long run" / "after training" claims need this fraction of the thesis budget, either way.
+LONG_RUN_FRACTION = 0.5
+#: Sources of the humanoid contradiction, named on both of its claims.
+HUMANOID_CONTRADICTION = ("the thesis contradicts itself on the humanoid: fig 5.10's caption (and 6.3) says the "
+                          "hybrid 'does not appear to grant any extra performance over normal PPO', while 5.4 says "
+                          "it 'achieved the best results' and 6.1 that it out-performed both other methods "
+                          "across all environments; both statements are checked")
 
 
 @dataclasses.dataclass
 class Claim:
+    """One claim's row in ``locobench claims`` and in the report."""
+
     claim: str
     source: str
     statistic: str
+    rule: str = ""
     value: float = float("nan")
     ci_low: float = float("nan")
     ci_high: float = float("nan")
+    test: str = ""
+    p_value: float = float("nan")
+    seeds: str = ""
+    budget_env_steps: float = float("nan")
+    budget_fraction: float = float("nan")
     verdict: str = INCONCLUSIVE
     reason: str = ""
 
 
-def _pi_verdict(p: float, lo: float, hi: float, expect_better: bool = True) -> tuple[str, str]:
-    if lo > 0.5:
-        better = True
-    elif hi < 0.5:
-        better = False
+@dataclasses.dataclass
+class Side:
+    """One side of a comparison: its label, per-seed values and the runs' smallest budget."""
+
+    name: str
+    values: np.ndarray
+    budget: float = float("nan")
+
+
+# -- decisions (pure functions of the evidence; the test table drives these) ------------------
+def mann_whitney(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided Mann-Whitney U p-value: exact without ties, asymptotic with them."""
+    from scipy.stats import mannwhitneyu
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ties = np.unique(np.concatenate([x, y])).size < x.size + y.size
+    return float(mannwhitneyu(x, y, alternative="two-sided", method="asymptotic" if ties else "exact").pvalue)
+
+
+def tost(x: np.ndarray, y: np.ndarray, margin: float) -> float:
+    """TOST p-value for |mean(x) - mean(y)| < ``margin`` (two one-sided Welch t-tests; the larger p)."""
+    from scipy.stats import t as t_dist
+
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    d = x.mean() - y.mean()
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    se = float(np.sqrt(vx + vy))
+    if se == 0.0:
+        return 0.0 if abs(d) < margin else 1.0
+    df = (vx + vy) ** 2 / (vx ** 2 / (x.size - 1) + vy ** 2 / (y.size - 1))
+    p_low = 1.0 - t_dist.cdf((d + margin) / se, df)  # H0: d <= -margin
+    p_high = t_dist.cdf((d - margin) / se, df)  # H0: d >= +margin
+    return float(max(p_low, p_high))
+
+
+def _evidence_gaps(c: Claim, sides: list[Side], need_fraction: float, thesis_budget: float | None,
+                   for_negative_only: bool = False) -> list[str]:
+    """Missing seeds and budget, as reasons (empty: enough evidence); fills ``c.seeds`` and budgets."""
+    c.seeds = ", ".join(f"{s.name} {s.values.size}" for s in sides)
+    gaps = [f"{s.name} has {s.values.size} finished in-budget seed(s), needs >= {MIN_SEEDS}"
+            for s in sides if s.values.size < MIN_SEEDS]
+    budgets = [s.budget for s in sides if np.isfinite(s.budget)]
+    if budgets:
+        c.budget_env_steps = float(min(budgets))
+        if thesis_budget:
+            c.budget_fraction = c.budget_env_steps / thesis_budget
+    if need_fraction > 0 and not for_negative_only:
+        if not np.isfinite(c.budget_fraction):
+            gaps.append("no thesis budget known for this task")
+        elif c.budget_fraction < need_fraction:
+            gaps.append(f"budget {c.budget_env_steps:,.0f} env steps = {100 * c.budget_fraction:.3g}% of the "
+                        f"thesis's {thesis_budget:,.0f}; this claim needs >= {100 * need_fraction:.0f}%")
+    return gaps
+
+
+def decide_difference(c: Claim, x: Side, y: Side, need_fraction: float, thesis_budget: float | None,
+                      reps: int, seed: int, margin: float | None = None) -> Claim:
+    """Verdict of "x beats y": CI of P(x > y) excludes 0.5 and Mann-Whitney agrees -> decided;
+    otherwise, with ``margin``, TOST equivalence refutes it; else inconclusive."""
+    gaps = _evidence_gaps(c, [x, y], need_fraction, thesis_budget)
+    if x.values.size == 0 or y.values.size == 0:
+        c.reason = "; ".join(gaps)
+        return c
+    c.value, c.ci_low, c.ci_high = stats.probability_of_improvement(x.values, y.values, reps=reps, seed=seed)
+    c.test = "Mann-Whitney U, exact, two-sided"
+    c.p_value = mann_whitney(x.values, y.values) if min(x.values.size, y.values.size) >= 1 else float("nan")
+    excl = c.ci_low > 0.5 or c.ci_high < 0.5
+    stat = f"P({x.name} > {y.name}) {c.value:.2f} [{c.ci_low:.2f}, {c.ci_high:.2f}], MWU p = {c.p_value:.3g}"
+    if gaps:
+        c.reason = "; ".join(gaps) + f" ({stat})"
+        return c
+    if excl and c.p_value < ALPHA:
+        better = c.ci_low > 0.5
+        c.verdict = REPRODUCED if better else NOT_REPRODUCED
+        c.reason = f"{stat}: {x.name} {'better' if better else 'worse'}"
+        return c
+    why = "the CI contains 0.5" if not excl else f"the CI excludes 0.5 but MWU p >= {ALPHA}"
+    if margin is not None:
+        p_eq = tost(x.values, y.values, margin)
+        if p_eq < ALPHA:
+            c.verdict = NOT_REPRODUCED
+            c.reason = f"{stat}; equivalent within {margin} (TOST p = {p_eq:.3g}): no advantage"
+            return c
+        why += f", and not equivalent within {margin} (TOST p = {p_eq:.3g})"
+    c.reason = f"{stat}: undecided, {why}"
+    return c
+
+
+def decide_alike(c: Claim, sides: list[Side], need_fraction: float, thesis_budget: float | None,
+                 reps: int, seed: int, margin: float = EQUIV_MARGIN) -> Claim:
+    """Verdict of "these are alike" on normalised scores: every pair TOST-equivalent within ``margin``
+    -> reproduced; any pair with a decided difference -> not reproduced; else inconclusive."""
+    gaps = _evidence_gaps(c, sides, need_fraction, thesis_budget)
+    if any(s.values.size == 0 for s in sides):
+        c.reason = "; ".join(gaps)
+        return c
+    c.test = f"TOST (Welch), margin {margin} normalised; difference: bootstrap CI + Mann-Whitney U"
+    notes, p_eq_all, differ = [], [], []
+    for i, a in enumerate(sides):
+        for b in sides[i + 1:]:
+            p, lo, hi = stats.probability_of_improvement(a.values, b.values, reps=reps, seed=seed)
+            p_mw = mann_whitney(a.values, b.values)
+            p_eq = tost(a.values, b.values, margin) if min(a.values.size, b.values.size) >= 2 else 1.0
+            p_eq_all.append(p_eq)
+            if (lo > 0.5 or hi < 0.5) and p_mw < ALPHA:
+                differ.append(f"{a.name} vs {b.name}")
+            notes.append(f"{a.name}-{b.name}: mean diff {a.values.mean() - b.values.mean():+.3f}, "
+                         f"TOST p {p_eq:.3g}, P(>) {p:.2f} [{lo:.2f}, {hi:.2f}], MWU p {p_mw:.3g}")
+            if not np.isfinite(c.value) or abs(p - 0.5) > abs(c.value - 0.5):
+                c.value, c.ci_low, c.ci_high = p, lo, hi
+    c.p_value = max(p_eq_all)
+    if gaps:
+        c.reason = "; ".join(gaps) + " (" + "; ".join(notes) + ")"
+    elif differ:
+        c.verdict, c.reason = NOT_REPRODUCED, "difference decided for " + ", ".join(differ) + "; " + "; ".join(notes)
+    elif c.p_value < ALPHA:
+        c.verdict, c.reason = REPRODUCED, f"every pair equivalent within {margin}; " + "; ".join(notes)
     else:
-        return INCONCLUSIVE, "the 95% CI contains 0.5: no difference detected with these seeds at this budget"
-    ok = better == expect_better
-    return (REPRODUCED if ok else NOT_REPRODUCED), ("CI above 0.5" if better else "CI below 0.5")
+        c.reason = f"undecided: not shown equivalent within {margin} and no difference decided; " + "; ".join(notes)
+    return c
 
 
-def _need(tables: Tables, task: str, method: str, variant: str | None = None, n: int = 1
-          ) -> tuple[str | None, np.ndarray, str]:
+# -- data -------------------------------------------------------------------------------------
+def _side(tables: Tables, task: str, method: str, variant: str | None = None, name: str | None = None,
+          normalized: bool = False) -> Side:
+    """The finished, in-budget seeds of ``method`` on ``task`` (final returns; normalised if asked)."""
     label = pick_label(tables.runs, task, method, variant)
-    what = method + (f" ({variant})" if variant else "")
+    nm = name or method + (f" {variant}" if variant else "")
     if label is None:
-        return None, np.zeros(0), f"no finished {what} runs on {task}"
+        return Side(nm, np.zeros(0))
     v = final_returns(tables.runs, task, label)
-    if v.size < n:
-        return label, v, f"{what} on {task} has {v.size} finished seed(s), need >= {n}"
-    return label, v, ""
+    if normalized:
+        v = stats.normalize(v, task)
+    b = pd.to_numeric(tables.runs[(tables.runs.task == task) & (tables.runs.label == label)].budget_env_steps,
+                      errors="coerce").min()
+    return Side(nm, v, float(b) if pd.notna(b) else float("nan"))
 
 
-def _ea_and_ppo_on_dp(c: Claim, tables: Tables) -> tuple[float, dict[str, tuple[str, np.ndarray]]] | None:
-    """(max_return, {"ea"/"ppo": (label, final returns)}) on the double pendulum, or None with ``c.reason`` set."""
+def _budget(budgets: Mapping[str, float] | None, task: str) -> float | None:
+    return (budgets or THESIS_BUDGETS).get(task)
+
+
+def _no_data(c: Claim, sides: list[Side], task: str, tables: Tables) -> bool:
+    """Name the sides with no finished in-budget runs at all (inconclusive), and why the spec's
+    other runs on ``task`` were not scored."""
+    empty = [s.name for s in sides if s.values.size == 0]
+    if empty:
+        c.seeds = ", ".join(f"{s.name} {s.values.size}" for s in sides)
+        c.reason = f"no finished in-budget {' or '.join(empty)} runs on {task}"
+        ex = tables.excluded[tables.excluded.task == task] if not tables.excluded.empty else tables.excluded
+        if len(ex):
+            kinds = ex.reason.astype(str).str.split(":").str[0].value_counts()
+            c.reason += " (runs of the spec on this task not scored: " + ", ".join(
+                f"{n} {k}" for k, n in kinds.items()) + ")"
+    return bool(empty)
+
+
+# -- the claims ------------------------------------------------------------------------------
+def _dp_sides(c: Claim, tables: Tables) -> tuple[list[Side], float] | None:
+    """EA and PPO on the double pendulum and its max_return, or None with ``c.reason`` set."""
+    sides = [_side(tables, DP, "ea", name="EA"), _side(tables, DP, "ppo", name="PPO")]
+    if _no_data(c, sides, DP, tables):
+        return None
     mr = max_return_of(tables, DP)
     if mr is None:
         c.reason = f"no max_return known for {DP}"
         return None
-    runs = {}
-    for m in ("ea", "ppo"):
-        label, v, why = _need(tables, DP, m)
-        if why:
-            c.reason = why
-            return None
-        runs[m] = (label, v)
-    return mr, runs
+    return sides, mr
 
 
-def claim_dp_max(tables: Tables, reps: int, seed: int) -> Claim:
+def claim_dp_max(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None) -> Claim:
+    """5.1: EA and PPO both reach the double pendulum's maximum. Evidence: >= 5 seeds each; reproduced
+    when each method's 95% CI of mean final/max_return lies at or above 0.95, at any budget; not
+    reproduced when a CI lies below 0.95 at the full thesis budget (a short run cannot refute "reaches")."""
     c = Claim("EA and PPO both reach the double pendulum's theoretical maximum", "5.1, fig 5.2",
-              f"min over EA, PPO of mean final return / max_return (reached: >= {REACH_FRACTION})")
-    got = _ea_and_ppo_on_dp(c, tables)
+              f"min over EA, PPO of mean final return / max_return (reached: CI >= {REACH_FRACTION})",
+              rule=f">= {MIN_SEEDS} seeds each; reached at any budget; not reached only at the full thesis budget")
+    got = _dp_sides(c, tables)
     if got is None:
         return c
-    mr, runs = got
-    ratios = {m: stats.interval_estimates({m: (v / mr)[:, None]}, ("mean",), reps=reps, seed=seed).iloc[0]
-              for m, (_, v) in runs.items()}
-    worst = min(ratios.values(), key=lambda e: e.value)
+    sides, mr = got
+    gaps = _evidence_gaps(c, sides, 0.0, _budget(budgets, DP))
+    est = {s.name: stats.interval_estimates({s.name: (s.values / mr)[:, None]}, ("mean",), reps=reps,
+                                            seed=seed).iloc[0] for s in sides}
+    worst = min(est.values(), key=lambda e: e.value)
     c.value, c.ci_low, c.ci_high = worst.value, worst.ci_low, worst.ci_high
-    detail = ", ".join(f"{m.upper()} {e.value:.3f} [{e.ci_low:.3f}, {e.ci_high:.3f}]" for m, e in ratios.items())
-    if all(e.value >= REACH_FRACTION for e in ratios.values()):
-        c.verdict = REPRODUCED
-    elif any(e.ci_high < REACH_FRACTION for e in ratios.values()):
-        c.verdict = NOT_REPRODUCED
+    detail = ", ".join(f"{m} {e.value:.3f} [{e.ci_low:.3f}, {e.ci_high:.3f}]" for m, e in est.items())
+    full = np.isfinite(c.budget_fraction) and c.budget_fraction >= 1.0
+    if gaps:
+        c.reason = "; ".join(gaps) + f" ({detail})"
+    elif all(e.ci_low >= REACH_FRACTION for e in est.values()):
+        c.verdict, c.reason = REPRODUCED, f"both reached: {detail}"
+    elif any(e.ci_high < REACH_FRACTION for e in est.values()):
+        if full:
+            c.verdict, c.reason = NOT_REPRODUCED, f"not reached at the full budget: {detail}"
+        else:
+            c.reason = (f"not reached yet ({detail}), but at {100 * c.budget_fraction:.3g}% of the thesis budget; "
+                        "'not reached' needs the full budget")
     else:
-        c.verdict = INCONCLUSIVE
-    c.reason = detail
+        c.reason = f"undecided: a CI straddles {REACH_FRACTION}: {detail}"
     return c
 
 
-def claim_dp_ea_faster(tables: Tables, reps: int, seed: int) -> Claim:
+def claim_dp_ea_faster(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None) -> Claim:
+    """5.1, fig 5.2 caption: the EA solves the double pendulum in fewer env steps than PPO. Evidence:
+    >= 5 seeds each; steps to reach 95% of max_return (a run that never reaches it counts as slower
+    than any that does); decided by the difference rule; "EA faster" at any budget (the faster side
+    reached), "not faster" only at the full budget or when every run of both reached."""
     c = Claim("EA needs fewer env steps than PPO to solve the double pendulum", "5.1, fig 5.2 caption",
-              f"P(EA reaches {REACH_FRACTION:.0%} of max_return in fewer env steps than PPO)")
-    got = _ea_and_ppo_on_dp(c, tables)
+              f"P(EA reaches {REACH_FRACTION:.0%} of max_return in fewer env steps than PPO)",
+              rule=f">= {MIN_SEEDS} seeds each; CI excludes 0.5 and MWU p < {ALPHA}; 'faster' at any budget, "
+                   "'not faster' only at the full budget or when every run reached")
+    got = _dp_sides(c, tables)
     if got is None:
         return c
-    mr, runs = got
+    sides, mr = got
     steps = {}
-    for m, (label, _) in runs.items():
+    for s, m in zip(sides, ("ea", "ppo")):
+        label = pick_label(tables.runs, DP, m)
         ids = tables.runs[(tables.runs.task == DP) & (tables.runs.label == label)].sort_values("seed").run_id
-        steps[m] = np.array([steps_to_reach(tables.curves, r, REACH_FRACTION * mr) for r in ids])
-    if not any(np.isfinite(s).any() for s in steps.values()):
-        c.reason = f"neither method reached {REACH_FRACTION:.0%} of the maximum within the budget"
-        return c
-    never = 1e18  # a run that never reaches the level is slower than any that does
-    ea, ppo = (np.where(np.isfinite(s), s, never) for s in (steps["ea"], steps["ppo"]))
-    c.value, c.ci_low, c.ci_high = stats.probability_of_improvement(-ea, -ppo, reps=reps, seed=seed)
-    c.verdict, why = _pi_verdict(c.value, c.ci_low, c.ci_high)
+        steps[s.name] = np.array([steps_to_reach(tables.curves, r, REACH_FRACTION * mr) for r in ids])
+    never = 1e18
+    ea, ppo = (Side(s.name, -np.where(np.isfinite(steps[s.name]), steps[s.name], never), s.budget) for s in sides)
+    decide_difference(c, ea, ppo, 0.0, _budget(budgets, DP), reps, seed)
     fmt = lambda s: "/".join("never" if not np.isfinite(x) else f"{x:,.0f}" for x in s)  # noqa: E731
-    c.reason = f"{why}; steps EA {fmt(steps['ea'])}, PPO {fmt(steps['ppo'])}"
+    c.reason += f"; steps EA {fmt(steps['EA'])}, PPO {fmt(steps['PPO'])}"
+    all_reached = all(np.isfinite(v).all() for v in steps.values())
+    if c.verdict == NOT_REPRODUCED and not all_reached and not c.budget_fraction >= 1.0:
+        c.verdict = INCONCLUSIVE
+        c.reason = ("not faster so far, but some runs never reached the level below the full budget; " + c.reason)
     return c
 
 
-def _pi_claim(tables: Tables, task: str, x: tuple[str, str | None], y: tuple[str, str | None], text: str,
-              source: str, reps: int, seed: int, xs: np.ndarray | None = None) -> Claim:
-    xn = x[0] + (f" {x[1]}" if x[1] else "")
-    yn = y[0] + (f" {y[1]}" if y[1] else "")
-    c = Claim(text, source, f"P({xn} > {yn}) of final return on {task.split('/')[-1]}")
-    if xs is None:
-        _, xs, why = _need(tables, task, *x)
-        if why:
-            c.reason = why
-            return c
-    _, ys, why = _need(tables, task, *y)
-    if why:
-        c.reason = why
+def claim_walker_ppo_beats_ea(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                              ) -> Claim:
+    """5.2, fig 5.4: PPO beats the EA on walker2d in the long run. Evidence: >= 5 seeds each, >= 50%
+    of the thesis budget, final returns; decided by the difference rule (equivalence refutes it)."""
+    c = Claim("PPO beats EA on walker2d in the long run", "5.2, fig 5.4", "P(PPO > EA) of final return on walker2d",
+              rule=_rule_long())
+    x = _side(tables, WALKER, "ppo", name="PPO", normalized=True)
+    y = _side(tables, WALKER, "ea", "ffnn", name="EA", normalized=True)
+    if _no_data(c, [x, y], WALKER, tables):
         return c
-    if xs.size == 0:
-        c.reason = f"no {xn} scores on {task}"
+    return decide_difference(c, x, y, LONG_RUN_FRACTION, _budget(budgets, WALKER), reps, seed, margin=EQUIV_MARGIN)
+
+
+def _rule_long() -> str:
+    return (f">= {MIN_SEEDS} seeds per side; >= {100 * LONG_RUN_FRACTION:.0f}% of the thesis budget; bootstrap CI "
+            f"of P(X > Y) excludes 0.5 and Mann-Whitney U p < {ALPHA}")
+
+
+def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Side, Side, str]:
+    """(hybrid candidates' per-seed best/worst return, plain PPO's, how they were compared).
+
+    With a ``ppo_steps`` column on the candidate curves (PPO env steps since hand-off), both are
+    read at the same PPO step count: the largest every candidate and every PPO run reached. Without
+    it, the candidates' final returns are compared with PPO's final returns on the env-step meter.
+    """
+    pick = np.max if which == "best" else np.min
+    ppo_label = pick_label(tables.runs, task, "ppo")
+    hy_label = pick_label(tables.runs, task, "hybrid")
+    ppo_runs = tables.runs[(tables.runs.task == task) & (tables.runs.label == ppo_label)].sort_values("seed")
+    hy_runs = tables.runs[(tables.runs.task == task) & (tables.runs.label == hy_label)].sort_values("seed")
+    cur = tables.curves[tables.curves.run_id.isin(hy_runs.run_id) & tables.curves.curve.str.startswith("candidate-")]
+    ppo_b = pd.to_numeric(ppo_runs.budget_env_steps, errors="coerce").min()
+    hy_b = pd.to_numeric(hy_runs.budget_env_steps, errors="coerce").min()
+    name = f"hybrid {which} candidate"
+    if cur.empty or ppo_runs.empty:
+        return (Side(name, np.zeros(0), float(hy_b) if pd.notna(hy_b) else np.nan),
+                Side("PPO", ppo_runs.final_return_mean.to_numpy(float), float(ppo_b) if pd.notna(ppo_b) else np.nan),
+                "no candidate curves" if cur.empty else "no PPO runs")
+    main = tables.curves[(tables.curves.run_id.isin(ppo_runs.run_id)) & (tables.curves.curve == "main")]
+    if "ppo_steps" in cur.columns and cur.ppo_steps.notna().all():
+        s_cap = min(float(cur.groupby(["run_id", "curve"]).ppo_steps.max().min()),
+                    float(main.groupby("run_id").env_steps.max().min()))
+        xs = []
+        for _, g in cur.groupby("run_id", sort=False):
+            per = [np.interp(s_cap, gg.sort_values("ppo_steps").ppo_steps, gg.sort_values("ppo_steps").return_mean)
+                   for _, gg in g.groupby("curve")]
+            xs.append(pick(per))
+        ys = [np.interp(s_cap, g.sort_values("env_steps").env_steps, g.sort_values("env_steps").return_mean)
+              for _, g in main.groupby("run_id")]
+        how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
+    else:
+        xs = [pick(g.sort_values("env_steps").groupby("curve").return_mean.last().to_numpy(float))
+              for _, g in cur.groupby("run_id")]
+        ys = list(ppo_runs.final_return_mean.to_numpy(float))
+        how = ("no ppo_steps column on the candidate curves: final returns compared on the env-step meter "
+               "(each candidate had a share of the hybrid's budget)")
+    return (Side(name, np.asarray(xs, float), float(hy_b) if pd.notna(hy_b) else np.nan),
+            Side("PPO", np.asarray(ys, float), float(ppo_b) if pd.notna(ppo_b) else np.nan), how)
+
+
+def claim_walker_hybrid_beats_ppo(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                                  ) -> Claim:
+    """5.2, fig 5.5: the best hybrid candidate beats plain PPO on walker2d after training. Evidence:
+    >= 5 seeds each, >= 50% of the thesis budget; candidates and PPO at equal PPO steps when the
+    candidate curves carry ``ppo_steps`` (else final returns, said so); the difference rule."""
+    c = Claim("The best hybrid candidate beats PPO on walker2d", "5.2, fig 5.5",
+              "P(best hybrid candidate > PPO) of return on walker2d", rule=_rule_long())
+    x, y, how = candidate_scores(tables, WALKER, "best")
+    if _no_data(c, [x, y], WALKER, tables):
+        c.reason += f" ({how})"
         return c
-    c.value, c.ci_low, c.ci_high = stats.probability_of_improvement(xs, ys, reps=reps, seed=seed)
-    c.verdict, why = _pi_verdict(c.value, c.ci_low, c.ci_high)
-    c.reason = f"{why}; {xs.size} vs {ys.size} seeds"
+    x, y = (dataclasses.replace(s, values=stats.normalize(s.values, WALKER)) for s in (x, y))
+    decide_difference(c, x, y, LONG_RUN_FRACTION, _budget(budgets, WALKER), reps, seed, margin=EQUIV_MARGIN)
+    c.reason += f"; {how}"
     return c
 
 
-def claim_walker_ppo_beats_ea(tables: Tables, reps: int, seed: int) -> Claim:
-    return _pi_claim(tables, WALKER, ("ppo", None), ("ea", "ffnn"), "PPO beats EA on walker2d in the long run",
-                     "5.2, fig 5.4", reps, seed)
-
-
-def best_candidate_returns(tables: Tables, task: str) -> np.ndarray:
-    """Per hybrid seed, the best candidate's final return (extras/candidates, else candidate curves)."""
-    label = pick_label(tables.runs, task, "hybrid")
-    if label is None:
-        return np.zeros(0)
-    runs = tables.runs[(tables.runs.task == task) & (tables.runs.label == label)]
-    ca = tables.candidates
-    out = []
-    for r in runs.sort_values("seed").itertuples():
-        sel = ca[ca.run_id == r.run_id] if not ca.empty else ca
-        if len(sel) and "final_return" in sel.columns:
-            out.append(float(sel.final_return.max()))
-            continue
-        cur = tables.curves[(tables.curves.run_id == r.run_id) & tables.curves.curve.str.startswith("candidate-")]
-        if len(cur):
-            out.append(float(cur.sort_values("env_steps").groupby("curve").return_mean.last().max()))
-    return np.asarray(out)
-
-
-def claim_walker_hybrid_beats_ppo(tables: Tables, reps: int, seed: int) -> Claim:
-    best = best_candidate_returns(tables, WALKER)
-    c = _pi_claim(tables, WALKER, ("hybrid best candidate", None), ("ppo", None),
-                  "The best hybrid candidate beats PPO on walker2d", "5.2, fig 5.5", reps, seed, xs=best)
-    if best.size == 0 and not c.reason.startswith("no finished ppo"):
-        c.reason = f"no finished hybrid runs with candidates on {WALKER}"
+def claim_walker_niche_far_worse(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                                 ) -> Claim:
+    """5.5: one walker2d niche ends far worse than plain PPO ("the engraved behaviour is too strong").
+    Evidence: >= 5 seeds each, >= 50% of the thesis budget; per hybrid seed the worst candidate against
+    PPO (equal PPO steps when available); PPO better by the difference rule and by >= FAR_MARGIN in
+    median normalised score."""
+    c = Claim("One walker2d niche ends far worse than plain PPO", "5.2 text on fig 5.5",
+              f"P(PPO > worst hybrid candidate) on walker2d; far: median gap >= {FAR_MARGIN} normalised",
+              rule=_rule_long() + f"; gap >= {FAR_MARGIN} normalised")
+    x, y, how = candidate_scores(tables, WALKER, "worst")
+    if _no_data(c, [x, y], WALKER, tables):
+        c.reason += f" ({how})"
+        return c
+    decide_difference(c, y, x, LONG_RUN_FRACTION, _budget(budgets, WALKER), reps, seed)
+    gap = float(np.median(stats.normalize(y.values, WALKER)) - np.median(stats.normalize(x.values, WALKER)))
+    if c.verdict == REPRODUCED and gap < FAR_MARGIN:
+        c.verdict = NOT_REPRODUCED
+        c.reason += f"; worse, but the median gap {gap:.3f} < {FAR_MARGIN} normalised is not 'far'"
+    else:
+        c.reason += f"; median gap {gap:.3f} normalised"
+    c.reason += f"; {how}"
     return c
 
 
-def _alike_claim(tables: Tables, task: str, methods: list[str], text: str, source: str, reps: int,
-                 seed: int, allow_worse: str | None = None) -> Claim:
-    """Claim of no difference: every pairwise P(improvement) CI contains 0.5 (``allow_worse``: that
-    method may also be significantly worse, e.g. 'the hybrid adds nothing')."""
-    c = Claim(text, source, "max |P(X > Y) - 0.5| over pairs " + ", ".join(methods))
-    vals = {}
-    for m in methods:
-        _, v, why = _need(tables, task, m, n=MIN_SEEDS_FOR_NULL)
-        if why:
-            c.reason = why + " (a no-difference claim needs enough seeds to be able to see one)"
-            return c
-        vals[m] = v
-    worst, verdict, notes = None, REPRODUCED, []
-    for i, a in enumerate(methods):
-        for b in methods[i + 1:]:
-            p, lo, hi = stats.probability_of_improvement(vals[a], vals[b], reps=reps, seed=seed)
-            notes.append(f"P({a}>{b}) {p:.2f} [{lo:.2f}, {hi:.2f}]")
-            if worst is None or abs(p - 0.5) > abs(worst[0] - 0.5):
-                worst = (p, lo, hi)
-            if lo > 0.5 or hi < 0.5:
-                worse = b if lo > 0.5 else a
-                if worse != allow_worse:
-                    verdict = NOT_REPRODUCED
-    c.value, c.ci_low, c.ci_high = worst
-    c.verdict = verdict
-    c.reason = "; ".join(notes)
+def claim_quadruped_alike(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None) -> Claim:
+    """5.3: EA, PPO and the hybrid reach similar results on the quadruped after training. Evidence:
+    >= 5 seeds each, >= 50% of the thesis budget; every pair TOST-equivalent within EQUIV_MARGIN
+    normalised (a decided difference refutes it)."""
+    c = Claim("EA, PPO and the hybrid are alike on the quadruped", "5.3",
+              "max |P(X > Y) - 0.5| over pairs; TOST p (largest over pairs)", rule=_rule_alike())
+    sides = [_side(tables, QUAD, m, name=m, normalized=True) for m in ("ea", "ppo", "hybrid")]
+    if _no_data(c, sides, QUAD, tables):
+        return c
+    return decide_alike(c, sides, LONG_RUN_FRACTION, _budget(budgets, QUAD), reps, seed)
+
+
+def _rule_alike() -> str:
+    return (f">= {MIN_SEEDS} seeds per side; >= {100 * LONG_RUN_FRACTION:.0f}% of the thesis budget; TOST "
+            f"equivalence within {EQUIV_MARGIN} normalised, p < {ALPHA}; a decided difference refutes it")
+
+
+def claim_humanoid_ea_ppo_even(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                               ) -> Claim:
+    """5.4: EA and PPO were even on the humanoid. Evidence: >= 5 seeds each, >= 50% of the thesis
+    budget; TOST equivalence within EQUIV_MARGIN normalised."""
+    c = Claim("EA and PPO are even on the humanoid", "5.4", "P(EA > PPO); TOST p", rule=_rule_alike())
+    sides = [_side(tables, HUMANOID, m, name=m, normalized=True) for m in ("ea", "ppo")]
+    if _no_data(c, sides, HUMANOID, tables):
+        return c
+    return decide_alike(c, sides, LONG_RUN_FRACTION, _budget(budgets, HUMANOID), reps, seed)
+
+
+def claim_humanoid_hybrid_nothing(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                                  ) -> Claim:
+    """Fig 5.10 caption (and 6.3): the hybrid adds nothing over PPO on the humanoid. Evidence: >= 5
+    seeds each, >= 50% of the thesis budget; TOST equivalence within EQUIV_MARGIN normalised (the
+    hybrid being decided worse also means it adds nothing). Contradicts 5.4 / 6.1 (next claim)."""
+    c = Claim("The hybrid adds nothing over PPO on the humanoid", "fig 5.10 caption, 6.3",
+              "P(hybrid > PPO); TOST p", rule=_rule_alike() + "; hybrid worse also counts")
+    x = _side(tables, HUMANOID, "hybrid", name="hybrid", normalized=True)
+    y = _side(tables, HUMANOID, "ppo", name="ppo", normalized=True)
+    if not _no_data(c, [x, y], HUMANOID, tables):
+        decide_alike(c, [x, y], LONG_RUN_FRACTION, _budget(budgets, HUMANOID), reps, seed)
+        if c.verdict == NOT_REPRODUCED and c.ci_high < 0.5:
+            c.verdict, c.reason = REPRODUCED, "the hybrid is decided worse than PPO: it adds nothing; " + c.reason
+    c.reason = f"{c.reason}. Note: {HUMANOID_CONTRADICTION}"
     return c
 
 
-def claim_quadruped_alike(tables: Tables, reps: int, seed: int) -> Claim:
-    return _alike_claim(tables, QUAD, ["ea", "ppo", "hybrid"], "EA, PPO and the hybrid are alike on the quadruped",
-                        "5.3", reps, seed)
+def claim_humanoid_hybrid_best(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
+                               ) -> Claim:
+    """5.4 / 6.1: the hybrid achieved the best results on the humanoid (beats PPO and the EA). Evidence:
+    >= 5 seeds each, >= 50% of the thesis budget; the difference rule against each; reproduced when
+    it beats both, not reproduced when either is decided not worse (better or equivalent)."""
+    c = Claim("The hybrid achieves the best results on the humanoid", "5.4, 6.1",
+              "min over PPO, EA of P(hybrid > X)", rule=_rule_long())
+    return _beats_all(c, tables, HUMANOID, ["ppo", "ea"], reps, seed, budgets, note=HUMANOID_CONTRADICTION)
 
 
-def claim_humanoid_hybrid_nothing(tables: Tables, reps: int, seed: int) -> Claim:
-    return _alike_claim(tables, HUMANOID, ["hybrid", "ppo"], "The hybrid adds nothing over PPO on the humanoid",
-                        "5.4, fig 5.10", reps, seed, allow_worse="hybrid")
+def _beats_all(c: Claim, tables: Tables, task: str, others: list[str], reps: int, seed: int,
+               budgets: Mapping[str, float] | None, note: str = "") -> Claim:
+    """The hybrid against each of ``others`` on ``task``; reproduced only if it beats every one."""
+    h = _side(tables, task, "hybrid", name="hybrid", normalized=True)
+    parts, verdicts, seeds = [], [], []
+    for m in others:
+        sub = Claim(c.claim, c.source, c.statistic)
+        y = _side(tables, task, m, "ffnn" if m == "ea" else None, name=m, normalized=True)
+        if _no_data(sub, [h, y], task, tables):
+            verdicts.append(INCONCLUSIVE)
+        else:
+            decide_difference(sub, h, y, LONG_RUN_FRACTION, _budget(budgets, task), reps, seed, margin=EQUIV_MARGIN)
+            verdicts.append(sub.verdict)
+            if not np.isfinite(c.value) or sub.value < c.value:
+                c.value, c.ci_low, c.ci_high, c.p_value, c.test = sub.value, sub.ci_low, sub.ci_high, sub.p_value, sub.test
+            c.budget_env_steps, c.budget_fraction = sub.budget_env_steps, sub.budget_fraction
+        seeds.append(sub.seeds)
+        parts.append(f"vs {m} on {task.split('/')[-1]}: [{sub.verdict}] {sub.reason}")
+    c.seeds = "; ".join(s for s in seeds if s)
+    c.verdict = (NOT_REPRODUCED if NOT_REPRODUCED in verdicts else
+                 REPRODUCED if verdicts and all(v == REPRODUCED for v in verdicts) else INCONCLUSIVE)
+    c.reason = " | ".join(parts) + (f". Note: {note}" if note else "")
+    return c
 
 
-def claim_rnn_beats_ffnn(tables: Tables, reps: int, seed: int) -> Claim:
-    return _pi_claim(tables, WALKER, ("ea", "rnn"), ("ea", "ffnn"), "An RNN beats an FFNN with EA on walker2d",
-                     "6.5, fig 6.2", reps, seed)
+def claim_hybrid_beats_ea(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None) -> Claim:
+    """6.1: the hybrid out-performs the EA across all environments. Evidence per task: >= 5 seeds each,
+    >= 50% of the thesis budget, the difference rule; reproduced when it beats the EA on every thesis
+    task of the spec, not reproduced when the EA is decided not worse on any."""
+    tasks = [t for t in (DP, WALKER, QUAD, HUMANOID) if (tables.runs.task == t).any()] or [WALKER]
+    c = Claim("The hybrid beats the EA on every task", "6.1", "min over tasks of P(hybrid > EA)", rule=_rule_long())
+    parts, verdicts = [], []
+    for t in tasks:
+        sub = Claim(c.claim, c.source, c.statistic)
+        _beats_all(sub, tables, t, ["ea"], reps, seed, budgets)
+        verdicts.append(sub.verdict)
+        parts.append(sub.reason)
+        if np.isfinite(sub.value) and (not np.isfinite(c.value) or sub.value < c.value):
+            c.value, c.ci_low, c.ci_high, c.p_value, c.test = sub.value, sub.ci_low, sub.ci_high, sub.p_value, sub.test
+        if np.isfinite(sub.budget_fraction) and not (c.budget_fraction <= sub.budget_fraction):
+            c.budget_env_steps, c.budget_fraction = sub.budget_env_steps, sub.budget_fraction
+        c.seeds = "; ".join(x for x in (c.seeds, f"{t.split('/')[-1]}: {sub.seeds}") if x)
+    c.verdict = (NOT_REPRODUCED if NOT_REPRODUCED in verdicts else
+                 REPRODUCED if len(tasks) == 4 and all(v == REPRODUCED for v in verdicts) else INCONCLUSIVE)
+    missing = [t for t in (DP, WALKER, QUAD, HUMANOID) if t not in tasks]
+    c.reason = " | ".join(parts) + (f" | no runs on {missing}" if missing else "")
+    return c
 
 
-CLAIMS: list[Callable[[Tables, int, int], Claim]] = [
+def claim_rnn_beats_ffnn(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None) -> Claim:
+    """6.5, fig 6.2: with the EA, an RNN policy beats an FFNN on walker2d after training. Evidence:
+    >= 5 seeds each, >= 50% of the thesis budget; the difference rule."""
+    c = Claim("An RNN beats an FFNN with EA on walker2d", "6.5, fig 6.2", "P(EA rnn > EA ffnn) of final return",
+              rule=_rule_long())
+    x = _side(tables, WALKER, "ea", "rnn", name="EA rnn", normalized=True)
+    y = _side(tables, WALKER, "ea", "ffnn", name="EA ffnn", normalized=True)
+    if _no_data(c, [x, y], WALKER, tables):
+        return c
+    return decide_difference(c, x, y, LONG_RUN_FRACTION, _budget(budgets, WALKER), reps, seed, margin=EQUIV_MARGIN)
+
+
+ClaimFn = Callable[..., Claim]
+CLAIMS: list[ClaimFn] = [
     claim_dp_max, claim_dp_ea_faster, claim_walker_ppo_beats_ea, claim_walker_hybrid_beats_ppo,
-    claim_quadruped_alike, claim_humanoid_hybrid_nothing, claim_rnn_beats_ffnn,
+    claim_walker_niche_far_worse, claim_quadruped_alike, claim_humanoid_ea_ppo_even,
+    claim_humanoid_hybrid_nothing, claim_humanoid_hybrid_best, claim_hybrid_beats_ea, claim_rnn_beats_ffnn,
 ]
-
-
-CLAIM_TASKS = {claim_dp_max: DP, claim_dp_ea_faster: DP, claim_walker_ppo_beats_ea: WALKER,
-               claim_walker_hybrid_beats_ppo: WALKER, claim_quadruped_alike: QUAD,
-               claim_humanoid_hybrid_nothing: HUMANOID, claim_rnn_beats_ffnn: WALKER}
+COLUMNS = [f.name for f in dataclasses.fields(Claim)]
 
 
 def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
-                 min_budget_fraction: float = MIN_BUDGET_FRACTION) -> pd.DataFrame:
-    """One row per thesis claim: claim, source, statistic, value, ci_low, ci_high, verdict, reason.
-
-    A "not reproduced" from runs with less than ``min_budget_fraction`` of the thesis's
-    step budget on the claim's task becomes "inconclusive" (at this budget), with the reason.
-    """
+                 thesis_budgets: Mapping[str, float] | None = None) -> pd.DataFrame:
+    """One row per thesis claim (columns :data:`COLUMNS`). ``thesis_budgets`` replaces appendix B's
+    budgets (tests judge small synthetic runs as if at full budget). A claim whose code raises gets
+    the verdict ``error`` with the exception, and the others still run."""
     rows = []
     for fn in CLAIMS:
         try:
-            c = fn(tables, reps, seed)
-        except Exception as e:  # one claim's bad data must not hide the others
-            c = Claim(fn.__doc__ or fn.__name__, "", fn.__name__, reason=f"error: {type(e).__name__}: {e}")
-        if c.verdict == NOT_REPRODUCED:
-            _budget_check(c, tables, CLAIM_TASKS.get(fn), min_budget_fraction)
+            c = fn(tables, reps, seed, thesis_budgets)
+        except Exception as e:  # shown as an error on the claims page; report exits non-zero
+            c = Claim((fn.__doc__ or fn.__name__).split("\n")[0], "", fn.__name__, verdict=ERROR,
+                      reason=f"error: {type(e).__name__}: {e}")
         rows.append(dataclasses.asdict(c))
-    return pd.DataFrame(rows)
-
-
-def _budget_check(c: Claim, tables: Tables, task: str | None, min_fraction: float) -> None:
-    """A claim about the thesis's budgets cannot be refuted far below them: downgrade to inconclusive."""
-    if task is None or task not in THESIS_BUDGETS or tables.runs.empty or min_fraction <= 0:
-        return
-    b = pd.to_numeric(tables.runs.loc[tables.runs.task == task, "budget_env_steps"], errors="coerce").max()
-    if pd.notna(b) and b < min_fraction * THESIS_BUDGETS[task]:
-        c.verdict = INCONCLUSIVE
-        c.reason = (f"not reproduced at {int(b):,} env steps per run = {100 * b / THESIS_BUDGETS[task]:.3g}% of "
-                    f"the thesis budget ({THESIS_BUDGETS[task]:,}): inconclusive at this budget; " + c.reason)
+    return pd.DataFrame(rows, columns=COLUMNS)

@@ -153,6 +153,37 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], metric_names: Seque
     return pd.DataFrame(rows)
 
 
+def stratified_aggregate(per_task: Sequence[np.ndarray], metric: str = "iqm", reps: int = DEFAULT_REPS,
+                         seed: int = DEFAULT_SEED) -> tuple[float, float, float, int]:
+    """(value, ci_low, ci_high, n) of ``metric`` over every score of every task pooled, with a 95%
+    stratified-bootstrap CI (each task's seeds resampled with replacement, its own count kept).
+
+    Unlike rliable's (runs x tasks) matrices this needs no equal seed counts, so no seed is
+    dropped. No CI (NaN) for fewer than 2 scores.
+    """
+    if metric not in AGGREGATES:
+        raise ValueError(f"metric {metric!r} is not allowed; allowed values: {sorted(AGGREGATES)}")
+    f = AGGREGATES[metric]
+    parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
+    if not parts:
+        raise ValueError("stratified_aggregate needs at least one score")
+    pooled = np.concatenate(parts)
+    value = float(f(pooled))
+    if pooled.size < 2:
+        return value, float("nan"), float("nan"), int(pooled.size)
+    rng = np.random.default_rng(seed)
+    boots = np.empty(reps)
+    for i in range(reps):
+        boots[i] = f(np.concatenate([p[rng.integers(0, p.size, p.size)] for p in parts]))
+    lo, hi = np.percentile(boots, [2.5, 97.5])
+    return value, float(lo), float(hi), int(pooled.size)
+
+
+def metric_name(n: int, metric: str = "iqm") -> str:
+    """What an "IQM" over ``n`` scores is: with fewer than 4 the 25% trim removes nothing, a mean."""
+    return "mean" if metric == "iqm" and n < 4 else metric
+
+
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = DEFAULT_REPS,
                                seed: int = DEFAULT_SEED) -> tuple[float, float, float]:
     """P(X > Y) averaged over tasks (ties count half) with a 95% bootstrap CI.

@@ -5,11 +5,11 @@ import argparse
 import os
 import sys
 
+from bench.cli import add_spec_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
-    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
-    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    add_spec_arguments(p)
     p.add_argument("--jobs", type=int, default=None,
                    help="runs executed at once (default: os.cpu_count()); a method's own workers "
                         "(the EA's) come on top, so use --jobs 1 to give each run the whole machine")

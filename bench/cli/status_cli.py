@@ -6,13 +6,12 @@ import json
 import sys
 from pathlib import Path
 
+from bench.cli import add_spec_arguments
 from bench.run.store import STATES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
-    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
-    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    add_spec_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
 
 
@@ -35,7 +34,8 @@ def status(experiment: str, profile: str, results: str) -> dict:
     other = sorted(p.name for p in runs_root.iterdir() if p.is_dir() and p.name not in known) \
         if runs_root.is_dir() else []
     return {"experiment": exp.name, "profile": profile, "runs": runs,
-            "other_run_ids": other,  # records of specs no longer in the experiment (old configs/versions)
+            # folders whose id the current spec does not produce (old configs/budgets/versions): never pooled
+            "not_in_current_spec": other,
             "counts": {k: sum(r["state"] == k for r in runs) for k in STATES},
             "cells": [{"task": t, "label": lab, **c} for (t, lab), c in cells.items()]}
 
@@ -59,7 +59,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"{c['task']:<{wt}}  {c['label']:<{wl}}  " + "  ".join(f"{c[k]:>7}" for k in STATES))
     tot = out["counts"]
     print(f"{'total':<{wt}}  {'':<{wl}}  " + "  ".join(f"{tot[k]:>7}" for k in STATES))
-    if out["other_run_ids"]:
-        print(f"({len(out['other_run_ids'])} other run records in the results dir are not part of this "
-              "experiment/profile any more: older configs or versions)")
+    if out["not_in_current_spec"]:
+        print(f"{len(out['not_in_current_spec'])} run folder(s) not in the current spec (another config, budget or "
+              "version; no reader pools them): " + ", ".join(out["not_in_current_spec"]))
     return 0

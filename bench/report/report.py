@@ -2,12 +2,12 @@
 
 Pages: title + provenance, matrix completeness, thesis claims, leaderboard,
 every figure, gait filmstrips. Over an incomplete or empty matrix each page
-says what is missing instead of failing.
+says what is missing instead of failing; an internal error in a claim or a
+figure is shown as an error on its page and returned by :func:`write_report`
+(``locobench report`` then exits 1).
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import textwrap
 from pathlib import Path
 
@@ -20,14 +20,7 @@ import pandas as pd
 from matplotlib.backends.backend_pdf import PdfPages
 
 from bench.analysis import claims, leaderboard, stats
-from bench.analysis.aggregate import (
-    Tables,
-    completeness,
-    expected_matrix,
-    load_tables,
-    resolve_experiment,
-    results_dir,
-)
+from bench.analysis.aggregate import Tables, completeness, expected_matrix
 from bench.report import figures
 
 matplotlib.rcParams["pdf.fonttype"] = 42  # TrueType text: searchable and extractable
@@ -103,7 +96,10 @@ def _flat_provenance(p: dict) -> dict:
 
 
 def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[str]:
-    expected, note = expected_matrix(experiment, profile)
+    if tables.expected is not None:
+        expected, note = tables.expected, f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
+    else:
+        expected, note = expected_matrix(experiment, profile)
     comp = completeness(tables, expected)
     lines = [note, ""]
     if comp.empty:
@@ -116,9 +112,14 @@ def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[st
             lambda s: ",".join(map(str, s)) or "-")))
     lines += hybrid_without_ppo_lines(tables)
     if not tables.excluded.empty:
-        lines += ["", "Excluded runs (failed, unfinished or corrupt; the runner redoes them):"]
+        lines += ["", "Excluded runs (failed, unfinished, corrupt or over budget; not scored anywhere):"]
         for e in tables.excluded.itertuples():
             lines += _wrap(f"  {e.run_id}  {e.task} {e.label} seed {e.seed}: {e.reason}")
+    if not tables.stale.empty:
+        lines += ["", f"Not in the current spec ({len(tables.stale)} folder(s): another config, budget or version; "
+                      "never pooled):"]
+        for e in tables.stale.itertuples():
+            lines += _wrap(f"  {e.run_id}  {e.task} {e.label} seed {e.seed}")
     return lines
 
 
@@ -137,35 +138,43 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
     return lines
 
 
-def claims_lines(tables: Tables, reps: int) -> list[str]:
+def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None) -> list[str]:
+    """The claims page: the same text as ``locobench claims``; claims that raised go to ``errors``."""
+    from bench.cli.claims_cli import claim_lines
+
     df = claims.check_claims(tables, reps=reps)
-    lines = ["Each verdict is computed from the data: P(X>Y) is rliable's probability of improvement, CIs are "
-             "95% stratified bootstrap.", ""]
-    for r in df.itertuples():
-        val = "-" if not np.isfinite(r.value) else f"{r.value:.3f} [{r.ci_low:.3f}, {r.ci_high:.3f}]"
-        lines += [f"[{r.verdict.upper()}] {r.claim}  ({r.source})"]
-        lines += _wrap(f"    statistic: {r.statistic} = {val}")
-        lines += _wrap(f"    {r.reason}", indent="      ") + [""]
-    return lines
+    if errors is not None:
+        errors += [f"claim {r.statistic}: {r.reason}" for r in df.itertuples() if r.verdict == claims.ERROR]
+    lines = [f"Evidence rules: >= {claims.MIN_SEEDS} seeds per side for a decided verdict; a difference needs the "
+             f"95% bootstrap CI of P(X>Y) to exclude 0.5 and an exact Mann-Whitney U test p < {claims.ALPHA}; "
+             f"'alike' needs TOST equivalence within {claims.EQUIV_MARGIN} normalised; budget rules per claim.", ""]
+    return sum((_wrap(x) for x in lines), []) + claim_lines(df)
 
 
 def leaderboard_lines(tables: Tables, reps: int) -> list[str]:
     df, notes = leaderboard.leaderboard_table(tables, reps=reps)
-    lines = [f"IQM of final return per task [95% CI]; aggregate: IQM of normalised final return "
-             f"(normalization {stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
+    notes = [leaderboard.LEGEND] + notes + leaderboard.excluded_notes(tables)
+    lines = [f"IQM of final return per task [95% CI]; aggregate: IQM of normalised final return over every seed of "
+             f"every task (normalization {stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
     if df.empty:
-        return lines + ["No finished runs: nothing to rank."]
+        return lines + ["No finished in-budget runs: nothing to rank."] + sum((_wrap(n) for n in notes), [])
     disp = leaderboard.display_table(df)
-    return lines + _table_lines(disp, 200) + [""] + sum((_wrap(n) for n in notes), [])
+    for block, g in disp.groupby("block", sort=False):
+        lines += _wrap(f"Block: {block}") + _table_lines(g.drop(columns="block"), 230) + [""]
+    return lines + sum((_wrap(n) for n in notes), [])
 
 
-def _figure_pages(pdf: PdfPages, tables: Tables, reps: int) -> None:
+def _figure_pages(pdf: PdfPages, tables: Tables, reps: int, errors: list[str]) -> None:
     for name, (draw, caption) in figures.FIGURES.items():
         try:
             fig = draw(tables, reps=reps) if name == "aggregates" else draw(tables)
-        except Exception as e:  # a figure's bug must not sink the report
+        except Exception as e:  # shown on its page, and the report exits non-zero
+            errors.append(f"{caption}: {type(e).__name__}: {e}")
             fig = plt.figure(figsize=PAGE)
-            figures.placeholder(fig.add_subplot(), f"{caption} failed: {type(e).__name__}: {e}")
+            ax = fig.add_subplot()
+            ax.axis("off")
+            ax.text(0.5, 0.5, f"ERROR drawing {caption}:\n{type(e).__name__}: {e}", ha="center", va="center",
+                    color="darkred", fontsize=11, wrap=True, transform=ax.transAxes)
         fig.set_size_inches(PAGE)
         fig.text(0.01, 0.005, f"Figures - {caption}", fontsize=8, color="0.4")
         pdf.savefig(fig)
@@ -194,8 +203,11 @@ def _filmstrip_pages(pdf: PdfPages, strips: list[dict]) -> None:
 
 
 def write_report(tables: Tables, out: str | Path, experiment: str, profile: str, reps: int = stats.DEFAULT_REPS,
-                 filmstrips: bool = True, strip_dir: str | Path | None = None) -> Path:
-    """Write the PDF report of ``tables`` to ``out``; returns its path."""
+                 filmstrips: bool = True, strip_dir: str | Path | None = None,
+                 errors: list[str] | None = None) -> Path:
+    """Write the PDF report of ``tables`` to ``out``; returns its path. Internal errors of claims and
+    figures (each shown on its page) are appended to ``errors``."""
+    errors = [] if errors is None else errors
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     strips: list[dict] = []
@@ -210,36 +222,17 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
         fig.text(0.5, 0.62, f"locobench report: {experiment} / {profile}", ha="center", fontsize=24, weight="bold")
         fig.text(0.5, 0.54, "Reproducing Kammerland & Hjohlman (2018), Neural Network Driven Locomotion of General "
                  "Bodies Using RL and EAs", ha="center", fontsize=11)
-        fig.text(0.5, 0.45, f"{len(tables.runs)} finished runs, {len(tables.excluded)} excluded; sections: "
+        fig.text(0.5, 0.45, f"{len(tables.runs)} finished in-budget runs, {len(tables.excluded)} excluded, "
+                 f"{len(tables.stale)} not in the current spec; sections: "
                  + ", ".join(SECTIONS), ha="center", fontsize=9)
         pdf.savefig(fig)
         plt.close(fig)
         _text_page(pdf, "Provenance", provenance_lines(tables, experiment, profile))
         _text_page(pdf, "Matrix completeness", completeness_lines(tables, experiment, profile))
-        _text_page(pdf, "Thesis claims", claims_lines(tables, reps))
+        _text_page(pdf, "Thesis claims", claims_lines(tables, reps, errors), size=7)
         _text_page(pdf, "Leaderboard", leaderboard_lines(tables, reps), size=7)
-        _figure_pages(pdf, tables, reps)
+        _figure_pages(pdf, tables, reps, errors)
         _filmstrip_pages(pdf, strips)
         info = pdf.infodict()
         info["Title"] = f"locobench report {experiment} {profile}"
     return out
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="experiment name or YAML path (reads results/<name>/<profile>)")
-    p.add_argument("--profile", required=True, help="profile: smoke, quick or thesis")
-    p.add_argument("--results", default="results", help="results root directory (default: results)")
-    p.add_argument("--out", default=None, help="PDF path (default: reports/<experiment>-<profile>.pdf)")
-    p.add_argument("--reports", default="reports", help="reports directory (default: reports)")
-    p.add_argument("--reps", type=int, default=stats.DEFAULT_REPS, help="bootstrap replications (default: 2000)")
-    p.add_argument("--no-filmstrips", action="store_true", help="skip rendering gait filmstrips")
-
-
-def main(args: argparse.Namespace) -> int:
-    args.experiment = resolve_experiment(args.experiment)
-    tables = load_tables(results_dir(args.results, args.experiment, args.profile), args.experiment, args.profile)
-    out = Path(args.out) if args.out else Path(args.reports) / f"{args.experiment}-{args.profile}.pdf"
-    write_report(tables, out, args.experiment, args.profile, reps=args.reps, filmstrips=not args.no_filmstrips,
-                 strip_dir=Path(args.reports) / f"{args.experiment}-{args.profile}")
-    print(f"written: {out}", file=sys.stderr)
-    return 0

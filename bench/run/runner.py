@@ -32,7 +32,13 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from bench.run import store
-from bench.run.spec import Experiment, ExperimentError, budget_for, load_experiment, profile_seeds
+from bench.run.spec import (
+    Experiment,
+    ExperimentError,
+    budget_for,
+    load_experiment,
+    profile_seeds,
+)
 
 BACKENDS = ("local", "ray", "inline")
 CURVE_COLUMNS = ("curve", "env_steps", "wall_s", "return_mean", "return_std", "return_min", "return_max",
@@ -174,7 +180,13 @@ def _seed_everything(seed: int) -> None:
 
 def compute_record(spec_d: dict) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
-    from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, TrainingDiverged, evaluate_policy
+    from algorithms.base import (
+        EVAL_SEED_BASE,
+        Budget,
+        RunLog,
+        TrainingDiverged,
+        evaluate_policy,
+    )
     from bench.run.provenance import Clock, collect
 
     spec = RunSpec.from_dict(spec_d)
@@ -283,8 +295,7 @@ class _Driver:
             self.say(f"skip    {spec.short()} [{spec.run_id}]: another runner holds it")
             self.bar.update(1)
             return False
-        st = store.read_status(rd)
-        if st is not None and st.get("state") == "done" and store.check_record(rd) is None:
+        if store.unfinished_reason(rd, check_lock=False) is None:
             lock.release()  # finished meanwhile by another runner
             self.res.states[spec.run_id] = "done"
             self.bar.update(1)

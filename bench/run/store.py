@@ -269,6 +269,30 @@ def check_record(rd: Path) -> str | None:
     return None
 
 
+def unfinished_reason(rd: str | Path, check_lock: bool = True) -> str | None:
+    """None when ``rd`` holds a finished, intact ``done`` record; else why it does not.
+
+    The one definition of "finished": the runner skips exactly these runs and every
+    reader (aggregate, leaderboard, claims, figures, report) scores only these.
+    ``check_lock=False`` is for the runner, which holds the lock itself.
+    """
+    rd = Path(rd)
+    if not rd.is_dir():
+        return "pending: no run directory"
+    if check_lock and is_locked(rd):
+        return "running: a runner holds its lock"
+    if not (rd / STATUS).exists():
+        return "unfinished: no status.json (never finished or interrupted)"
+    problem = check_record(rd)
+    if problem is not None:
+        return f"corrupt: {problem}"
+    st = read_status(rd) or {}
+    if st.get("state") != "done":
+        err = st.get("error")
+        return f"state={st.get('state')!r}" + (f": {err}" if err else "")
+    return None
+
+
 def read_state(rd: str | Path) -> str:
     """``"done" | "failed" | "running" | "pending" | "corrupt"`` of one run directory."""
     rd = Path(rd)

@@ -29,11 +29,12 @@ def default_config(task) -> dict:
     }
 
 
-def _episode(env, policy: NetworkPolicy, seed: int) -> float:
+def _episode(env, policy: NetworkPolicy, seed: int, budget) -> float:
+    """One training episode's return; it stops at the budget (readers do not score a run past it)."""
     obs, _ = env.reset(seed=seed)
     state = policy.initial_state()
     total, done = 0.0, False
-    while not done:
+    while not done and not budget.spent():
         action, state = policy.act(obs, state)
         obs, r, term, trunc, _ = env.step(action)
         total += float(r)
@@ -58,7 +59,7 @@ def train(task, budget, seed: int, config: dict, log) -> NetworkPolicy:
         fitness = np.empty(n_pop)
         for i, flat in enumerate(pop):
             # training episodes use seeds below the evaluation range (EVAL_SEED_BASE = 1e9)
-            fitness[i] = _episode(env, NetworkPolicy(spec, flat), int(rng.integers(0, 999_999_999)))
+            fitness[i] = _episode(env, NetworkPolicy(spec, flat), int(rng.integers(0, 999_999_999)), budget)
             if budget.spent():
                 fitness[i + 1:] = -np.inf
                 break
