@@ -61,3 +61,18 @@ def test_mean_std_panel_draws_seed_mean(tables):
 
 def test_max_return_from_task_registry(tables):
     assert figures.max_return_of(tables, figures.DP) == pytest.approx(7200.0)
+
+
+def test_fig_5_7_with_every_evaluation_at_one_step(tmp_path):
+    # `make reproduce` (quick): one EA generation spent the quadruped's budget, so every evaluation of
+    # every seed sat at one env step; the grid repeated that step and pandas raised InvalidIndexError
+    from synthetic import SynthRun, write_runs
+    t = aggregate.load_tables(write_runs(tmp_path, [SynthRun("thesis/quadruped", m, s, 100.0 + s)
+                                                    for s in range(3) for m in ("ea", "ppo")]))
+    ea = t.curves.method == "ea"
+    t.curves.loc[ea, "env_steps"] = 25_679
+    fig = figures.draw_5_7(t)
+    line = fig.axes[0].get_lines()[0]
+    assert list(line.get_xdata()) == [25_679.0]
+    assert line.get_ydata()[0] == pytest.approx(t.curves[ea & (t.curves.curve == "main")]
+                                                .groupby("run_id").return_mean.last().mean())

@@ -270,17 +270,18 @@ def interpolate(curves: pd.DataFrame, grid: np.ndarray, value: str = "return_mea
     averaging over seeds needs one grid. Points past a run's last step are NaN.
     """
     sel = curves[curves["curve"] == curve]
-    out = []
+    rows, ids = [], []
     for rid, g in sel.groupby("run_id", sort=True):
-        g = g.sort_values("env_steps")
+        g = g.sort_values("env_steps", kind="stable")
         x = g["env_steps"].to_numpy(dtype=float)
         y = g[value].to_numpy(dtype=float)
-        yi = np.interp(grid, x, y, left=np.nan, right=np.nan)
         # the first point at step 0 is the initial policy; a run starting later is NaN before it
-        out.append(pd.Series(yi, index=grid, name=rid))
-    if not out:
-        return pd.DataFrame(columns=grid)
-    return pd.DataFrame(out)
+        rows.append(np.interp(grid, x, y, left=np.nan, right=np.nan))
+        ids.append(rid)
+    # built from one array: a grid with repeated steps (every evaluation of a run at one env step,
+    # e.g. one EA generation that spent the budget) is a valid column index, never a reindex
+    return pd.DataFrame(np.array(rows).reshape(len(rows), len(grid)), index=pd.Index(ids, name="run_id"),
+                        columns=pd.Index(np.asarray(grid, dtype=float)))
 
 
 def mean_std_curve(curves: pd.DataFrame, run_ids: Iterable[str], grid: np.ndarray,

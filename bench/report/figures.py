@@ -59,6 +59,8 @@ def _grid(tables: Tables, run_ids, curve: str = "main") -> np.ndarray:
         return np.zeros(0)
     hi = c.groupby("run_id")["env_steps"].max().min()  # every seed reaches every plotted point
     lo = c.groupby("run_id")["env_steps"].min().max()
+    if hi <= lo:  # the seeds share one step only (or none): one point, not 200 copies of it
+        return np.array([float(hi)])
     return np.linspace(float(lo), float(hi), GRID_POINTS)
 
 
@@ -80,8 +82,9 @@ def _secondary_axis(ax, tables: Tables, run_ids, tag: str) -> None:
     for _, g in c.groupby("run_id"):
         g = g.sort_values("env_steps")
         dt = g[tag].iloc[-1] - g[tag].iloc[0]
-        if dt > 0:
-            rates.append((g["env_steps"].iloc[-1] - g["env_steps"].iloc[0]) / dt)
+        ds = g["env_steps"].iloc[-1] - g["env_steps"].iloc[0]
+        if dt > 0 and ds > 0:
+            rates.append(ds / dt)
     if not rates:
         return
     per = float(np.median(rates))
@@ -101,7 +104,7 @@ def mean_std_panel(ax, tables: Tables, task: str, label: str | None, name: str, 
         return 0
     m, s, n = mean_std_curve(tables.curves, runs.run_id, grid, curve=curve)
     m, s = _smooth(m, smooth), _smooth(s, smooth)
-    ax.plot(grid, m, color=color, label=f"{name} (n={n})", lw=1.4)
+    ax.plot(grid, m, color=color, label=f"{name} (n={n})", lw=1.4, marker="o" if grid.size == 1 else None)
     ax.fill_between(grid, m - s, m + s, color=color, alpha=0.25, lw=0)
     ax.set_xlabel("env steps")
     ax.set_ylabel("return")
