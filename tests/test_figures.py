@@ -1,7 +1,6 @@
 """Every figure function draws from synthetic results, and placeholders when data is missing."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 from matplotlib.image import imread
 from synthetic import make_thesis_results

@@ -91,8 +91,16 @@ def test_report_cli_with_filmstrip(tmp_path):
     from algorithms.policies import NetworkPolicy, PolicySpec
     spec = PolicySpec((6, 32, 16, 1))
     pol = NetworkPolicy(spec, spec.xavier(np.random.default_rng(0))).to_arrays()
+    import stable_baselines3 as sb3
+
+    from algorithms.sb3 import SB3Policy
+    from tasks.registry import get_task
+    env = get_task("thesis/double_pendulum").make_env()
+    sb3_pol = SB3Policy(sb3.PPO("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [8, 8]})).to_arrays()
+    env.close()
     exp = _spec(tmp_path, "fs")
     write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "ea"): 100.0}, policy=pol)
+    write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "sb3_ppo"): 90.0}, policy=sb3_pol)
     rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50"])
     assert rc == 0
@@ -100,8 +108,10 @@ def test_report_cli_with_filmstrip(tmp_path):
     strips = tmp_path / "reports" / "fs-smoke"
     assert (strips / "thesis_double_pendulum-ea.png").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-ea.gif").stat().st_size > 1000
+    assert (strips / "thesis_double_pendulum-sb3_ppo.png").stat().st_size > 1000  # SB3 policies render too
     text = "\n".join(_text(pdf))
-    assert "thesis/double_pendulum - ea" in text
+    assert "thesis/double_pendulum - ea" in text and "thesis/double_pendulum - sb3_ppo" in text
+    assert "skipped" not in text
 
 
 def test_leaderboard_cli_formats_budget_blocks_and_n(tmp_path):
