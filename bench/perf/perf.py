@@ -157,12 +157,7 @@ def run_ea_perf(args: Any) -> dict:
     import numpy as np
 
     from algorithms import ea
-    from algorithms.population_eval import (
-        LockstepRunner,
-        PopulationEvaluator,
-        default_workers,
-        episode_seed,
-    )
+    from algorithms.population_eval import LockstepRunner, PopulationEvaluator, default_workers, episode_seed
     from tasks.registry import get_task
 
     task = get_task(args.task)

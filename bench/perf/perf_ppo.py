@@ -57,8 +57,8 @@ def run(args: Any) -> dict:
     mb, epochs, seed = int(_opt(args, "minibatch")), int(_opt(args, "epochs")), int(_opt(args, "seed"))
     hidden = [int(h) for h in str(_opt(args, "hidden")).split(",") if h]
     sub = {"auto": None, "yes": True, "no": False}[_opt(args, "subprocess")]
-    import stable_baselines3  # noqa: F401  (imports are not timed: warm them up for both)
     import torch
+    import stable_baselines3  # noqa: F401  (imports are not timed: warm them up for both)
     torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))])
     noop = lambda pol: EvalResult(np.zeros(1), np.zeros(1))   # evaluation is not timed
 
