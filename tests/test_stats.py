@@ -59,3 +59,32 @@ def test_performance_profile_and_sample_efficiency():
     iqm, ci = stats.sample_efficiency(curves, reps=50)
     np.testing.assert_allclose(iqm["a"], np.linspace(0, 1, 5))
     np.testing.assert_allclose(ci["a"][0], np.linspace(0, 1, 5))
+
+
+def test_random_policy_entry_regenerates():
+    # v1.json's walker2d "random" entry, recomputed as its random_how says
+    entry = stats.load_normalization()["thesis/walker2d"]
+    r = stats.random_policy_returns("thesis/walker2d", episodes=entry["random_episodes"], seed=0)
+    assert round(float(r.mean()), 3) == entry["random"] and round(float(r.std()), 3) == entry["random_std"]
+
+
+def test_normalization_refuses_constants_of_another_task_version():
+    table = {"thesis/walker2d": {**stats.load_normalization()["thesis/walker2d"], "task_version": "thesis/walker2d@9"}}
+    with pytest.raises(stats.NormalizationMismatch, match=r"computed for 'thesis/walker2d@9', the registered task "
+                                                          r"is 'thesis/walker2d@0'"):
+        stats.normalize(100.0, "thesis/walker2d", table)
+    assert stats.check_normalization("thesis/walker2d", stats.load_normalization()) is None
+
+
+def test_stratified_aggregate_uses_every_seed_and_labels_small_iqms():
+    a, b = np.array([0.0, 1.0, 2.0, 3.0, 4.0]), np.array([10.0, 11.0])  # uneven seeds: nothing dropped
+    v, lo, hi, n = stats.stratified_aggregate([a, b], "mean", reps=REPS, seed=0)
+    assert n == 7 and v == pytest.approx(31.0 / 7) and lo < v < hi
+    iqm = stats.stratified_aggregate([a, b], "iqm", reps=REPS, seed=0)[0]
+    from scipy.stats import trim_mean
+    assert iqm == pytest.approx(trim_mean(np.concatenate([a, b]), 0.25))
+    one = stats.stratified_aggregate([np.array([5.0])], "iqm", reps=REPS)
+    assert one[0] == 5.0 and np.isnan(one[1]) and np.isnan(one[2])  # no CI from one score
+    assert stats.metric_name(3) == "mean" and stats.metric_name(4) == "iqm"
+    e = stats.interval_estimates({"x": np.array([[1.0]])}, ("iqm",), reps=REPS).iloc[0]
+    assert np.isnan(e.ci_low) and e.shown_as == "mean"

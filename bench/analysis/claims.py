@@ -140,6 +140,8 @@ def decide_difference(c: Claim, x: Side, y: Side, need_fraction: float, thesis_b
         c.reason = "; ".join(gaps)
         return c
     c.value, c.ci_low, c.ci_high = stats.probability_of_improvement(x.values, y.values, reps=reps, seed=seed)
+    if min(x.values.size, y.values.size) < 2:  # no CI from one seed a side
+        c.ci_low = c.ci_high = float("nan")
     c.test = "Mann-Whitney U, exact, two-sided"
     c.p_value = mann_whitney(x.values, y.values) if min(x.values.size, y.values.size) >= 1 else float("nan")
     excl = c.ci_low > 0.5 or c.ci_high < 0.5

@@ -46,6 +46,11 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
     if len(agg_tasks) < len(tasks):
         notes.append(f"not in the aggregate (no normalization entry in {norm_version}): "
                      f"{[t for t in tasks if t not in norm]}")
+    for t in list(agg_tasks):
+        problem = stats.check_normalization(t, norm)
+        if problem:
+            agg_tasks.remove(t)
+            notes.append(f"not in the aggregate: {problem}")
     full_budget = {t: float(pd.to_numeric(runs[runs.task == t].budget_env_steps, errors="coerce").max()) for t in tasks}
     rows = []
     for lab in sorted(runs.label.unique()):

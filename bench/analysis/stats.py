@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from rliable import library as rly
 from rliable import metrics
+from scipy import stats as scipy_stats
 
 
 def _arch_compat() -> None:
@@ -75,11 +76,43 @@ def load_normalization(version: str = DEFAULT_VERSION) -> dict[str, dict]:
     return json.loads(path.read_text())["tasks"]
 
 
+class NormalizationMismatch(ValueError):
+    """A normalisation entry computed for another version of its task."""
+
+
+def current_task_version(task: str) -> str | None:
+    """``tasks.registry``'s version string of ``task`` (None if the task is not registered)."""
+    try:
+        from tasks.registry import get_task
+
+        return str(get_task(task).version)
+    except Exception:
+        return None
+
+
+def check_normalization(task: str, table: Mapping[str, dict]) -> str | None:
+    """None if ``table``'s entry for ``task`` was computed for the task's current version, else why not.
+
+    A task whose dynamics or reward changed (a new ``@version``) needs new constants (a new file).
+    """
+    entry = table.get(task)
+    if entry is None:
+        return f"task {task!r} has no normalization entry; tasks with one: {sorted(table)}"
+    want, have = entry.get("task_version"), current_task_version(task)
+    if want is not None and have is not None and want != have:
+        return (f"normalization entry of {task!r} was computed for {want!r}, the registered task is {have!r}; "
+                "add a new normalization version for it")
+    return None
+
+
 def normalize(scores: np.ndarray | float, task: str, table: Mapping[str, dict] | None = None) -> np.ndarray:
-    """``(score - random) / (reference - random)`` for ``task``."""
+    """``(score - random) / (reference - random)`` for ``task``; refuses constants of another task version."""
     table = load_normalization() if table is None else table
     if task not in table:
         raise KeyError(f"task {task!r} has no normalization entry; tasks with one: {sorted(table)}")
+    problem = check_normalization(task, table)
+    if problem:
+        raise NormalizationMismatch(problem)
     lo, hi = float(table[task]["random"]), float(table[task]["reference"])
     return (np.asarray(scores, dtype=float) - lo) / (hi - lo)
 
@@ -125,7 +158,8 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], metric_names: Seque
                        ) -> pd.DataFrame:
     """Point estimates and 95% stratified-bootstrap CIs; ``score_dict``: label -> (runs x tasks).
 
-    Returns one row per (label, metric) with columns ``value, ci_low, ci_high, n_runs, n_tasks``.
+    Returns one row per (label, metric) with columns ``value, ci_low, ci_high, n_runs, n_tasks,
+    shown_as`` (``shown_as`` is "mean" for an IQM over fewer than 4 scores); no CI (NaN) from one score.
     """
     for m in metric_names:
         if m not in AGGREGATES:
@@ -140,17 +174,26 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], metric_names: Seque
         scores = np.asarray(scores, dtype=float)
         if scores.ndim != 2 or scores.shape[0] == 0:
             raise ValueError(f"scores of {label!r} have shape {scores.shape}; need (runs >= 1, tasks)")
-        if scores.shape[0] == 1:  # a bootstrap over one run has no spread
+        if scores.size < 2:  # no CI from one score
             point = agg(scores)
-            ci = np.vstack([point, point])
+            ci = np.full((2, point.size), np.nan)
         else:
             with _seeded(seed):
                 pe, ie = rly.get_interval_estimates({label: scores}, agg, reps=reps)
             point, ci = pe[label], ie[label]
         for i, m in enumerate(metric_names):
             rows.append({"label": label, "metric": m, "value": float(point[i]), "ci_low": float(ci[0, i]),
-                         "ci_high": float(ci[1, i]), "n_runs": scores.shape[0], "n_tasks": scores.shape[1]})
+                         "ci_high": float(ci[1, i]), "n_runs": scores.shape[0], "n_tasks": scores.shape[1],
+                         "shown_as": metric_name(scores.size, m)})
     return pd.DataFrame(rows)
+
+
+#: The aggregates on a flat array of pooled scores (rliable's take a runs x tasks matrix).
+POOLED: dict[str, Callable[[np.ndarray], float]] = {
+    "iqm": lambda x: float(scipy_stats.trim_mean(x, proportiontocut=0.25)),
+    "mean": lambda x: float(np.mean(x)),
+    "median": lambda x: float(np.median(x)),
+}
 
 
 def stratified_aggregate(per_task: Sequence[np.ndarray], metric: str = "iqm", reps: int = DEFAULT_REPS,
@@ -161,9 +204,9 @@ def stratified_aggregate(per_task: Sequence[np.ndarray], metric: str = "iqm", re
     Unlike rliable's (runs x tasks) matrices this needs no equal seed counts, so no seed is
     dropped. No CI (NaN) for fewer than 2 scores.
     """
-    if metric not in AGGREGATES:
-        raise ValueError(f"metric {metric!r} is not allowed; allowed values: {sorted(AGGREGATES)}")
-    f = AGGREGATES[metric]
+    if metric not in POOLED:
+        raise ValueError(f"metric {metric!r} is not allowed; allowed values: {sorted(POOLED)}")
+    f = POOLED[metric]
     parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
     if not parts:
         raise ValueError("stratified_aggregate needs at least one score")

@@ -337,7 +337,8 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     fig, (a, b, c) = _new(3, "Aggregate statistics over tasks with normalisation (rliable, 95% stratified-bootstrap CIs)",
                           width=4.4)
     norm = stats.load_normalization()
-    runs = tables.runs[tables.runs.task.isin(list(norm))] if not tables.runs.empty else tables.runs
+    ok = [t for t in norm if stats.check_normalization(t, norm) is None]
+    runs = tables.runs[tables.runs.task.isin(ok)] if not tables.runs.empty else tables.runs
     tasks = sorted(runs.task.unique()) if not runs.empty else []
     labels = sorted(runs.label.unique()) if not runs.empty else []
     scores, notes = stats.final_score_matrix(runs, labels, tasks, norm) if tasks else ({}, [])
@@ -346,12 +347,21 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             placeholder(ax, "no finished runs on tasks with a normalisation entry"
                         + (f" ({'; '.join(notes)})" if notes else ""))
         return _finish(fig, (a, b, c))
-    est = stats.interval_estimates(scores, ("iqm",), reps=reps, seed=seed)
+    # the IQM panel pools every seed of every task (stratified bootstrap); the profiles below need
+    # rliable's equal seed counts per task (final_score_matrix notes any seeds it leaves out)
+    est = []
+    for lab in scores:
+        per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
+               for t in tasks]
+        v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
+        est.append((f"{lab} (n={n}{', mean' if n < 4 else ''})", v, lo, hi))
     y = np.arange(len(est))
-    a.errorbar(est.value, y, xerr=[est.value - est.ci_low, est.ci_high - est.value], fmt="o", capsize=3)
-    a.set_yticks(y, est.label)
-    a.set_xlabel("IQM of normalised final return")
-    a.set_title(f"{len(tasks)} tasks: IQM", fontsize=9)
+    vals = np.array([e[1] for e in est])
+    lows, highs = np.array([e[2] for e in est]), np.array([e[3] for e in est])
+    a.errorbar(vals, y, xerr=[np.nan_to_num(vals - lows), np.nan_to_num(highs - vals)], fmt="o", capsize=3)
+    a.set_yticks(y, [e[0] for e in est])
+    a.set_xlabel("IQM of normalised final return (every seed)")
+    a.set_title(f"{len(tasks)} tasks: IQM" + (f"; {'; '.join(notes)}" if notes else ""), fontsize=7)
     taus = np.linspace(min(-0.1, min(s.min() for s in scores.values())), max(1.2, max(s.max() for s in scores.values())), 60)
     prof, prof_ci = stats.performance_profile(scores, taus, reps=reps, seed=seed)
     for lab in scores:
