@@ -168,6 +168,11 @@ def test_over_budget_runs_are_not_scored(tmp_path):
     assert all(r.startswith("over budget: final evaluation at 45,000 env steps, budget 40,000") for r in t.excluded.reason)
     notes = leaderboard.excluded_notes(t)
     assert "3 run(s) of the spec not scored" in notes[0] and "over budget" in notes[0]
+    from bench.cli.status_cli import status
+    st = {(r["label"], r["task"], r["seed"]): r for r in status(str(exp), "smoke", str(tmp_path / "results"))["runs"]}
+    assert st[("ea", "thesis/walker2d", 0)]["state"] == "done" and st[("ea", "thesis/walker2d", 0)]["scored"] is False
+    assert st[("ea", "thesis/walker2d", 0)]["not_scored_reason"].startswith("over budget")
+    assert st[("ppo", "thesis/walker2d", 0)]["scored"] is True
 
 
 @pytest.mark.parametrize("argv,culprit", [

@@ -88,3 +88,15 @@ def test_stratified_aggregate_uses_every_seed_and_labels_small_iqms():
     assert stats.metric_name(3) == "mean" and stats.metric_name(4) == "iqm"
     e = stats.interval_estimates({"x": np.array([[1.0]])}, ("iqm",), reps=REPS).iloc[0]
     assert np.isnan(e.ci_low) and e.shown_as == "mean"
+
+
+def test_stratified_profile_equals_rliable_on_equal_seeds_and_keeps_uneven_ones():
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(5, 3))
+    taus = np.linspace(-2, 2, 9)
+    mine, _ = stats.stratified_profile([m[:, j] for j in range(3)], taus, reps=REPS)
+    ref, _ = stats.performance_profile({"x": m}, taus, reps=REPS)
+    np.testing.assert_allclose(mine, ref["x"])
+    # uneven seeds: task 0 has 1 of 2 above 0, task 1 has 3 of 3 -> (0.5 + 1) / 2
+    p, band = stats.stratified_profile([np.array([-1.0, 1.0]), np.array([1.0, 2.0, 3.0])], np.array([0.0]), reps=REPS)
+    assert p[0] == pytest.approx(0.75) and band[0, 0] <= 0.75 <= band[1, 0]

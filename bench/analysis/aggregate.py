@@ -147,6 +147,15 @@ def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dic
     return row, curve, extras, prov
 
 
+def score_problem(d: str | Path) -> str | None:
+    """None when the readers score the run in ``d``; else why not (unfinished, corrupt, over budget)."""
+    try:
+        _load_run(Path(d))
+    except ValueError as e:
+        return str(e)
+    return None
+
+
 def _with_keys(df: pd.DataFrame, row: dict) -> pd.DataFrame:
     df = df.copy()
     for k in RUN_KEYS:

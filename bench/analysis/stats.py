@@ -222,6 +222,27 @@ def stratified_aggregate(per_task: Sequence[np.ndarray], metric: str = "iqm", re
     return value, float(lo), float(hi), int(pooled.size)
 
 
+def stratified_profile(per_task: Sequence[np.ndarray], taus: np.ndarray, reps: int = DEFAULT_REPS,
+                       seed: int = DEFAULT_SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Performance profile over every seed of every task: the mean over tasks of the fraction of a
+    task's scores above each tau (rliable's definition), with a 95% stratified-bootstrap band.
+
+    Returns (points, (2, points)); equal to rliable's profile when seed counts are equal.
+    """
+    parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
+    taus = np.asarray(taus, dtype=float)
+
+    def prof(ps: list[np.ndarray]) -> np.ndarray:
+        return np.mean([(p[:, None] > taus[None, :]).mean(axis=0) for p in ps], axis=0)
+
+    point = prof(parts)
+    if sum(p.size for p in parts) < 2:
+        return point, np.full((2, taus.size), np.nan)
+    rng = np.random.default_rng(seed)
+    boots = np.array([prof([p[rng.integers(0, p.size, p.size)] for p in parts]) for _ in range(reps)])
+    return point, np.percentile(boots, [2.5, 97.5], axis=0)
+
+
 def metric_name(n: int, metric: str = "iqm") -> str:
     """What an "IQM" over ``n`` scores is: with fewer than 4 the 25% trim removes nothing, a mean."""
     return "mean" if metric == "iqm" and n < 4 else metric

@@ -23,8 +23,15 @@ def status(experiment: str, profile: str, results: str) -> dict:
     exp = load_experiment(experiment)
     specs = runner.expand(exp, profile)
     st = runner.states(specs, results)
+    from bench.analysis.aggregate import score_problem
+    from bench.run.store import run_dir
+
     runs = [{"run_id": s.run_id, "task": s.task, "method": s.method, "label": s.label, "seed": s.seed,
              "state": st[s.run_id]} for s in specs]
+    for r, s in zip(runs, specs):  # done for the runner, but not scored by the readers (e.g. over budget)
+        if r["state"] == "done":
+            why = score_problem(run_dir(results, s.experiment, s.profile, s.run_id))
+            r["scored"], r["not_scored_reason"] = why is None, why
     cells: dict[tuple[str, str], dict[str, int]] = {}
     for r in runs:
         c = cells.setdefault((r["task"], r["label"]), {k: 0 for k in STATES})
@@ -59,6 +66,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"{c['task']:<{wt}}  {c['label']:<{wl}}  " + "  ".join(f"{c[k]:>7}" for k in STATES))
     tot = out["counts"]
     print(f"{'total':<{wt}}  {'':<{wl}}  " + "  ".join(f"{tot[k]:>7}" for k in STATES))
+    unscored = [r for r in out["runs"] if r.get("scored") is False]
+    if unscored:
+        print(f"{len(unscored)} done run(s) not scored by the readers:")
+        for r in unscored:
+            print(f"  {r['run_id']}  {r['task']} {r['label']} seed {r['seed']}: {r['not_scored_reason']}")
     if out["not_in_current_spec"]:
         print(f"{len(out['not_in_current_spec'])} run folder(s) not in the current spec (another config, budget or "
               "version; no reader pools them): " + ", ".join(out["not_in_current_spec"]))

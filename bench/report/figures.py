@@ -347,12 +347,13 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             placeholder(ax, "no finished runs on tasks with a normalisation entry"
                         + (f" ({'; '.join(notes)})" if notes else ""))
         return _finish(fig, (a, b, c))
-    # the IQM panel pools every seed of every task (stratified bootstrap); the profiles below need
-    # rliable's equal seed counts per task (final_score_matrix notes any seeds it leaves out)
-    est = []
+    # the IQM and profile panels pool every seed of every task (stratified bootstrap); the sample-
+    # efficiency panel needs rliable's equal seed counts per task (final_score_matrix notes any left out)
+    est, pooled = [], {}
     for lab in scores:
         per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
                for t in tasks]
+        pooled[lab] = per
         v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
         est.append((f"{lab} (n={n}{', mean' if n < 4 else ''})", v, lo, hi))
     y = np.arange(len(est))
@@ -361,12 +362,13 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     a.errorbar(vals, y, xerr=[np.nan_to_num(vals - lows), np.nan_to_num(highs - vals)], fmt="o", capsize=3)
     a.set_yticks(y, [e[0] for e in est])
     a.set_xlabel("IQM of normalised final return (every seed)")
-    a.set_title(f"{len(tasks)} tasks: IQM" + (f"; {'; '.join(notes)}" if notes else ""), fontsize=7)
-    taus = np.linspace(min(-0.1, min(s.min() for s in scores.values())), max(1.2, max(s.max() for s in scores.values())), 60)
-    prof, prof_ci = stats.performance_profile(scores, taus, reps=reps, seed=seed)
-    for lab in scores:
-        b.plot(taus, prof[lab], label=lab)
-        b.fill_between(taus, prof_ci[lab][0], prof_ci[lab][1], alpha=0.2, lw=0)
+    a.set_title(f"{len(tasks)} tasks: IQM", fontsize=9)
+    allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
+    taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
+    for lab, per in pooled.items():
+        prof, band = stats.stratified_profile(per, taus, reps=reps, seed=seed)
+        b.plot(taus, prof, label=lab)
+        b.fill_between(taus, band[0], band[1], alpha=0.2, lw=0)
     b.set_xlabel(r"normalised score $\tau$")
     b.set_ylabel(r"fraction of runs with score > $\tau$")
     b.set_title("performance profiles", fontsize=9)
@@ -378,7 +380,7 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             c.fill_between(frac, ci[lab][0], ci[lab][1], alpha=0.2, lw=0)
         c.set_xlabel("fraction of env-step budget")
         c.set_ylabel("IQM normalised return")
-        c.set_title("sample efficiency", fontsize=9)
+        c.set_title("sample efficiency" + (f"; {'; '.join(notes)}" if notes else ""), fontsize=7 if notes else 9)
     else:
         placeholder(c, "no curves on every task")
     return _finish(fig, (a, b, c))
