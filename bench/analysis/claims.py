@@ -23,6 +23,7 @@ code raised; ``locobench report`` then exits non-zero). The rules every claim ap
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from typing import Callable, Mapping
 
 import numpy as np
@@ -551,3 +552,22 @@ def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = sta
                       reason=f"error: {type(e).__name__}: {e}")
         rows.append(dataclasses.asdict(c))
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def claim_lines(df) -> list[str]:
+    """The claims as text: verdict, claim, source; statistic with CI, test and p; seeds, budget, rule, reason."""
+    lines = []
+    for r in df.itertuples():
+        val = "-" if not np.isfinite(r.value) else (
+            f"{r.value:.3f}" + (f" [{r.ci_low:.3f}, {r.ci_high:.3f}]" if np.isfinite(r.ci_low) else ""))
+        budget = "-" if not np.isfinite(r.budget_env_steps) else (
+            f"{r.budget_env_steps:,.0f} env steps per run"
+            + (f" = {100 * r.budget_fraction:.3g}% of the thesis budget" if np.isfinite(r.budget_fraction) else ""))
+        test = f"{r.test}, p = {r.p_value:.3g}" if r.test and np.isfinite(r.p_value) else (r.test or "-")
+        lines += [f"[{r.verdict.upper()}] {r.claim}  ({r.source})",
+                  f"    statistic: {r.statistic} = {val}", f"    test: {test}",
+                  f"    seeds per side: {r.seeds or '-'}    budget used: {budget}",
+                  *textwrap.wrap(f"evidence rule: {r.rule or '-'}", 150, initial_indent="    ",
+                                 subsequent_indent="      "),
+                  *textwrap.wrap(f"reason: {r.reason}", 150, initial_indent="    ", subsequent_indent="      "), ""]
+    return lines

@@ -39,7 +39,7 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
     notes: list[str] = []
     if runs.empty:
         return pd.DataFrame(columns=["block", "rank", "label", "method", "aggregate_iqm", "aggregate_ci_low",
-                                     "aggregate_ci_high"]), ["no finished in-budget runs"]
+                                     "aggregate_ci_high"]), []
     norm = stats.load_normalization(norm_version)
     tasks = sorted(runs.task.unique())
     agg_tasks = [t for t in tasks if t in norm]

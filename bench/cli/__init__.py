@@ -102,6 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ExperimentError) as e:
         print(f"locobench {args.command}: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader of our stdout went away (e.g. `| head`): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

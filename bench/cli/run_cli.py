@@ -27,9 +27,6 @@ def main(args: argparse.Namespace) -> int:
     from bench.run import runner
     from bench.run.spec import ExperimentError, load_experiment
 
-    if args.jobs is not None and args.jobs < 1:
-        print(f"locobench run: --jobs={args.jobs} must be >= 1", file=sys.stderr)
-        return 2
     try:
         exp = load_experiment(args.experiment)
         specs = runner.select(runner.expand(exp, args.profile), args.only_task, args.only_method)

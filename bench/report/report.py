@@ -140,15 +140,13 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
 
 def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None) -> list[str]:
     """The claims page: the same text as ``locobench claims``; claims that raised go to ``errors``."""
-    from bench.cli.claims_cli import claim_lines
-
     df = claims.check_claims(tables, reps=reps)
     if errors is not None:
         errors += [f"claim {r.statistic}: {r.reason}" for r in df.itertuples() if r.verdict == claims.ERROR]
     lines = [f"Evidence rules: >= {claims.MIN_SEEDS} seeds per side for a decided verdict; a difference needs the "
              f"95% bootstrap CI of P(X>Y) to exclude 0.5 and an exact Mann-Whitney U test p < {claims.ALPHA}; "
              f"'alike' needs TOST equivalence within {claims.EQUIV_MARGIN} normalised; budget rules per claim.", ""]
-    return sum((_wrap(x) for x in lines), []) + claim_lines(df)
+    return sum((_wrap(x) for x in lines), []) + claims.claim_lines(df)
 
 
 def leaderboard_lines(tables: Tables, reps: int) -> list[str]:
