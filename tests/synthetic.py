@@ -112,7 +112,8 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
             curve = pd.concat([curve, c], ignore_index=True)
             cand_rows.append({"candidate": k, "niche_id": int(niche), "niche_rank": k,
                               "ea_fitness": float(0.3 * fin + 100 * k), "handoff_return": float(0.3 * fin),
-                              "final_return": float(c["return_mean"].iloc[-1]), "curve": f"candidate-{k}"})
+                              "final_return": float(c["return_mean"].iloc[-1]), "curve": f"candidate-{k}",
+                              "ea_steps": handoff})
         files["extras/candidates.parquet"] = _pq(pd.DataFrame(cand_rows))
     if r.niches:
         rows = []

@@ -93,7 +93,7 @@ def test_thesis_like_data_verdicts(thesis_like):
     assert got == EXPECTED, thesis_like.loc[[k for k in EXPECTED if got[k] != EXPECTED[k]], "reason"].to_dict()
     assert thesis_like.loc["PPO beats EA on walker2d in the long run", "p_value"] == pytest.approx(2 / 252)
     hb = thesis_like.loc["The best hybrid candidate beats PPO on walker2d"]
-    assert "equal PPO steps" in hb.reason
+    assert "equal PPO steps" in hb.reason and "EA phase cost a median 30,000 env steps" in hb.reason
     for name in ("The hybrid adds nothing over PPO on the humanoid", "The hybrid achieves the best results on the humanoid"):
         assert "fig 5.10" in thesis_like.loc[name, "reason"] and "6.1" in thesis_like.loc[name, "reason"]
     assert (thesis_like.budget_fraction.dropna() == 1.0).all()

@@ -125,11 +125,11 @@ def test_leaderboard_cli_formats_budget_blocks_and_n(tmp_path):
         assert (tmp_path / "reports" / f"exp-smoke-leaderboard.{fmt}").read_text() == (tmp_path / f"lb.{fmt}").read_text()
     md = (tmp_path / "lb.md").read_text()
     full, scaled = md.split("### scaled-down budget")
-    assert full.startswith("### full budget (double_pendulum 40,000, walker2d 40,000 env steps per run)")
+    assert full.startswith("### common budget (double_pendulum 40,000, walker2d 40,000 env steps per run)")
     rows = [r for r in full.splitlines() if r.startswith("| ")][1:]
     assert rows[0].startswith("| 1 | ppo |") and rows[1].startswith("| 2 | ea |")
     # sb3_ppo scores higher but at a quarter of the budget: its own block, ranked 1 there, never above ppo
-    assert scaled.startswith(", 0.25x the full rows (double_pendulum 10,000, walker2d 10,000")
+    assert scaled.startswith(", 0.25x the common rows (double_pendulum 10,000, walker2d 10,000")
     assert "| 1 | sb3_ppo |" in scaled
     assert "40,000 / 40,000" in full and "10,000 / 10,000" in scaled  # steps used / budget on every row
     assert " n=3 (mean) !" in full  # 3 seeds: the IQM is a mean, flagged under 5
@@ -235,3 +235,16 @@ def test_leaderboard_numbers_do_not_move_when_a_method_is_added(tmp_path):
     r2 = leaderboard.leaderboard_table(t2, reps=100)[0].set_index("label").loc["ea"]
     assert r1.aggregate_iqm == r2.aggregate_iqm and r1.aggregate_ci_low == r2.aggregate_ci_low
     assert r1["rank"] == 1 and r2["rank"] == 2
+
+
+def test_budget_blocks_are_named_against_the_common_budget(tmp_path):
+    # ea and ppo at the common budget, a hybrid given 12.5x for PPO-length candidates, sb3 at 0.25x
+    w = "thesis/walker2d"
+    runs = [SynthRun(w, m, s, f, budget=b, eval_every=b // 4) for s in range(2)
+            for m, f, b in (("ea", 3000.0, 100_000), ("ppo", 5000.0, 100_000), ("hybrid", 9000.0, 1_250_000),
+                            ("sb3_ppo", 6000.0, 25_000))]
+    df, _ = leaderboard.leaderboard_table(aggregate.load_tables(write_runs(tmp_path, runs)), reps=50)
+    assert list(df.label) == ["ppo", "ea", "hybrid", "sb3_ppo"] and list(df["rank"]) == [1, 2, 1, 1]
+    assert df.block[0].startswith("common budget (walker2d 100,000")
+    assert df.block[2].startswith("larger budget, 12.5x the common rows")
+    assert df.block[3].startswith("scaled-down budget, 0.25x the common rows")

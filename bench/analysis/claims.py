@@ -362,6 +362,11 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
         ys = [np.interp(s_cap, g.sort_values("env_steps").env_steps, g.sort_values("env_steps").return_mean)
               for _, g in main.groupby("run_id")]
         how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
+        ca = tables.candidates
+        if not ca.empty and "ea_steps" in ca.columns:
+            ea = pd.to_numeric(ca[ca.run_id.isin(hy_runs.run_id)].groupby("run_id").ea_steps.first(), errors="coerce")
+            if ea.notna().any():
+                how += f"; the hybrid's EA phase cost a median {ea.median():,.0f} env steps before hand-off"
     else:
         xs = [pick(g.sort_values("env_steps").groupby("curve").return_mean.last().to_numpy(float))
               for _, g in cur.groupby("run_id")]

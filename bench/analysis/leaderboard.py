@@ -5,8 +5,9 @@ Per-task columns are in raw return (readable next to the thesis numbers); the
 aggregate is over the tasks with a normalisation entry (bench/normalization), pooled
 over every seed of every task (:func:`bench.analysis.stats.stratified_aggregate`), so
 adding a method moves no other method's numbers. Rows are ranked only against rows
-with the same budget on every task: each budget is its own labelled block (the
-scaled-down SB3 baselines get theirs). Every cell shows its n; a cell of fewer than
+with the same budget on every task: each budget is its own labelled block, named
+against the budget most rows have (the scaled-down SB3 baselines get theirs, and
+so does a hybrid row given several times PPO's budget for PPO-length candidates). Every cell shows its n; a cell of fewer than
 2 seeds has no CI, fewer than :data:`FLAG_N` is flagged ``!``, and an "IQM" over fewer
 than 4 seeds is labelled a mean.
 """
@@ -24,17 +25,27 @@ FLAG_N = 5
 
 
 def _block_name(ratio: float, budgets: dict[str, float]) -> str:
+    """A budget block's heading; ``ratio`` is against the task's common budget (most rows')."""
     per = ", ".join(f"{t.split('/')[-1]} {b:,.0f}" for t, b in budgets.items())
-    if ratio >= 1.0:
-        return f"full budget ({per} env steps per run)"
-    return f"scaled-down budget, {ratio:g}x the full rows ({per} env steps per run): ranked only among themselves"
+    if ratio == 1.0:
+        return f"common budget ({per} env steps per run)"
+    kind = "scaled-down" if ratio < 1.0 else "larger"
+    return f"{kind} budget, {ratio:g}x the common rows ({per} env steps per run): ranked only among themselves"
+
+
+def _common_budget(runs: pd.DataFrame, task: str) -> float:
+    """The budget most labels have on ``task`` (ties: the largest), the reference of the blocks."""
+    per_label = pd.to_numeric(runs[runs.task == task].groupby("label").budget_env_steps.max(), errors="coerce")
+    counts = per_label.value_counts()
+    return float(max(counts[counts == counts.max()].index))
 
 
 def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
                       norm_version: str = stats.DEFAULT_VERSION) -> tuple[pd.DataFrame, list[str]]:
     """(leaderboard, notes). Columns: ``block, rank, label, method, <task> IQM/lo/hi/n/metric/budget/used,
     ..., aggregate_iqm, aggregate_ci_low, aggregate_ci_high, aggregate_n, seeds, tasks, full``;
-    blocks by budget (largest first), sorted by aggregate IQM within a block."""
+    blocks by budget (the common budget first, then larger, then smaller), sorted by aggregate IQM within
+    a block."""
     runs = tables.runs
     notes: list[str] = []
     if runs.empty:
@@ -51,7 +62,7 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
         if problem:
             agg_tasks.remove(t)
             notes.append(f"not in the aggregate: {problem}")
-    full_budget = {t: float(pd.to_numeric(runs[runs.task == t].budget_env_steps, errors="coerce").max()) for t in tasks}
+    full_budget = {t: _common_budget(runs, t) for t in tasks}
     rows = []
     for lab in sorted(runs.label.unique()):
         lr = runs[runs.label == lab]
@@ -96,7 +107,7 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
                          f"{[t for t in agg_tasks if t not in have]}), not ranked")
         rows.append(row)
     df = pd.DataFrame(rows)
-    df["_order"] = -df["budget_ratio"].fillna(-1.0)
+    df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * 1e9 - df["budget_ratio"].fillna(-1.0)
     df = df.sort_values(["_order", "block", "full", "aggregate_iqm"], ascending=[True, True, False, False],
                         na_position="last").drop(columns="_order")
     ranked = df["aggregate_iqm"].where(df["full"])
