@@ -5,11 +5,11 @@ import argparse
 import os
 import sys
 
+from bench.cli import add_spec_arguments
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
-    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
-    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    add_spec_arguments(p)
     p.add_argument("--jobs", type=int, default=None,
                    help="runs executed at once (default: os.cpu_count()); a method's own workers "
                         "(the EA's) come on top, so use --jobs 1 to give each run the whole machine")
@@ -27,9 +27,6 @@ def main(args: argparse.Namespace) -> int:
     from bench.run import runner
     from bench.run.spec import ExperimentError, load_experiment
 
-    if args.jobs is not None and args.jobs < 1:
-        print(f"locobench run: --jobs={args.jobs} must be >= 1", file=sys.stderr)
-        return 2
     try:
         exp = load_experiment(args.experiment)
         specs = runner.select(runner.expand(exp, args.profile), args.only_task, args.only_method)

@@ -59,6 +59,8 @@ def _grid(tables: Tables, run_ids, curve: str = "main") -> np.ndarray:
         return np.zeros(0)
     hi = c.groupby("run_id")["env_steps"].max().min()  # every seed reaches every plotted point
     lo = c.groupby("run_id")["env_steps"].min().max()
+    if hi <= lo:  # the seeds share one step only (or none): one point, not 200 copies of it
+        return np.array([float(hi)])
     return np.linspace(float(lo), float(hi), GRID_POINTS)
 
 
@@ -80,8 +82,9 @@ def _secondary_axis(ax, tables: Tables, run_ids, tag: str) -> None:
     for _, g in c.groupby("run_id"):
         g = g.sort_values("env_steps")
         dt = g[tag].iloc[-1] - g[tag].iloc[0]
-        if dt > 0:
-            rates.append((g["env_steps"].iloc[-1] - g["env_steps"].iloc[0]) / dt)
+        ds = g["env_steps"].iloc[-1] - g["env_steps"].iloc[0]
+        if dt > 0 and ds > 0:
+            rates.append(ds / dt)
     if not rates:
         return
     per = float(np.median(rates))
@@ -101,7 +104,7 @@ def mean_std_panel(ax, tables: Tables, task: str, label: str | None, name: str, 
         return 0
     m, s, n = mean_std_curve(tables.curves, runs.run_id, grid, curve=curve)
     m, s = _smooth(m, smooth), _smooth(s, smooth)
-    ax.plot(grid, m, color=color, label=f"{name} (n={n})", lw=1.4)
+    ax.plot(grid, m, color=color, label=f"{name} (n={n})", lw=1.4, marker="o" if grid.size == 1 else None)
     ax.fill_between(grid, m - s, m + s, color=color, alpha=0.25, lw=0)
     ax.set_xlabel("env steps")
     ax.set_ylabel("return")
@@ -349,7 +352,8 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     fig, (a, b, c) = _new(3, "Aggregate statistics over tasks with normalisation (rliable, 95% stratified-bootstrap CIs)",
                           width=4.4)
     norm = stats.load_normalization()
-    runs = tables.runs[tables.runs.task.isin(list(norm))] if not tables.runs.empty else tables.runs
+    ok = [t for t in norm if stats.check_normalization(t, norm) is None]
+    runs = tables.runs[tables.runs.task.isin(ok)] if not tables.runs.empty else tables.runs
     tasks = sorted(runs.task.unique()) if not runs.empty else []
     labels = sorted(runs.label.unique()) if not runs.empty else []
     scores, notes = stats.final_score_matrix(runs, labels, tasks, norm) if tasks else ({}, [])
@@ -358,17 +362,28 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             placeholder(ax, "no finished runs on tasks with a normalisation entry"
                         + (f" ({'; '.join(notes)})" if notes else ""))
         return _finish(fig, (a, b, c))
-    est = stats.interval_estimates(scores, ("iqm",), reps=reps, seed=seed)
-    y = np.arange(len(est))
-    a.errorbar(est.value, y, xerr=[est.value - est.ci_low, est.ci_high - est.value], fmt="o", capsize=3)
-    a.set_yticks(y, est.label)
-    a.set_xlabel("IQM of normalised final return")
-    a.set_title(f"{len(tasks)} tasks: IQM", fontsize=9)
-    taus = np.linspace(min(-0.1, min(s.min() for s in scores.values())), max(1.2, max(s.max() for s in scores.values())), 60)
-    prof, prof_ci = stats.performance_profile(scores, taus, reps=reps, seed=seed)
+    # the IQM and profile panels pool every seed of every task (stratified bootstrap); the sample-
+    # efficiency panel needs rliable's equal seed counts per task (final_score_matrix notes any left out)
+    est, pooled = [], {}
     for lab in scores:
-        b.plot(taus, prof[lab], label=lab)
-        b.fill_between(taus, prof_ci[lab][0], prof_ci[lab][1], alpha=0.2, lw=0)
+        per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
+               for t in tasks]
+        pooled[lab] = per
+        v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
+        est.append((f"{lab} (n={n}{', mean' if n < 4 else ''})", v, lo, hi))
+    y = np.arange(len(est))
+    vals = np.array([e[1] for e in est])
+    lows, highs = np.array([e[2] for e in est]), np.array([e[3] for e in est])
+    a.errorbar(vals, y, xerr=[np.nan_to_num(vals - lows), np.nan_to_num(highs - vals)], fmt="o", capsize=3)
+    a.set_yticks(y, [e[0] for e in est])
+    a.set_xlabel("IQM of normalised final return (every seed)")
+    a.set_title(f"{len(tasks)} tasks: IQM", fontsize=9)
+    allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
+    taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
+    for lab, per in pooled.items():
+        prof, band = stats.stratified_profile(per, taus, reps=reps, seed=seed)
+        b.plot(taus, prof, label=lab)
+        b.fill_between(taus, band[0], band[1], alpha=0.2, lw=0)
     b.set_xlabel(r"normalised score $\tau$")
     b.set_ylabel(r"fraction of runs with score > $\tau$")
     b.set_title("performance profiles", fontsize=9)
@@ -380,7 +395,7 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             c.fill_between(frac, ci[lab][0], ci[lab][1], alpha=0.2, lw=0)
         c.set_xlabel("fraction of env-step budget")
         c.set_ylabel("IQM normalised return")
-        c.set_title("sample efficiency", fontsize=9)
+        c.set_title("sample efficiency" + (f"; {'; '.join(notes)}" if notes else ""), fontsize=7 if notes else 9)
     else:
         placeholder(c, "no curves on every task")
     return _finish(fig, (a, b, c))
