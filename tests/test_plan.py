@@ -56,21 +56,24 @@ def test_plan_errors_exit_2_without_traceback(tmp_path, capsys):
 
 
 def test_estimate_within_a_factor_of_two_of_a_measured_run(tmp_path, capsys):
-    """Rates measured on one profile's runs predict a run of twice the budget (seed 1) within 2x."""
+    """Rates measured on one profile's runs predict a run of twice the budget (seed 1) within 2x.
+
+    Both go through the local backend (a fresh process per run, as ``locobench run`` does), so the
+    measured rate carries the same start-up and evaluation costs as the run it predicts."""
     exp = {"name": "planprobe", "tasks": ["thesis/double_pendulum"], "methods": [{"method": "ea"}], "seeds": 2,
            "profiles": {"smoke": {"seeds": [0], "budget": {"env_steps": 40_000, "eval_every": 40_000, "eval_episodes": 1}},
                         "quick": {"seeds": [1], "budget": {"env_steps": 80_000, "eval_every": 80_000, "eval_episodes": 1}}}}
     path = tmp_path / "planprobe.yaml"
     path.write_text(yaml.safe_dump(exp))
     results, rates = tmp_path / "results", tmp_path / "rates.json"
-    assert runner.run_matrix(str(path), "smoke", results=results, jobs=1, backend="inline", progress=False).ok
+    assert runner.run_matrix(str(path), "smoke", results=results, jobs=1, progress=False).ok
     assert cli(["perf", "rates", str(path), "--profile", "smoke", "--results", str(results), "--jobs", "1",
                 "--out", str(rates)]) == 0
     table = plan.load_rates(rates)
     assert table.jobs == 1 and table.rates["thesis/double_pendulum"]["ea"] > 0
     expected = plan.make_plan(runner.expand(str(path), "quick"), table).wall_s
     t0 = time.monotonic()
-    assert runner.run_matrix(str(path), "quick", results=results, jobs=1, backend="inline", progress=False).ok
+    assert runner.run_matrix(str(path), "quick", results=results, jobs=1, progress=False).ok
     measured = time.monotonic() - t0
     assert 0.5 <= expected / measured <= 2.0, (expected, measured)
     capsys.readouterr()

@@ -6,8 +6,9 @@ import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
-    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
+    p.add_argument("experiment", metavar="EXP",
+                   help="experiment name (bench/experiments/<name>.yaml) or path to its YAML file")
+    p.add_argument("--profile", required=True, help="budget profile defined by the experiment (smoke, quick, thesis)")
     p.add_argument("--jobs", type=int, default=None,
                    help="runs at once (Ray: slots; default: as many as when the rates were measured)")
     p.add_argument("--backend", choices=["local", "ray"], default="local",
@@ -22,9 +23,6 @@ def main(args: argparse.Namespace) -> int:
     from bench.run import plan, runner
     from bench.run.spec import ExperimentError, load_experiment
 
-    if args.jobs is not None and args.jobs < 1:
-        print(f"locobench plan: --jobs={args.jobs} must be >= 1", file=sys.stderr)
-        return 2
     try:
         table = plan.load_rates(args.rates or plan.RATES)
         specs = runner.select(runner.expand(load_experiment(args.experiment), args.profile),

@@ -14,9 +14,9 @@ import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", metavar="EXP", help="experiment file, or a name in bench/experiments/")
-    p.add_argument("--profile", required=True, choices=["smoke", "quick", "thesis"], help="budget profile")
-    p.add_argument("--results", default="results", help="results root (default: ./results)")
+    from bench.cli import add_spec_arguments
+
+    add_spec_arguments(p)
     p.add_argument("--jobs", type=int, required=True,
                    help="how many runs executed at once when these runs were computed (the runner's --jobs); "
                         "with --measure, how many to run at once now")
@@ -34,9 +34,6 @@ def main(args: argparse.Namespace) -> int:
     from bench.run import plan, runner
     from bench.run.spec import ExperimentError, load_experiment
 
-    if args.jobs < 1:
-        print(f"locobench perf rates: --jobs={args.jobs} must be >= 1", file=sys.stderr)
-        return 2
     if args.steps < 1:
         print(f"locobench perf rates: --steps={args.steps} must be >= 1", file=sys.stderr)
         return 2

@@ -189,7 +189,7 @@ def measure_rates(specs: list, results: str | Path, jobs: int, source: str = "")
     acc: dict[tuple[str, str], list[float]] = {}
     for s in specs:
         rd = store.run_dir(results, s.experiment, s.profile, s.run_id)
-        if store.read_state(rd) != "done":
+        if store.unfinished_reason(rd) is not None:   # the one definition of "finished"
             continue
         prov = json.loads((rd / "provenance.json").read_text())
         if prov.get("wall_s") and prov.get("env_steps"):
