@@ -101,16 +101,39 @@ class Budget:
             raise RuntimeError("Budget.make_env: no env factory bound (the harness binds one)")
         return MeteredEnv(self._env_factory(seed), self.meter)
 
-    def make_vec_env(self, n_envs: int, seed: int, subprocess: bool | None = None):
-        """A metered SB3 ``VecEnv`` of ``n_envs`` copies (each ``step`` counts ``n_envs``).
+    def make_vec_env(self, n_envs: int, seed: int, subprocess: bool | None = None, *,
+                     batched: bool | None = None, workers: int | None = None, **vector_kwargs: Any):
+        """``n_envs`` metered copies of the bound env; env ``i``'s first episode is ``reset(seed=seed + i)``.
 
-        Env ``i`` is seeded ``seed + i``. ``subprocess`` defaults to True when
-        ``n_envs > 1`` and more than one core is available.
+        Thesis bodies (the factory's env is a ``tasks.gym_env.BodyEnv`` under only ``gymnasium.make``'s
+        wrappers): a :class:`tasks.vector.ThesisVectorEnv` (a ``gymnasium.vector.VectorEnv`` stepping
+        all copies in batched MuJoCo calls on ``workers`` processes, None = all cores; ``subprocess=False``
+        means one process; ``vector_kwargs`` such as ``autoreset_mode`` go to it), metered per env step.
+        Other tasks, or ``batched=False``: today's SB3 ``VecEnv`` (``DummyVecEnv``, or ``SubprocVecEnv``
+        when ``subprocess``, default when ``n_envs > 1`` and more than one core), each ``step`` counting
+        ``n_envs``. ``tasks.vector.to_sb3(venv)`` gives an SB3 ``VecEnv`` in both cases.
         """
         from algorithms.metering import make_metered_vec_env
 
         if self._env_factory is None:
             raise RuntimeError("Budget.make_vec_env: no env factory bound (the harness binds one)")
+        if batched is not False:
+            from tasks.vector import ThesisVectorEnv, body_of_env
+
+            probe = self._env_factory(seed)
+            found = body_of_env(probe)
+            probe.close()
+            if found is None and batched:
+                raise ValueError("Budget.make_vec_env: batched=True needs a thesis task (a BodyEnv from the factory)")
+            if found is not None:
+                body, horizon = found
+                if subprocess is False:
+                    workers = 1
+                return ThesisVectorEnv(body, n_envs, seed, horizon=horizon, workers=workers, meter=self.meter,
+                                       **vector_kwargs)
+        if vector_kwargs or workers is not None:
+            raise ValueError(f"Budget.make_vec_env: {sorted(vector_kwargs) + (['workers'] if workers else [])} "
+                             f"apply to thesis tasks' batched vector env only")
         return make_metered_vec_env(self._env_factory, n_envs, seed, self.meter, subprocess)
 
 

@@ -49,75 +49,22 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from mujoco import batch as mjbatch
 
 from algorithms.policies import PolicySpec, forward_plan
-from tasks.base import Body, make_rng, reset_episode
+from tasks.base import Body, make_rng
+from tasks.vector import (INTEGRATION as _INTEGRATION, NOISE_BLOCK as _NOISE_BLOCK, STAGE_VEL as _STAGE_VEL,
+                          BatchedBody, additive_gaussian_noise_std, default_workers, fast_reset_is_exact)
 
-_NOISE_BLOCK = 256  # motor-noise draws per block (any block size gives the same numbers)
+__all__ = ["PopulationEvaluator", "LockstepRunner", "episode_seed", "job_order", "job_totals",
+           "additive_gaussian_noise_std", "fast_reset_is_exact", "default_workers"]
+
 _PREFETCH = 16  # episodes a worker takes and resets at a time (any number gives the same numbers)
-_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
-_STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 
 
 def episode_seed(seed: int, generation: int, index: int, episode: int = 0) -> int:
     """The Gym reset seed of one training episode (below the evaluation seed range)."""
     state = np.random.SeedSequence([int(seed), int(generation), int(index), int(episode)]).generate_state(1)
     return int(state[0]) % 999_999_937
-
-
-def additive_gaussian_noise_std(body: Body) -> float | None:
-    """``std`` if ``body.ctrl_from_action(a, rng)`` equals ``clip(a) + rng.normal(0, std, act_dim)``
-    bit for bit (checked on random in- and out-of-range actions, generator states included), else None."""
-    std = getattr(body, "motor_noise_std", None)
-    if std is None or type(body).ctrl_from_action is Body.ctrl_from_action:
-        return None
-    probe = np.random.default_rng(12345)
-    for trial in range(6):
-        a = probe.uniform(-2.0, 2.0, size=body.act_dim)
-        r1, r2 = make_rng(777 + trial), make_rng(777 + trial)
-        c1 = np.asarray(body.ctrl_from_action(a.copy(), r1), dtype=np.float64).reshape(-1)
-        c2 = np.clip(a, -1.0, 1.0) + r2.normal(0.0, std, size=body.act_dim)
-        if c1.shape != c2.shape or not np.array_equal(c1, c2) or r1.bit_generator.state != r2.bit_generator.state:
-            return None
-    return float(std)
-
-
-def _reset_fast(body: Body, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
-    """``mj_resetData`` then ``body.reset`` (which ends with ``mj_forward``): :func:`reset_episode`
-    without its two actuation-free ``mj_forward`` calls, for bodies where they change nothing."""
-    mujoco.mj_resetData(model, data)
-    body.reset(model, data, rng)
-
-
-def fast_reset_is_exact(body: Body, model: mujoco.MjModel, trials: int = 4) -> bool:
-    """True if :func:`_reset_fast` leaves the same state, sensors and generator as :func:`reset_episode`.
-
-    ``mj_forward`` writes only derived quantities, so the first call is redundant when
-    ``body.reset`` reads none of them, and the last one when the body's own closing
-    ``mj_forward`` with the (zero) controls computes the same sensors as one with actuation
-    disabled. Checked from a data left dirty by random steps (as the lockstep scratch is
-    between episodes), on several seeds.
-    """
-    d1, d2 = mujoco.MjData(model), mujoco.MjData(model)
-    probe = np.random.default_rng(4321)
-    for trial in range(trials):
-        ctrl = probe.uniform(-1.0, 1.0, model.nu)
-        for d in (d1, d2):  # the same dirty start for both
-            mujoco.mj_resetData(model, d)
-            d.ctrl[:] = ctrl
-            for _ in range(5):
-                mujoco.mj_step(model, d)
-        r1, r2 = make_rng(99 + trial), make_rng(99 + trial)
-        reset_episode(body, model, d1, r1)
-        _reset_fast(body, model, d2, r2)
-        s1, s2 = (np.empty(mujoco.mj_stateSize(model, _INTEGRATION)) for _ in range(2))
-        mujoco.mj_getState(model, d1, s1, _INTEGRATION)
-        mujoco.mj_getState(model, d2, s2, _INTEGRATION)
-        if not (np.array_equal(s1, s2) and np.array_equal(d1.sensordata, d2.sensordata)
-                and r1.bit_generator.state == r2.bit_generator.state):
-            return False
-    return True
 
 
 @dataclasses.dataclass
@@ -146,14 +93,11 @@ class LockstepRunner:
         self.batch = int(batch)
         if self.batch < 1:
             raise ValueError(f"lockstep 'batch'={batch!r} must be >= 1")
-        self.model = body.make_model()
-        self.scratch = mujoco.MjData(self.model)  # resets run here; the state is then copied into a slot
-        self.sim = mjbatch.Batch(self.model, self.batch, nthread=1, persistent=True)
-        self.ctrl, self.sensordata = self.sim.bind("ctrl"), self.sim.bind("sensordata")
+        bb = BatchedBody(body, self.batch)  # model, reset scratch, Batch, and which reset / noise path
+        self.model, self.scratch, self.sim = bb.model, bb.scratch, bb.sim
+        self.ctrl, self.sensordata = bb.ctrl, bb.sensordata
         self.ids = np.arange(self.batch, dtype=np.int32)
-        self.reset = _reset_fast if fast_reset_is_exact(body, self.model) else reset_episode
-        self.noise_std = additive_gaussian_noise_std(body)
-        self.plain_clip = type(body).ctrl_from_action is Body.ctrl_from_action
+        self.reset, self.noise_std, self.plain_clip = bb.reset, bb.noise_std, bb.plain_clip
         #: perf only: keep (episode seed, applied controls) of every episode of the last run
         self.log_ctrl = False
         self.ctrl_log: list[tuple[int, np.ndarray]] = []
@@ -476,13 +420,6 @@ def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batc
             conn.send(("ok", (rec, time.process_time() - cpu0)))
         except Exception:
             conn.send(("error", traceback.format_exc()))
-
-
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - non-Linux
-        return os.cpu_count() or 1
 
 
 class PopulationEvaluator:

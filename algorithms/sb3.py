@@ -136,7 +136,8 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
 
     torch.set_num_threads(1)   # tiny nets: threads only add overhead and non-determinism
     cfg = _resolve(kind, task, config)
-    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"])
+    # SB3's own DummyVecEnv / SubprocVecEnv (the reference baseline), not the batched thesis vector env
+    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"], batched=False)
     norm = None
     if kind == "ppo" and cfg["normalize"]:
         venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))

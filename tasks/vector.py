@@ -1,0 +1,713 @@
+"""One vector env for the thesis bodies: n copies stepped in batched MuJoCo calls over the machine's cores.
+
+``make_vector_env(task, n, seed, workers=None, meter=None)`` returns a :class:`ThesisVectorEnv`, a
+``gymnasium.vector.VectorEnv``. Env ``i``'s trajectory is bit for bit the one the single Gym env
+(``task.make_env()``, :class:`tasks.gym_env.BodyEnv`) gives after ``reset(seed=seed + i)`` and the same
+actions: observations, rewards, terminations, truncations and the ``reward_<name>`` info terms; that
+seeding is :meth:`algorithms.base.Budget.make_vec_env`'s. The body's own code runs (``Body.reset``,
+``ctrl_from_action``, ``lockstep_plan``, ``reward_terms``); nothing about a body is defined here.
+
+How it steps. The envs are split into ``workers`` contiguous shares; share 0 runs in the calling
+process, the others in forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
+Each share holds one persistent ``mujoco.batch.Batch`` of its envs, so a step is one Python call per
+share, not per env: clip the actions (``np.clip`` to [-1, 1] in float64, as ``BodyEnv.step``), map them
+to controls (a plain clip is a copy; verified additive Gaussian motor noise is pre-drawn per env in
+blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
+env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
+:func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
+stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
+per step there is one byte message to and from each worker. Results do not depend on ``workers``
+(each env's arithmetic is independent of the rows beside it).
+
+RNG. Every env has its own ``numpy.random.Generator`` (:func:`tasks.base.make_rng`, as Gymnasium seeds
+``np_random``), drawn from in the single env's order: the reset noise at each reset, then the motor
+noise of each step. ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (a list gives one seed per env);
+``reset()`` without a seed continues every env's stream (the first one uses the construction ``seed``).
+Autoresets continue the stream, as ``BodyEnv.reset()`` without a seed does.
+
+Autoreset (Gymnasium 1.x, ``metadata["autoreset_mode"]``). The default is ``AutoresetMode.SAME_STEP``
+(as Stable-Baselines3's vec envs): when env ``i``'s episode ends at a step (``terminations[i]`` or
+``truncations[i]``; truncation = the body's ``horizon`` steps), that step's return values for ``i`` are
+its reward and flags, but ``obs[i]`` is already the first observation of its next episode (reset in the
+same call); the final observation is ``infos["final_obs"][i]`` and the final step's info (the reward
+terms) ``infos["final_info"]`` (masks ``infos["_final_obs"]``, ``infos["final_info"]["_reward_<name>"]``).
+The top-level ``infos["reward_<name>"]`` arrays hold the steps that did not end an episode
+(``infos["_reward_<name>"]`` masks them), exactly as ``gymnasium.vector.SyncVectorEnv`` in SAME_STEP
+mode. So a trajectory of env ``i`` runs from a reset observation to the step with ``terminations[i] or
+truncations[i]``; bootstrap a truncation from ``infos["final_obs"][i]``.
+
+``autoreset_mode=NEXT_STEP`` is Gymnasium's default: the ending step returns the final observation, and
+env ``i``'s next ``step`` ignores its action and resets it (reward 0, flags False, not metered).
+``autoreset_mode=DISABLED``: an env whose episode ended is not stepped again (its action is ignored,
+not metered; it returns its final observation, reward 0 and flags False) until
+``reset(options={"reset_mask": mask})`` resets it -- for collecting exactly one whole trajectory per env.
+:attr:`ThesisVectorEnv.ended` shows which envs wait for a reset.
+
+Metering: ``meter.add(k)`` (an :class:`algorithms.base.StepMeter` or anything with ``add``) at each
+``step``, ``k`` = the number of envs whose physics stepped. :class:`SB3VecEnv` (or :func:`to_sb3`) is a
+Stable-Baselines3 ``VecEnv`` over a SAME_STEP vector env (``terminal_observation`` and
+``TimeLimit.truncated`` in the infos, auto-reset, float64 rewards as ``SubprocVecEnv`` gives).
+"""
+from __future__ import annotations
+
+import dataclasses
+import mmap
+import multiprocessing as mp
+import os
+import traceback
+import weakref
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from mujoco import batch as mjbatch
+
+from tasks.base import Body, make_rng, reset_episode
+
+NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
+INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+_MODES = {m.value: m for m in AutoresetMode}
+
+
+# --- shared with the EA's lockstep evaluation (algorithms/population_eval.py) ------------------------
+
+def default_workers() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return os.cpu_count() or 1
+
+
+def additive_gaussian_noise_std(body: Body) -> float | None:
+    """``std`` if ``body.ctrl_from_action(a, rng)`` equals ``clip(a) + rng.normal(0, std, act_dim)``
+    bit for bit (checked on random in- and out-of-range actions, generator states included), else None."""
+    std = getattr(body, "motor_noise_std", None)
+    if std is None or type(body).ctrl_from_action is Body.ctrl_from_action:
+        return None
+    probe = np.random.default_rng(12345)
+    for trial in range(6):
+        a = probe.uniform(-2.0, 2.0, size=body.act_dim)
+        r1, r2 = make_rng(777 + trial), make_rng(777 + trial)
+        c1 = np.asarray(body.ctrl_from_action(a.copy(), r1), dtype=np.float64).reshape(-1)
+        c2 = np.clip(a, -1.0, 1.0) + r2.normal(0.0, std, size=body.act_dim)
+        if c1.shape != c2.shape or not np.array_equal(c1, c2) or r1.bit_generator.state != r2.bit_generator.state:
+            return None
+    return float(std)
+
+
+def reset_fast(body: Body, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+    """``mj_resetData`` then ``body.reset`` (which ends with ``mj_forward``): :func:`reset_episode`
+    without its two actuation-free ``mj_forward`` calls, for bodies where they change nothing."""
+    mujoco.mj_resetData(model, data)
+    body.reset(model, data, rng)
+
+
+def fast_reset_is_exact(body: Body, model: mujoco.MjModel, trials: int = 4) -> bool:
+    """True if :func:`reset_fast` leaves the same state, sensors and generator as :func:`reset_episode`.
+
+    ``mj_forward`` writes only derived quantities, so the first call is redundant when
+    ``body.reset`` reads none of them, and the last one when the body's own closing
+    ``mj_forward`` with the (zero) controls computes the same sensors as one with actuation
+    disabled. Checked from a data left dirty by random steps (as a reset scratch data is
+    between episodes), on several seeds.
+    """
+    d1, d2 = mujoco.MjData(model), mujoco.MjData(model)
+    probe = np.random.default_rng(4321)
+    for trial in range(trials):
+        ctrl = probe.uniform(-1.0, 1.0, model.nu)
+        for d in (d1, d2):  # the same dirty start for both
+            mujoco.mj_resetData(model, d)
+            d.ctrl[:] = ctrl
+            for _ in range(5):
+                mujoco.mj_step(model, d)
+        r1, r2 = make_rng(99 + trial), make_rng(99 + trial)
+        reset_episode(body, model, d1, r1)
+        reset_fast(body, model, d2, r2)
+        s1, s2 = (np.empty(mujoco.mj_stateSize(model, INTEGRATION)) for _ in range(2))
+        mujoco.mj_getState(model, d1, s1, INTEGRATION)
+        mujoco.mj_getState(model, d2, s2, INTEGRATION)
+        if not (np.array_equal(s1, s2) and np.array_equal(d1.sensordata, d2.sensordata)
+                and r1.bit_generator.state == r2.bit_generator.state):
+            return False
+    return True
+
+
+class BatchedBody:
+    """A body's model, a reset scratch data and one persistent ``nsim``-slot ``mujoco.batch.Batch`` on this
+    thread, with the body facts the lockstep loops need: which reset is exact, which motor-noise path."""
+
+    def __init__(self, body: Body, nsim: int) -> None:
+        self.body = body
+        self.model = body.make_model()
+        self.scratch = mujoco.MjData(self.model)  # resets run here; the state is then copied into a slot
+        self.sim = mjbatch.Batch(self.model, int(nsim), nthread=1, persistent=True)
+        self.ctrl, self.sensordata = self.sim.bind("ctrl"), self.sim.bind("sensordata")
+        self.reset = reset_fast if fast_reset_is_exact(body, self.model) else reset_episode
+        self.noise_std = additive_gaussian_noise_std(body)
+        self.plain_clip = type(body).ctrl_from_action is Body.ctrl_from_action
+
+    def reset_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Reset the scratch data with ``rng``: (its integration state, the observation)."""
+        self.reset(self.body, self.model, self.scratch, rng)
+        state = np.empty(self.sim.state.shape[1])
+        mujoco.mj_getState(self.model, self.scratch, state, INTEGRATION)
+        return state, np.asarray(self.body.observation(self.scratch.sensordata), dtype=np.float64)
+
+
+# --- the vector env --------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Names, dtypes and shapes of the arrays in the shared block (rows = envs)."""
+
+    n: int
+    obs_dim: int
+    act_dim: int
+    n_terms: int
+
+    def fields(self) -> list[tuple[str, Any, tuple[int, ...]]]:
+        n = self.n
+        return [("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
+                ("final_obs", np.float64, (n, self.obs_dim)), ("reward", np.float64, (n,)),
+                ("terms", np.float64, (n, max(1, self.n_terms))), ("seed", np.int64, (n,)),
+                ("term", np.bool_, (n,)), ("trunc", np.bool_, (n,)), ("do_step", np.bool_, (n,)),
+                ("do_reset", np.bool_, (n,)), ("has_seed", np.bool_, (n,))]
+
+    def nbytes(self) -> int:
+        return max(8, sum(-(-int(np.prod(s)) * np.dtype(d).itemsize // 8) * 8 for _, d, s in self.fields()))
+
+    def views(self, buf: Any) -> dict[str, np.ndarray]:
+        out, off = {}, 0
+        for name, dtype, shape in self.fields():
+            out[name] = np.ndarray(shape, dtype=dtype, buffer=buf, offset=off)
+            off += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // 8) * 8
+        return out
+
+
+class _Share:
+    """Envs ``lo..hi-1`` of a vector env in one process: their batch, generators and step counters."""
+
+    def __init__(self, body: Body, horizon: int, lo: int, hi: int, seed: int | None,
+                 views: dict[str, np.ndarray], info_terms: bool) -> None:
+        self.lo, self.hi, self.k = lo, hi, hi - lo
+        self.horizon = int(horizon)
+        self.bb = bb = BatchedBody(body, self.k)
+        self.body = body
+        self.v = {name: a[lo:hi] for name, a in views.items()}
+        self.info_terms = info_terms
+        self.ids = np.arange(self.k, dtype=np.int32)
+        self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
+        self.rngs: list[np.random.Generator | None] = [None] * self.k
+        self.t = np.zeros(self.k, dtype=np.int64)
+        self.a = np.zeros((self.k, body.act_dim))       # clipped float64 actions
+        self.obs = np.zeros((self.k, body.obs_dim))     # lockstep_plan's observation buffer
+        self.plan = body.lockstep_plan(bb.sensordata, self.a, self.obs)
+        if bb.noise_std is not None:  # pre-drawn motor noise: the block, the generator state before it, draws used
+            self.noise = np.zeros((self.k, NOISE_BLOCK, body.act_dim))
+            self.noise_state: list[Any] = [None] * self.k
+            self.used = np.zeros(self.k, dtype=np.int64)
+
+    # -- generators -------------------------------------------------------------------------------
+    def _new_block(self, r: int) -> None:
+        rng = self.rngs[r]
+        self.noise_state[r] = rng.bit_generator.state
+        self.noise[r] = rng.normal(0.0, self.bb.noise_std, size=(NOISE_BLOCK, self.body.act_dim))
+        self.used[r] = 0
+
+    def _sync(self, r: int) -> None:
+        """Put env ``r``'s generator where the single env's is: rewind the pre-drawn block, redraw the used part."""
+        if self.bb.noise_std is not None and self.noise_state[r] is not None:
+            rng = self.rngs[r]
+            rng.bit_generator.state = self.noise_state[r]
+            if self.used[r]:
+                rng.normal(0.0, self.bb.noise_std, size=(int(self.used[r]), self.body.act_dim))
+            self.noise_state[r] = None
+
+    def reset_env(self, r: int, seed: int | None) -> None:
+        """Reset env ``r`` (share row) into its slot: a new generator from ``seed``, else its stream continued."""
+        if seed is not None:
+            self.rngs[r] = make_rng(int(seed))
+            if self.bb.noise_std is not None:
+                self.noise_state[r] = None
+        elif self.rngs[r] is None:
+            self.rngs[r] = make_rng(self.first_seed[r])
+        else:
+            self._sync(r)
+        state, obs = self.bb.reset_state(self.rngs[r])
+        self.bb.sim.state[r] = state
+        self.v["obs"][r] = obs
+        self.t[r] = 0
+        if self.bb.noise_std is not None:
+            self._new_block(r)
+
+    # -- commands ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Reset the rows flagged ``do_reset`` (seeded where ``has_seed``)."""
+        v = self.v
+        for r in np.flatnonzero(v["do_reset"]).tolist():
+            self.reset_env(r, int(v["seed"][r]) if v["has_seed"][r] else None)
+
+    def step(self, same_step: bool) -> None:
+        """Reset the ``do_reset`` rows (NEXT_STEP), step the ``do_step`` rows, autoreset if ``same_step``."""
+        v, bb, k = self.v, self.bb, self.k
+        stepping = v["do_step"]
+        n_step = int(np.count_nonzero(stepping))
+        resets = np.flatnonzero(v["do_reset"]).tolist()
+        for r in resets:
+            self.reset_env(r, None)
+        if n_step:
+            everyone = n_step == k
+            rows = None if everyone else np.flatnonzero(stepping)
+            np.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's clip, float64
+            self._controls(rows)
+            bb.sim.step(None if everyone else self.ids[rows], 1, STAGE_VEL)  # mj_step2, then mj_step1
+            reward, term = self.plan()  # observation into self.obs
+            if self.info_terms:
+                terms = self.body.reward_terms(bb.sensordata, self.a)
+                for j, val in enumerate(terms.values()):
+                    v["terms"][:, j] = val
+            if everyone:
+                self.t += 1
+                v["obs"][:] = self.obs
+                v["reward"][:] = reward
+                v["term"][:] = term
+                np.greater_equal(self.t, self.horizon, out=v["trunc"])
+            else:
+                self.t[rows] += 1
+                v["obs"][rows] = self.obs[rows]
+                v["reward"][:] = np.where(stepping, reward, 0.0)
+                v["term"][:] = term & stepping
+                v["trunc"][:] = (self.t >= self.horizon) & stepping
+        else:
+            v["reward"][:], v["term"][:], v["trunc"][:] = 0.0, False, False
+        if resets:
+            v["reward"][resets], v["term"][resets], v["trunc"][resets] = 0.0, False, False
+        if same_step:
+            ended = np.flatnonzero(v["term"] | v["trunc"]).tolist()
+            for r in ended:
+                v["final_obs"][r] = v["obs"][r]
+                self.reset_env(r, None)
+
+    def _controls(self, rows: np.ndarray | None) -> None:
+        """``data.ctrl`` of the stepping rows from their clipped actions (module doc: motor noise)."""
+        bb, a = self.bb, self.a
+        if bb.plain_clip:
+            if rows is None:
+                bb.ctrl[:] = a
+            else:
+                bb.ctrl[rows] = a[rows]
+            return
+        idx = np.arange(self.k) if rows is None else rows
+        if bb.noise_std is not None:
+            for r in idx[self.used[idx] >= NOISE_BLOCK].tolist():  # the next block of this env's draws
+                self._new_block(r)
+            bb.ctrl[idx] = a[idx] + self.noise[idx, self.used[idx]]
+            self.used[idx] += 1
+            return
+        for r in idx.tolist():
+            bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
+
+
+def _worker_main(conn: Any, layout: _Layout, buf: Any, body: Body, horizon: int, lo: int, hi: int,
+                 seed: int | None, info_terms: bool) -> None:
+    """A worker process: its share of the envs, one byte command at a time (s/S step, r reset, q quit)."""
+    try:
+        share = _Share(body, horizon, lo, hi, seed, layout.views(buf), info_terms)
+    except Exception:
+        conn.send_bytes(b"e" + traceback.format_exc().encode())
+        return
+    conn.send_bytes(b"k")
+    while True:
+        try:
+            cmd = conn.recv_bytes()
+        except EOFError:
+            return
+        if cmd == b"q":
+            return
+        try:
+            if cmd == b"r":
+                share.reset()
+            else:
+                share.step(cmd == b"S")
+            conn.send_bytes(b"k")
+        except Exception:
+            conn.send_bytes(b"e" + traceback.format_exc().encode())
+
+
+def _stop_workers(conns: list[Any], procs: list[Any]) -> None:
+    for c in conns:
+        try:
+            c.send_bytes(b"q")
+        except (BrokenPipeError, OSError):
+            pass
+    for p in procs:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.terminate()
+            p.join(timeout=5)
+    for c in conns:
+        c.close()
+
+
+class ThesisVectorEnv(gymnasium.vector.VectorEnv):
+    """``num_envs`` copies of a thesis body as a Gymnasium vector env (see the module doc for the semantics).
+
+    Made by :func:`make_vector_env`. Spaces are the single env's (float64 observations, a float32
+    ``Box(-1, 1)`` action space); actions of any float dtype are cast to float64, not rounded to float32,
+    exactly as ``BodyEnv.step`` does.
+    """
+
+    def __init__(self, body: Body, n: int, seed: int | None, *, horizon: int, workers: int | None = None,
+                 meter: Any = None, autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+                 info_terms: bool = True, name: str | None = None) -> None:
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+            raise ValueError(f"argument 'n'={n!r} must be a positive int (the number of envs)")
+        if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+            raise ValueError(f"argument 'seed'={seed!r} must be a non-negative int or None")
+        w = default_workers() if workers is None else workers
+        if not isinstance(w, (int, np.integer)) or isinstance(w, bool) or w < 1:
+            raise ValueError(f"argument 'workers'={workers!r} must be a positive int or None (all cores)")
+        mode = _MODES.get(autoreset_mode, autoreset_mode) if isinstance(autoreset_mode, str) else autoreset_mode
+        if mode not in tuple(AutoresetMode):
+            raise ValueError(f"argument 'autoreset_mode'={autoreset_mode!r} is not allowed; allowed values: "
+                             f"{[m.value for m in AutoresetMode]} (or gymnasium.vector.AutoresetMode members)")
+        if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"argument 'horizon'={horizon!r} must be a positive int")
+        self.body, self.num_envs, self.horizon = body, int(n), int(horizon)
+        self.workers = min(int(w), self.num_envs)
+        self.autoreset_mode, self.meter, self.info_terms = mode, meter, bool(info_terms)
+        self.name = name or getattr(body, "harness_name", type(body).__name__)
+        self.metadata = {"autoreset_mode": mode, "render_modes": []}
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(body.obs_dim,), dtype=np.float64)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(body.act_dim,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        if seed is not None:
+            self.action_space.seed(int(seed))
+        # the names of the info terms, from one evaluation of the body's reward terms
+        with np.errstate(all="ignore"):
+            probe = np.zeros((1, body.make_model().nsensordata))
+            self.term_names = [f"reward_{k}" for k in body.reward_terms(probe, np.zeros((1, body.act_dim)))]
+        self._layout = _Layout(self.num_envs, body.obs_dim, body.act_dim, len(self.term_names))
+        # MAP_SHARED anonymous memory: shared with the workers forked below
+        self._mm = mmap.mmap(-1, self._layout.nbytes())
+        self._v = self._layout.views(self._mm)
+        bounds = [self.num_envs * w // self.workers for w in range(self.workers + 1)]
+        self._conns: list[Any] = []
+        self._procs: list[Any] = []
+        if self.workers > 1:
+            if "fork" not in mp.get_all_start_methods():
+                raise ValueError(f"argument 'workers'={workers!r}: more than one worker needs the 'fork' start method")
+            ctx = mp.get_context("fork")
+            for w in range(1, self.workers):
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker_main, daemon=True,
+                                args=(child, self._layout, self._mm, body, self.horizon, bounds[w], bounds[w + 1],
+                                      seed, self.info_terms))
+                p.start()
+                child.close()
+                self._procs.append(p)
+                self._conns.append(parent)
+        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs)
+        try:
+            self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
+        finally:
+            self._wait()  # the workers' "ready" (raises if one failed)
+        self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
+        self._needs_reset = True
+
+    # -- process round trips --------------------------------------------------------------------------
+    def _wait(self) -> None:
+        """One reply from every worker (all are read before an error is raised, to stay in step)."""
+        errors = []
+        for c in self._conns:
+            try:
+                msg = c.recv_bytes()
+            except EOFError:
+                msg = b"eworker process died"
+            if msg != b"k":
+                errors.append(msg[1:].decode(errors="replace"))
+        if errors:
+            raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
+
+    def _run(self, cmd: bytes) -> None:
+        for c in self._conns:
+            c.send_bytes(cmd)
+        try:
+            if cmd == b"r":
+                self._share.reset()
+            else:
+                self._share.step(cmd == b"S")
+        finally:
+            self._wait()
+
+    # -- Gymnasium API --------------------------------------------------------------------------------
+    @property
+    def ended(self) -> np.ndarray:
+        """Envs whose episode ended and that wait for a reset (NEXT_STEP: the next step; DISABLED: a reset_mask)."""
+        return self._ended.copy()
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env (or those in ``options["reset_mask"]``); ``seed``: None, int (env i: seed + i) or a list."""
+        self._check_open()
+        n, v = self.num_envs, self._v
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"reset: 'seed' has {len(seeds)} entries; expected num_envs={n}")
+        for s in seeds:
+            if s is not None and not (isinstance(s, (int, np.integer)) and s >= 0):
+                raise ValueError(f"reset: seed {s!r} must be a non-negative int or None")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise ValueError(f"reset: unknown options {sorted(options)}; allowed: ['reset_mask']")
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+                raise ValueError(f"reset: options['reset_mask'] must be a numpy bool array of shape ({n},)")
+            if not mask.any():
+                raise ValueError("reset: options['reset_mask'] must contain at least one True value")
+            if self._needs_reset and not mask.all():
+                raise ValueError("reset: the first reset must reset every env (no reset_mask)")
+        v["do_reset"][:] = mask
+        v["has_seed"][:] = [s is not None for s in seeds]
+        v["seed"][:] = [0 if s is None else s for s in seeds]
+        self._run(b"r")
+        self._ended[mask] = False
+        self._needs_reset = False
+        return v["obs"].copy(), {}
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every env with its row of ``actions`` ``(num_envs, act_dim)``; see the module doc for autoresets."""
+        self._check_open()
+        if self._needs_reset:
+            raise RuntimeError("ThesisVectorEnv.step called before reset()")
+        v, n, mode = self._v, self.num_envs, self.autoreset_mode
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (n, self.body.act_dim):
+            if a.size != n * self.body.act_dim:
+                raise ValueError(f"step: actions have shape {np.shape(actions)}; expected ({n}, {self.body.act_dim})")
+            a = a.reshape(n, self.body.act_dim)
+        v["actions"][:] = a
+        ended = self._ended
+        if mode is AutoresetMode.SAME_STEP or not ended.any():
+            v["do_step"][:] = True
+            v["do_reset"][:] = False
+            stepped = n
+        else:
+            np.logical_not(ended, out=v["do_step"])
+            v["do_reset"][:] = ended if mode is AutoresetMode.NEXT_STEP else False
+            stepped = n - int(np.count_nonzero(ended))
+        same = mode is AutoresetMode.SAME_STEP
+        self._run(b"S" if same else b"s")
+        if self.meter is not None and stepped:
+            self.meter.add(stepped)
+        term, trunc = v["term"].copy(), v["trunc"].copy()
+        done = term | trunc
+        if mode is AutoresetMode.NEXT_STEP:
+            self._ended = done
+        elif mode is AutoresetMode.DISABLED:
+            self._ended = ended | done
+        infos = self._infos(v["do_step"], done if same else None)
+        return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
+
+    def _infos(self, stepped: np.ndarray, ended: np.ndarray | None) -> dict[str, Any]:
+        """The infos ``SyncVectorEnv`` builds from the single envs' infos (reward terms; SAME_STEP: final_*)."""
+        infos: dict[str, Any] = {}
+        n, v = self.num_envs, self._v
+        show = stepped if ended is None else stepped & ~ended
+        if self.info_terms and show.any():
+            for j, key in enumerate(self.term_names):
+                infos[key] = np.where(show, v["terms"][:, j], 0.0)
+                infos["_" + key] = show.copy()
+        if ended is not None and ended.any():
+            final_obs = np.full(n, None, dtype=object)
+            final_info: dict[str, Any] = {}
+            rows = np.flatnonzero(ended)
+            for r in rows.tolist():
+                final_obs[r] = v["final_obs"][r].copy()
+            if self.info_terms:
+                for j, key in enumerate(self.term_names):
+                    final_info[key] = np.where(ended, v["terms"][:, j], 0.0)
+                    final_info["_" + key] = ended.copy()
+            infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+            infos["final_info"], infos["_final_info"] = final_info, ended.copy()
+        return infos
+
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError("ThesisVectorEnv is closed")
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._finalizer()
+        self._conns, self._procs = [], []
+
+    def __enter__(self) -> "ThesisVectorEnv":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"ThesisVectorEnv({self.name}, num_envs={self.num_envs}, workers={self.workers})"
+
+
+def make_vector_env(task: Any, n: int, seed: int | None, *, workers: int | None = None, meter: Any = None,
+                    autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, horizon: int | None = None,
+                    info_terms: bool = True) -> ThesisVectorEnv:
+    """``n`` batched copies of a thesis task (name, :class:`~tasks.registry.TaskSpec` or :class:`Body`).
+
+    ``horizon`` defaults to the task's (a ``TaskSpec`` with a shorter ``horizon`` truncates there);
+    ``workers`` processes (None: all cores, at most ``n``); ``meter.add(k)`` per step;
+    ``info_terms=False`` leaves the reward terms out of the infos (slightly faster).
+    """
+    if isinstance(task, Body):
+        body, name = task, getattr(task, "harness_name", None)
+        horizon = int(task.horizon if horizon is None else horizon)
+    else:
+        from tasks.registry import TaskSpec, get_task
+        spec = get_task(task) if isinstance(task, str) else task
+        if not isinstance(spec, TaskSpec):
+            raise TypeError(f"argument 'task'={task!r} must be a task name, a TaskSpec or a Body")
+        body = spec.body()
+        if body is None:
+            from tasks.registry import THESIS_TASKS
+            raise ValueError(f"argument 'task'={spec.name!r} has no Body; the vector env runs the thesis tasks: "
+                             f"{sorted(THESIS_TASKS)}")
+        name, horizon = spec.name, int(spec.horizon if horizon is None else horizon)
+    return ThesisVectorEnv(body, n, seed, horizon=horizon, workers=workers, meter=meter,
+                           autoreset_mode=autoreset_mode, info_terms=info_terms, name=name)
+
+
+_NEUTRAL_WRAPPERS = ("OrderEnforcing", "PassiveEnvChecker")
+
+
+def body_of_env(env: Any) -> tuple[Body, int] | None:
+    """(Body, horizon) of a Gym env that is a :class:`tasks.gym_env.BodyEnv` under only behaviour-neutral
+    wrappers (those ``gymnasium.make`` adds), else None (then the vector env would not be the same env)."""
+    from tasks.gym_env import BodyEnv
+    e = env
+    while isinstance(e, gymnasium.Wrapper):
+        if type(e).__name__ not in _NEUTRAL_WRAPPERS:
+            return None
+        e = e.env
+    if type(e) is not BodyEnv:
+        return None
+    return e.body, int(e.horizon)
+
+
+# --- Stable-Baselines3 -----------------------------------------------------------------------------
+
+_SB3_DOC = """A Stable-Baselines3 ``VecEnv`` over a SAME_STEP :class:`ThesisVectorEnv` (``SB3VecEnv(venv)``).
+
+    ``step_wait`` returns (obs, rewards float64, dones, infos): a done env's obs is its next episode's
+    first, its info has ``terminal_observation`` and ``TimeLimit.truncated`` (truncated and not
+    terminated), as ``DummyVecEnv``/``SubprocVecEnv``; ``reset()`` uses the seeds given by ``seed()``
+    once, else continues every env's stream. Closing it closes the vector env. (Built on first access
+    of ``tasks.vector.SB3VecEnv``, so importing this module does not import SB3 and torch.)
+    """
+
+
+def _sb3_class() -> type:
+    if "SB3VecEnv" not in globals():
+        from stable_baselines3.common.vec_env import VecEnv
+        globals()["SB3VecEnv"] = _make_sb3_class(VecEnv)
+    return globals()["SB3VecEnv"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "SB3VecEnv":
+        return _sb3_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _make_sb3_class(VecEnv: type) -> type:
+    class _SB3VecEnv(VecEnv):
+        __doc__ = _SB3_DOC
+
+        def __init__(self, venv: ThesisVectorEnv) -> None:
+            if not isinstance(venv, ThesisVectorEnv):
+                raise TypeError(f"SB3VecEnv wraps a ThesisVectorEnv, got {type(venv).__name__}")
+            if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
+                raise ValueError(f"SB3VecEnv needs autoreset_mode SAME_STEP, the vector env has "
+                                 f"{venv.autoreset_mode.value}")
+            self.venv = venv
+            super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+            self._actions: np.ndarray | None = None
+
+        def reset(self) -> np.ndarray:
+            seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+            obs, _ = self.venv.reset(seed=seeds)
+            self._reset_seeds()
+            self._reset_options()
+            self.reset_infos = [{} for _ in range(self.num_envs)]
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = actions
+
+        def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+            obs, rew, term, trunc, infos = self.venv.step(self._actions)
+            dones = term | trunc
+            names = self.venv.term_names
+            cols = [infos[k].tolist() for k in names] if names and names[0] in infos else None
+            final = infos.get("final_info", {})
+            fcols = [final[k].tolist() for k in names] if names and names[0] in final else None
+            out = []
+            for i in range(self.num_envs):
+                src = fcols if dones[i] else cols
+                info = {} if src is None else {k: c[i] for k, c in zip(names, src)}
+                info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                if dones[i]:
+                    info["terminal_observation"] = infos["final_obs"][i]
+                    self.reset_infos[i] = {}
+                out.append(info)
+            return obs, rew, dones, out
+
+        def close(self) -> None:
+            self.venv.close()
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+            return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+            raise AttributeError("SB3VecEnv: the sub-envs of a ThesisVectorEnv have no attributes to set")
+
+        def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list:
+            raise AttributeError(f"SB3VecEnv: the sub-envs of a ThesisVectorEnv have no method {method_name!r}")
+
+        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+            return [False for _ in self._get_indices(indices)]
+
+    _SB3VecEnv.__name__ = _SB3VecEnv.__qualname__ = "SB3VecEnv"
+    _SB3VecEnv.__module__ = __name__
+    return _SB3VecEnv
+
+
+def to_sb3(venv: Any) -> Any:
+    """An SB3 ``VecEnv`` of ``venv``: a :class:`ThesisVectorEnv` is wrapped in :class:`SB3VecEnv`; an SB3
+    ``VecEnv`` (what :meth:`Budget.make_vec_env` gives for gym/ and dmc/ tasks) is returned as it is."""
+    from stable_baselines3.common.vec_env import VecEnv
+    if isinstance(venv, ThesisVectorEnv):
+        return _sb3_class()(venv)
+    if isinstance(venv, VecEnv):
+        return venv
+    raise TypeError(f"to_sb3: expected a ThesisVectorEnv or an SB3 VecEnv, got {type(venv).__name__}")
+
+
+__all__ = ["BatchedBody", "ThesisVectorEnv", "additive_gaussian_noise_std", "body_of_env",
+           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "to_sb3"]
