@@ -16,6 +16,12 @@ The default population, 2048, is a mid-run EA generation: the population
 starts at appendix B's 128 and grows by its offspring (on thesis/walker2d
 quick-profile runs it reaches 2000-3300 individuals by generation 8-10).
 
+``vec``: (b) :class:`tasks.vector.ThesisVectorEnv` (``--envs`` copies on ``--workers`` processes)
+stepping random actions (uniform in [-1, 1], drawn before the timed loop), autoresets included, vs (a)
+the same raw MuJoCo limit as ``ea``, replaying random-action episodes of the same body recorded from the
+single Gym env (reset states and applied controls). Alternating ``--rounds`` as ``ea``; prints both rates,
+``ratio``, per round, and the same per CPU-second (workers' CPU read from ``/proc``).
+
 ``ppo``: dispatched to :func:`bench.perf_ppo.run` (ours vs Stable-Baselines3).
 """
 from __future__ import annotations
@@ -47,6 +53,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--breakdown", action="store_true",
                    help="also time each part of the lockstep loop in one process (us per individual-step)")
     p.add_argument("--json", action="store_true", help="print only the JSON object")
+    v = sub.add_parser("vec", help="the batched thesis vector env vs the raw MuJoCo rate on all cores")
+    v.add_argument("--task", default="thesis/walker2d", help="thesis task name (needs a Body)")
+    v.add_argument("--envs", type=int, default=64, help="copies in the vector env")
+    v.add_argument("--seconds", type=float, default=10.0, help="seconds for each of the two measurements")
+    v.add_argument("--rounds", type=int, default=5, help="alternate the two measurements this many times")
+    v.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    v.add_argument("--no-info-terms", action="store_true", help="leave the reward terms out of the infos")
+    v.add_argument("--spin-s", type=float, default=None,
+                   help="seconds a process busy-waits before it blocks (default: the vector env's)")
+    v.add_argument("--json", action="store_true", help="print only the JSON object")
     q = sub.add_parser("ppo", help="this PPO vs Stable-Baselines3 PPO, same settings")
     try:
         from bench import perf_ppo
@@ -151,21 +167,27 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
     return out
 
 
+def _thesis_setup(args: Any, which: str) -> tuple[Any, Any, int, int]:
+    """(task, a fresh Body, workers, rounds) of a ``perf ea`` / ``perf vec`` run; a task without a Body exits."""
+    from tasks.registry import get_task
+    from tasks.vector import default_workers
+
+    task = get_task(args.task)
+    body = task.body()
+    if body is None:
+        raise SystemExit(f"locobench perf {which}: --task {args.task!r} has no Body; use a thesis/* task")
+    return task, body, args.workers or default_workers(), max(1, int(args.rounds))
+
+
 def run_ea_perf(args: Any) -> dict:
     import os
 
     import numpy as np
 
     from algorithms import ea
-    from algorithms.population_eval import LockstepRunner, PopulationEvaluator, default_workers, episode_seed
-    from tasks.registry import get_task
+    from algorithms.population_eval import LockstepRunner, PopulationEvaluator, episode_seed
 
-    task = get_task(args.task)
-    body = task.body()
-    if body is None:
-        raise SystemExit(f"locobench perf ea: --task {args.task!r} has no Body; use a thesis/* task")
-    workers = args.workers or default_workers()
-    rounds = max(1, int(args.rounds))
+    task, body, workers, rounds = _thesis_setup(args, "ea")
     cfg = ea.resolve_config(task, {"policy": args.policy, **({"precision": args.precision} if args.precision else {})})
     batch = int(args.batch or cfg["lockstep_batch"])
     spec = ea.policy_spec(task, cfg)
@@ -225,10 +247,107 @@ def run_ea_perf(args: Any) -> dict:
             **({"us_per_step_one_process": loop_breakdown(task, spec, batch)} if args.breakdown else {})}
 
 
+def _proc_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a live process (Linux ``/proc``; 0.0 where unavailable)."""
+    import os
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def random_episodes(task: Any, n_episodes: int, seed: int = 0) -> list[tuple[int, Any]]:
+    """(reset seed, applied controls (T, nu)) of ``n_episodes`` random-action episodes of the single Gym env."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    env = task.make_env()
+    out = []
+    for e in range(n_episodes):
+        s = 10_000 + e
+        env.reset(seed=s)
+        ctrls, done = [], False
+        while not done:
+            _, _, term, trunc, _ = env.step(rng.uniform(-1.0, 1.0, size=task.act_dim))
+            ctrls.append(env.unwrapped.data.ctrl.copy())
+            done = term or trunc
+        out.append((s, np.asarray(ctrls)))
+    env.close()
+    return out
+
+
+def run_vec_perf(args: Any) -> dict:
+    import os
+
+    import numpy as np
+
+    from tasks.vector import SPIN_S, ThesisVectorEnv
+
+    task, body, workers, rounds = _thesis_setup(args, "vec")
+    if args.envs < 1:
+        raise SystemExit(f"locobench perf vec: --envs {args.envs} must be >= 1")
+    spin = SPIN_S if args.spin_s is None else float(args.spin_s)
+    load = os.getloadavg()[0]
+    episodes = random_episodes(task, 64)
+    pool = np.random.default_rng(1).uniform(-1.0, 1.0, size=(64, args.envs, task.act_dim))
+    steps = env_steps = ended = 0
+    elapsed = cpu = lim_steps = lim_s = lim_cpu = 0.0
+    per_round = []
+    with ThesisVectorEnv(body, args.envs, 0, horizon=task.horizon, workers=workers, spin_s=spin,
+                         info_terms=not args.no_info_terms, name=task.name) as env:
+        env.reset()
+        for k in range(8):  # warm-up
+            env.step(pool[k])
+        pids = [p.pid for p in env._procs]
+        for _ in range(rounds):
+            r_steps, k = 0, 0
+            c0, p0 = time.process_time(), [_proc_cpu_s(p) for p in pids]
+            t0 = time.perf_counter()
+            while True:
+                _, _, term, trunc, _ = env.step(pool[k % len(pool)])
+                ended += int(np.count_nonzero(term | trunc))
+                r_steps += args.envs
+                k += 1
+                if k % 16 == 0 and time.perf_counter() - t0 >= args.seconds / rounds:
+                    break
+            r_s = time.perf_counter() - t0
+            cpu += time.process_time() - c0 + sum(_proc_cpu_s(p) - c for p, c in zip(pids, p0))
+            steps, elapsed = steps + r_steps, elapsed + r_s
+            l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
+            lim_steps, lim_s, lim_cpu = lim_steps + l_steps, lim_s + l_s, lim_cpu + l_cpu
+            per_round.append(round((r_steps / r_s) / (l_steps / l_s), 3))
+        env_steps = steps
+    rate, limit = steps / elapsed, lim_steps / lim_s
+    return {"task": task.name, "envs": args.envs, "workers": workers, "info_terms": not args.no_info_terms,
+            "spin_s": spin, "rounds": rounds, "env_steps": env_steps, "episodes_ended": ended,
+            "mean_episode_length": round(env_steps / max(ended, 1), 1),
+            "limit_mean_episode_length": round(float(np.mean([len(c) for _, c in episodes])), 1),
+            "load_average_before": round(load, 2),
+            "steps_per_s": round(rate, 1), "limit_steps_per_s": round(limit, 1), "ratio": round(rate / limit, 3),
+            "ratio_per_round": per_round,
+            "steps_per_cpu_s": round(steps / cpu, 1) if cpu > 0 else None,
+            "limit_steps_per_cpu_s": round(lim_steps / lim_cpu, 1),
+            "cpu_ratio": round((steps / cpu) / (lim_steps / lim_cpu), 3) if cpu > 0 else None}
+
+
 def main(args: Any) -> int:
     if args.which == "ppo":
         from bench import perf_ppo
         perf_ppo.run(args)
+        return 0
+    if args.which == "vec":
+        out = run_vec_perf(args)
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(f"thesis vector env on {out['task']} ({out['envs']} envs, {out['workers']} workers, random actions, "
+                  f"mean episode {out['mean_episode_length']} steps)")
+            print(f"  vector env: {out['steps_per_s']:,.0f} steps/s")
+            print(f"  raw MuJoCo mj_step limit, same body's random-action episodes: {out['limit_steps_per_s']:,.0f} steps/s")
+            print(f"  ratio: {out['ratio']:.2f}, per round {out['ratio_per_round']}   (per CPU-second: "
+                  f"{out['steps_per_cpu_s']} vs {out['limit_steps_per_cpu_s']:,.0f}, ratio {out['cpu_ratio']})")
         return 0
     out = run_ea_perf(args)
     if args.json:

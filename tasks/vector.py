@@ -54,6 +54,7 @@ import dataclasses
 import mmap
 import multiprocessing as mp
 import os
+import time
 import traceback
 import weakref
 from collections.abc import Sequence
@@ -70,6 +71,7 @@ from mujoco import batch as mjbatch
 from tasks.base import Body, make_rng, reset_episode
 
 NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
+SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 _MODES = {m.value: m for m in AutoresetMode}
@@ -171,12 +173,15 @@ class _Layout:
     obs_dim: int
     act_dim: int
     n_terms: int
+    workers: int
 
     def fields(self) -> list[tuple[str, Any, tuple[int, ...]]]:
         n = self.n
-        return [("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
+        # seq / ack: per worker, the commands sent and the replies done (a cache line apart)
+        return [("seq", np.int64, (self.workers, 8)), ("ack", np.int64, (self.workers, 8)),
+                ("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
                 ("final_obs", np.float64, (n, self.obs_dim)), ("reward", np.float64, (n,)),
-                ("terms", np.float64, (n, max(1, self.n_terms))), ("seed", np.int64, (n,)),
+                ("terms", np.float64, (max(1, self.n_terms), n)), ("seed", np.int64, (n,)),
                 ("term", np.bool_, (n,)), ("trunc", np.bool_, (n,)), ("do_step", np.bool_, (n,)),
                 ("do_reset", np.bool_, (n,)), ("has_seed", np.bool_, (n,))]
 
@@ -192,7 +197,13 @@ class _Layout:
 
 
 class _Share:
-    """Envs ``lo..hi-1`` of a vector env in one process: their batch, generators and step counters."""
+    """Envs ``lo..hi-1`` of a vector env in one process: their batch, generators and step counters.
+
+    A step is a fixed, small number of numpy calls on views and buffers made here (each call after the
+    physics step runs with caches the physics has evicted): the clip writes straight into the batch's
+    controls for a plain-clip body, ``lockstep_plan`` writes the observations straight into the shared
+    block, and time-limit truncation is checked only at the step where the earliest one is due.
+    """
 
     def __init__(self, body: Body, horizon: int, lo: int, hi: int, seed: int | None,
                  views: dict[str, np.ndarray], info_terms: bool) -> None:
@@ -200,15 +211,19 @@ class _Share:
         self.horizon = int(horizon)
         self.bb = bb = BatchedBody(body, self.k)
         self.body = body
-        self.v = {name: a[lo:hi] for name, a in views.items()}
+        self.v = v = {name: a[:, lo:hi] if name == "terms" else a[lo:hi] for name, a in views.items()
+                      if name not in ("seq", "ack")}
         self.info_terms = info_terms
         self.ids = np.arange(self.k, dtype=np.int32)
         self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
         self.rngs: list[np.random.Generator | None] = [None] * self.k
-        self.t = np.zeros(self.k, dtype=np.int64)
-        self.a = np.zeros((self.k, body.act_dim))       # clipped float64 actions
-        self.obs = np.zeros((self.k, body.obs_dim))     # lockstep_plan's observation buffer
-        self.plan = body.lockstep_plan(bb.sensordata, self.a, self.obs)
+        # steps taken so far (by every env in the share) and the count at each env's episode start
+        self.clock, self.start = 0, np.zeros(self.k, dtype=np.int64)
+        self.due = self.horizon        # the clock at which the earliest truncation is due
+        self.trunc_set = False         # some v["trunc"] rows are True
+        # clipped float64 actions: a plain clip writes them straight into the batch's controls
+        self.a = bb.ctrl if bb.plain_clip else np.zeros((self.k, body.act_dim))
+        self.plan = body.lockstep_plan(bb.sensordata, self.a, v["obs"])  # observations into the block
         if bb.noise_std is not None:  # pre-drawn motor noise: the block, the generator state before it, draws used
             self.noise = np.zeros((self.k, NOISE_BLOCK, body.act_dim))
             self.noise_state: list[Any] = [None] * self.k
@@ -231,7 +246,8 @@ class _Share:
             self.noise_state[r] = None
 
     def reset_env(self, r: int, seed: int | None) -> None:
-        """Reset env ``r`` (share row) into its slot: a new generator from ``seed``, else its stream continued."""
+        """Reset env ``r`` (share row) into its slot: a new generator from ``seed``, else its stream continued.
+        (The caller updates ``due``.)"""
         if seed is not None:
             self.rngs[r] = make_rng(int(seed))
             if self.bb.noise_std is not None:
@@ -243,67 +259,90 @@ class _Share:
         state, obs = self.bb.reset_state(self.rngs[r])
         self.bb.sim.state[r] = state
         self.v["obs"][r] = obs
-        self.t[r] = 0
+        self.start[r] = self.clock
         if self.bb.noise_std is not None:
             self._new_block(r)
+
+    def _resets(self, rows: list[int], seeds: list[int | None] | None = None) -> None:
+        for i, r in enumerate(rows):
+            self.reset_env(r, None if seeds is None else seeds[i])
+        if rows and self.k:
+            self.due = int(self.start.min()) + self.horizon
 
     # -- commands ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Reset the rows flagged ``do_reset`` (seeded where ``has_seed``)."""
         v = self.v
-        for r in np.flatnonzero(v["do_reset"]).tolist():
-            self.reset_env(r, int(v["seed"][r]) if v["has_seed"][r] else None)
+        rows = np.flatnonzero(v["do_reset"]).tolist()
+        self._resets(rows, [int(v["seed"][r]) if v["has_seed"][r] else None for r in rows])
 
-    def step(self, same_step: bool) -> None:
-        """Reset the ``do_reset`` rows (NEXT_STEP), step the ``do_step`` rows, autoreset if ``same_step``."""
-        v, bb, k = self.v, self.bb, self.k
-        stepping = v["do_step"]
-        n_step = int(np.count_nonzero(stepping))
-        resets = np.flatnonzero(v["do_reset"]).tolist()
-        for r in resets:
-            self.reset_env(r, None)
-        if n_step:
-            everyone = n_step == k
-            rows = None if everyone else np.flatnonzero(stepping)
-            np.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's clip, float64
-            self._controls(rows)
-            bb.sim.step(None if everyone else self.ids[rows], 1, STAGE_VEL)  # mj_step2, then mj_step1
-            reward, term = self.plan()  # observation into self.obs
+    def step(self, same_step: bool, everyone: bool) -> None:
+        """Step every row (``everyone``) or the ``do_step`` rows and reset the ``do_reset`` rows (NEXT_STEP,
+        after the step: they were not stepped); autoreset the rows that ended if ``same_step``."""
+        v, bb = self.v, self.bb
+        if not everyone:
+            self._step_masked(v["do_step"].copy(), np.flatnonzero(v["do_reset"]).tolist())
+            return
+        if self.k == 0:
+            return
+        np.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's clip, float64
+        if not bb.plain_clip:
+            self._controls(None)
+        bb.sim.step(None, 1, STAGE_VEL)  # per env in C: mj_step2, then mj_step1 at the new state
+        reward, term = self.plan()       # observations written into the block
+        np.copyto(v["reward"], reward)
+        np.copyto(v["term"], term)
+        self.clock += 1
+        self._truncations(None)
+        if self.info_terms:
+            for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
+                row[:] = val
+        if same_step and (self.trunc_set or term.any()):
+            ended = np.flatnonzero(v["term"] | v["trunc"])
+            v["final_obs"][ended] = v["obs"][ended]
+            self._resets(ended.tolist())
+
+    def _truncations(self, stepped: np.ndarray | None) -> None:
+        """``v["trunc"]``: the stepped rows whose episode reached the horizon (computed only when one is due)."""
+        v = self.v
+        if self.clock >= self.due:
+            trunc = np.greater_equal(self.clock - self.start, self.horizon, out=v["trunc"])
+            if stepped is not None:
+                trunc &= stepped
+            self.trunc_set = True
+        elif self.trunc_set:
+            v["trunc"][:] = False
+            self.trunc_set = False
+
+    def _step_masked(self, stepping: np.ndarray, resets: list[int]) -> None:
+        """NEXT_STEP / DISABLED with some envs out: step only ``stepping``; rows out keep their clock."""
+        v, bb = self.v, self.bb
+        rows = np.flatnonzero(stepping)
+        out = np.flatnonzero(~stepping)
+        kept = v["obs"][out].copy()
+        if rows.size:
+            np.clip(v["actions"], -1.0, 1.0, out=self.a)
+            if not bb.plain_clip:
+                self._controls(rows)
+            bb.sim.step(self.ids[rows], 1, STAGE_VEL)
+            reward, term = self.plan()
+            v["obs"][out] = kept  # rows out were not stepped: their observation stays
+            v["reward"][:] = np.where(stepping, reward, 0.0)
+            v["term"][:] = term & stepping
             if self.info_terms:
-                terms = self.body.reward_terms(bb.sensordata, self.a)
-                for j, val in enumerate(terms.values()):
-                    v["terms"][:, j] = val
-            if everyone:
-                self.t += 1
-                v["obs"][:] = self.obs
-                v["reward"][:] = reward
-                v["term"][:] = term
-                np.greater_equal(self.t, self.horizon, out=v["trunc"])
-            else:
-                self.t[rows] += 1
-                v["obs"][rows] = self.obs[rows]
-                v["reward"][:] = np.where(stepping, reward, 0.0)
-                v["term"][:] = term & stepping
-                v["trunc"][:] = (self.t >= self.horizon) & stepping
+                for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
+                    row[:] = val
         else:
-            v["reward"][:], v["term"][:], v["trunc"][:] = 0.0, False, False
-        if resets:
-            v["reward"][resets], v["term"][resets], v["trunc"][resets] = 0.0, False, False
-        if same_step:
-            ended = np.flatnonzero(v["term"] | v["trunc"]).tolist()
-            for r in ended:
-                v["final_obs"][r] = v["obs"][r]
-                self.reset_env(r, None)
+            v["reward"][:], v["term"][:] = 0.0, False
+        self.start[out] += 1  # an env out of the step does not age
+        self.clock += 1
+        self.due = int(self.start.min()) + self.horizon
+        self._truncations(stepping)
+        self._resets(resets)
 
     def _controls(self, rows: np.ndarray | None) -> None:
         """``data.ctrl`` of the stepping rows from their clipped actions (module doc: motor noise)."""
         bb, a = self.bb, self.a
-        if bb.plain_clip:
-            if rows is None:
-                bb.ctrl[:] = a
-            else:
-                bb.ctrl[rows] = a[rows]
-            return
         idx = np.arange(self.k) if rows is None else rows
         if bb.noise_std is not None:
             for r in idx[self.used[idx] >= NOISE_BLOCK].tolist():  # the next block of this env's draws
@@ -315,30 +354,51 @@ class _Share:
             bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
 
 
-def _worker_main(conn: Any, layout: _Layout, buf: Any, body: Body, horizon: int, lo: int, hi: int,
-                 seed: int | None, info_terms: bool) -> None:
-    """A worker process: its share of the envs, one byte command at a time (s/S step, r reset, q quit)."""
+def _spin(flag: np.ndarray, value: int, seconds: float) -> None:
+    """Busy-wait up to ``seconds`` for ``flag[0] == value`` (saves a sleeping process's wake-up latency)."""
+    if seconds > 0.0 and flag[0] != value:
+        deadline = time.perf_counter() + seconds
+        while flag[0] != value and time.perf_counter() < deadline:
+            os.sched_yield()  # a waiting process on this core runs first
+
+
+def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horizon: int, lo: int, hi: int,
+                 seed: int | None, info_terms: bool, spin_s: float) -> None:
+    """A worker process: its share of the envs, one byte command at a time (r reset, q quit, step: A = every
+    env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
+
+    The command byte comes through the pipe; ``seq[w]`` counts commands and ``ack[w]`` replies, so that
+    either side can spin briefly on the shared block before it blocks on the pipe."""
+    views = layout.views(buf)
+    seq, ack = views["seq"][w], views["ack"][w]
     try:
-        share = _Share(body, horizon, lo, hi, seed, layout.views(buf), info_terms)
+        share = _Share(body, horizon, lo, hi, seed, views, info_terms)
+        reply = b"k"
     except Exception:
-        conn.send_bytes(b"e" + traceback.format_exc().encode())
+        share, reply = None, b"e" + traceback.format_exc().encode()
+    conn.send_bytes(reply)
+    if share is None:
         return
-    conn.send_bytes(b"k")
+    done = 0
     while True:
+        _spin(seq, done + 1, spin_s)
         try:
-            cmd = conn.recv_bytes()
+            cmd = conn.recv_bytes()  # immediate when the spin saw the command
         except EOFError:
             return
+        done += 1
         if cmd == b"q":
             return
         try:
             if cmd == b"r":
                 share.reset()
             else:
-                share.step(cmd == b"S")
-            conn.send_bytes(b"k")
+                share.step(cmd in b"SA", cmd in b"AN")
+            reply = b"k"
         except Exception:
-            conn.send_bytes(b"e" + traceback.format_exc().encode())
+            reply = b"e" + traceback.format_exc().encode()
+        conn.send_bytes(reply)
+        ack[0] = done
 
 
 def _stop_workers(conns: list[Any], procs: list[Any]) -> None:
@@ -366,7 +426,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
     def __init__(self, body: Body, n: int, seed: int | None, *, horizon: int, workers: int | None = None,
                  meter: Any = None, autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
-                 info_terms: bool = True, name: str | None = None) -> None:
+                 info_terms: bool = True, spin_s: float = SPIN_S, name: str | None = None) -> None:
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
             raise ValueError(f"argument 'n'={n!r} must be a positive int (the number of envs)")
         if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
@@ -382,7 +442,10 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"argument 'horizon'={horizon!r} must be a positive int")
         self.body, self.num_envs, self.horizon = body, int(n), int(horizon)
         self.workers = min(int(w), self.num_envs)
+        if not (isinstance(spin_s, (int, float)) and 0.0 <= spin_s <= 1.0):
+            raise ValueError(f"argument 'spin_s'={spin_s!r} must be a number of seconds in [0, 1]")
         self.autoreset_mode, self.meter, self.info_terms = mode, meter, bool(info_terms)
+        self.spin_s = float(spin_s)
         self.name = name or getattr(body, "harness_name", type(body).__name__)
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(body.obs_dim,), dtype=np.float64)
@@ -395,7 +458,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         with np.errstate(all="ignore"):
             probe = np.zeros((1, body.make_model().nsensordata))
             self.term_names = [f"reward_{k}" for k in body.reward_terms(probe, np.zeros((1, body.act_dim)))]
-        self._layout = _Layout(self.num_envs, body.obs_dim, body.act_dim, len(self.term_names))
+        self._layout = _Layout(self.num_envs, body.obs_dim, body.act_dim, len(self.term_names), self.workers)
         # MAP_SHARED anonymous memory: shared with the workers forked below
         self._mm = mmap.mmap(-1, self._layout.nbytes())
         self._v = self._layout.views(self._mm)
@@ -409,25 +472,28 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             for w in range(1, self.workers):
                 parent, child = ctx.Pipe()
                 p = ctx.Process(target=_worker_main, daemon=True,
-                                args=(child, self._layout, self._mm, body, self.horizon, bounds[w], bounds[w + 1],
-                                      seed, self.info_terms))
+                                args=(child, self._layout, self._mm, w, body, self.horizon, bounds[w],
+                                      bounds[w + 1], seed, self.info_terms, self.spin_s))
                 p.start()
                 child.close()
                 self._procs.append(p)
                 self._conns.append(parent)
         self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs)
+        self._sent = 0  # commands sent to every worker
         try:
             self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
         finally:
-            self._wait()  # the workers' "ready" (raises if one failed)
+            self._wait(spin=False)  # the workers' "ready" (raises if one failed)
         self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
         self._needs_reset = True
 
     # -- process round trips --------------------------------------------------------------------------
-    def _wait(self) -> None:
+    def _wait(self, spin: bool = True) -> None:
         """One reply from every worker (all are read before an error is raised, to stay in step)."""
         errors = []
-        for c in self._conns:
+        for w, c in enumerate(self._conns, start=1):
+            if spin:
+                _spin(self._v["ack"][w], self._sent, self.spin_s)
             try:
                 msg = c.recv_bytes()
             except EOFError:
@@ -438,13 +504,16 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
 
     def _run(self, cmd: bytes) -> None:
-        for c in self._conns:
-            c.send_bytes(cmd)
+        seq = self._v["seq"]
+        self._sent += 1
+        for w, c in enumerate(self._conns, start=1):
+            c.send_bytes(cmd)  # before the counter: a worker that sees the counter finds the byte
+            seq[w, 0] = self._sent
         try:
             if cmd == b"r":
                 self._share.reset()
             else:
-                self._share.step(cmd == b"S")
+                self._share.step(cmd in b"SA", cmd in b"AN")
         finally:
             self._wait()
 
@@ -493,27 +562,27 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every env with its row of ``actions`` ``(num_envs, act_dim)``; see the module doc for autoresets."""
-        self._check_open()
         if self._needs_reset:
+            self._check_open()
             raise RuntimeError("ThesisVectorEnv.step called before reset()")
         v, n, mode = self._v, self.num_envs, self.autoreset_mode
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (n, self.body.act_dim):
-            if a.size != n * self.body.act_dim:
-                raise ValueError(f"step: actions have shape {np.shape(actions)}; expected ({n}, {self.body.act_dim})")
-            a = a.reshape(n, self.body.act_dim)
-        v["actions"][:] = a
+        act = v["actions"]
+        try:
+            act[...] = actions  # cast to float64 (as BodyEnv.step does), no rounding
+        except ValueError:
+            a = np.asarray(actions, dtype=np.float64)
+            if a.size != act.size:
+                raise ValueError(f"step: actions have shape {np.shape(actions)}; expected {act.shape}") from None
+            act[...] = a.reshape(act.shape)
         ended = self._ended
-        if mode is AutoresetMode.SAME_STEP or not ended.any():
-            v["do_step"][:] = True
-            v["do_reset"][:] = False
-            stepped = n
+        same = mode is AutoresetMode.SAME_STEP
+        if same or not ended.any():
+            stepped, cmd = n, b"A" if same else b"N"
         else:
             np.logical_not(ended, out=v["do_step"])
             v["do_reset"][:] = ended if mode is AutoresetMode.NEXT_STEP else False
-            stepped = n - int(np.count_nonzero(ended))
-        same = mode is AutoresetMode.SAME_STEP
-        self._run(b"S" if same else b"s")
+            stepped, cmd = n - int(np.count_nonzero(ended)), b"s"
+        self._run(cmd)
         if self.meter is not None and stepped:
             self.meter.add(stepped)
         term, trunc = v["term"].copy(), v["trunc"].copy()
@@ -522,28 +591,35 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             self._ended = done
         elif mode is AutoresetMode.DISABLED:
             self._ended = ended | done
-        infos = self._infos(v["do_step"], done if same else None)
+        any_done = bool(done.any())
+        infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), done if same and any_done else None)
         return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
 
-    def _infos(self, stepped: np.ndarray, ended: np.ndarray | None) -> dict[str, Any]:
-        """The infos ``SyncVectorEnv`` builds from the single envs' infos (reward terms; SAME_STEP: final_*)."""
+    def _infos(self, stepped: np.ndarray | None, ended: np.ndarray | None) -> dict[str, Any]:
+        """The infos ``SyncVectorEnv`` builds from the single envs' infos: ``reward_<name>`` of the envs
+        that stepped (``stepped``, None = all) and did not end (SAME_STEP, ``ended``), then final_*."""
         infos: dict[str, Any] = {}
-        n, v = self.num_envs, self._v
-        show = stepped if ended is None else stepped & ~ended
-        if self.info_terms and show.any():
-            for j, key in enumerate(self.term_names):
-                infos[key] = np.where(show, v["terms"][:, j], 0.0)
-                infos["_" + key] = show.copy()
-        if ended is not None and ended.any():
+        n, terms = self.num_envs, self._v["terms"]
+        show = stepped
+        if ended is not None:
+            show = ~ended if stepped is None else stepped & ~ended
+        if self.info_terms and (show is None or show.any()):
+            for row, key in zip(terms, self.term_names):
+                val = row.copy()
+                if show is None:
+                    infos[key], infos["_" + key] = val, np.ones(n, dtype=bool)
+                else:
+                    val[~show] = 0.0
+                    infos[key], infos["_" + key] = val, show.copy()
+        if ended is not None:
             final_obs = np.full(n, None, dtype=object)
+            fo = self._v["final_obs"]
+            for r in np.flatnonzero(ended).tolist():
+                final_obs[r] = fo[r].copy()
             final_info: dict[str, Any] = {}
-            rows = np.flatnonzero(ended)
-            for r in rows.tolist():
-                final_obs[r] = v["final_obs"][r].copy()
             if self.info_terms:
-                for j, key in enumerate(self.term_names):
-                    final_info[key] = np.where(ended, v["terms"][:, j], 0.0)
-                    final_info["_" + key] = ended.copy()
+                for row, key in zip(terms, self.term_names):
+                    final_info[key], final_info["_" + key] = np.where(ended, row, 0.0), ended.copy()
             infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
             infos["final_info"], infos["_final_info"] = final_info, ended.copy()
         return infos
@@ -553,6 +629,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             raise RuntimeError("ThesisVectorEnv is closed")
 
     def close_extras(self, **kwargs: Any) -> None:
+        self._needs_reset = True  # step() now raises "closed"
         self._finalizer()
         self._conns, self._procs = [], []
 

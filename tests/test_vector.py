@@ -290,3 +290,33 @@ def test_bad_arguments_name_the_field():
         with pytest.raises(ValueError, match="reset_mask"):
             env.reset(options={"reset_mask": [True, False]})
     assert env.closed
+
+
+def test_perf_vec_reports_both_rates_and_the_ratio():
+    import argparse
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from bench import perf
+    parser = argparse.ArgumentParser()
+    perf.add_arguments(parser)
+    out = perf.run_vec_perf(parser.parse_args(["vec", "--task", "thesis/double_pendulum", "--envs", "6",
+                                               "--seconds", "0.4", "--rounds", "2", "--workers", "2", "--json"]))
+    assert out["task"] == "thesis/double_pendulum" and out["envs"] == 6 and out["workers"] == 2
+    assert out["env_steps"] > 0 and out["env_steps"] % 6 == 0 and out["steps_per_s"] > 0
+    assert out["limit_steps_per_s"] > 0 and len(out["ratio_per_round"]) == out["rounds"] == 2
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
+    assert out["steps_per_cpu_s"] > 0 and out["cpu_ratio"] > 0 and out["info_terms"] is True
+    # the CLI prints the same keys as JSON
+    proc = subprocess.run([sys.executable, "-m", "bench.cli", "perf", "vec", "--task", "thesis/walker2d", "--envs", "3",
+                           "--seconds", "0.2", "--rounds", "1", "--workers", "1", "--no-info-terms", "--json"],
+                          capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[1],
+                          env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
+    assert proc.returncode == 0, proc.stderr
+    cli = json.loads(proc.stdout)
+    assert set(cli) == set(out) and cli["info_terms"] is False and cli["workers"] == 1
+    with pytest.raises(SystemExit, match="has no Body"):
+        perf.run_vec_perf(parser.parse_args(["vec", "--task", "gym/Pendulum-v1", "--json"]))
