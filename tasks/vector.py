@@ -50,6 +50,7 @@ Stable-Baselines3 ``VecEnv`` over a SAME_STEP vector env (``terminal_observation
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import mmap
 import multiprocessing as mp
@@ -71,6 +72,7 @@ from mujoco import batch as mjbatch
 from tasks.base import Body, make_rng, reset_episode
 
 NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
+PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
@@ -217,6 +219,7 @@ class _Share:
         self.ids = np.arange(self.k, dtype=np.int32)
         self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
         self.rngs: list[np.random.Generator | None] = [None] * self.k
+        self.ready: list[collections.deque] = [collections.deque() for _ in range(self.k)]  # starts made ahead
         # steps taken so far (by every env in the share) and the count at each env's episode start
         self.clock, self.start = 0, np.zeros(self.k, dtype=np.int64)
         self.due = self.horizon        # the clock at which the earliest truncation is due
@@ -250,13 +253,21 @@ class _Share:
         (The caller updates ``due``.)"""
         if seed is not None:
             self.rngs[r] = make_rng(int(seed))
+            self.ready[r].clear()
             if self.bb.noise_std is not None:
                 self.noise_state[r] = None
         elif self.rngs[r] is None:
             self.rngs[r] = make_rng(self.first_seed[r])
         else:
             self._sync(r)
-        state, obs = self.bb.reset_state(self.rngs[r])
+        if self.bb.plain_clip:
+            # the generator is drawn from only at resets: the next episodes' starts can be made ahead,
+            # back to back (one warm code path instead of a reset between two physics steps)
+            if not self.ready[r]:
+                self.ready[r].extend(self.bb.reset_state(self.rngs[r]) for _ in range(PREFETCH))
+            state, obs = self.ready[r].popleft()
+        else:
+            state, obs = self.bb.reset_state(self.rngs[r])
         self.bb.sim.state[r] = state
         self.v["obs"][r] = obs
         self.start[r] = self.clock

@@ -124,6 +124,14 @@ def test_motor_noise_blocks_rewind_exactly_at_resets(monkeypatch):
     _compare("thesis/double_pendulum", AutoresetMode.NEXT_STEP, workers=1, steps=60)
 
 
+def test_episode_starts_made_ahead_give_the_same_numbers_for_any_count(monkeypatch):
+    """Plain-clip bodies make several episode starts at once; any count gives the single env's resets."""
+    for count in (1, 3):
+        monkeypatch.setattr(tv, "PREFETCH", count)
+        _compare("thesis/walker2d", AutoresetMode.SAME_STEP, workers=2, steps=200)
+        _compare("thesis/walker2d", AutoresetMode.DISABLED, workers=1, steps=120)
+
+
 def _rollout(env: ThesisVectorEnv, steps: int, seed: int = 0) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     out = [env.reset()[0]]
