@@ -16,8 +16,10 @@ blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from
 env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
 :func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
 stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
-per step there is one byte message to and from each worker. Results do not depend on ``workers``
-(each env's arithmetic is independent of the rows beside it).
+per step there is one byte message to and from each worker, and each side busy-waits up to ``spin_s``
+(2 ms, yielding the core to any waiting process) on a counter in the block before it blocks on the pipe,
+which saves a sleeping process's wake-up at every step. Results do not depend on ``workers`` (each env's
+arithmetic is independent of the rows beside it).
 
 RNG. Every env has its own ``numpy.random.Generator`` (:func:`tasks.base.make_rng`, as Gymnasium seeds
 ``np_random``), drawn from in the single env's order: the reset noise at each reset, then the motor
@@ -76,7 +78,9 @@ PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
-_MODES = {m.value: m for m in AutoresetMode}
+#: accepted spellings of the autoreset modes: the enum's values ("SameStep") and names ("SAME_STEP", "same_step")
+_MODES = {**{m.value: m for m in AutoresetMode}, **{m.name: m for m in AutoresetMode},
+          **{m.name.lower(): m for m in AutoresetMode}}
 
 
 # --- shared with the EA's lockstep evaluation (algorithms/population_eval.py) ------------------------
@@ -448,7 +452,8 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         mode = _MODES.get(autoreset_mode, autoreset_mode) if isinstance(autoreset_mode, str) else autoreset_mode
         if mode not in tuple(AutoresetMode):
             raise ValueError(f"argument 'autoreset_mode'={autoreset_mode!r} is not allowed; allowed values: "
-                             f"{[m.value for m in AutoresetMode]} (or gymnasium.vector.AutoresetMode members)")
+                             f"{[m.value for m in AutoresetMode]}, their names (e.g. 'same_step') or "
+                             f"gymnasium.vector.AutoresetMode members")
         if not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"argument 'horizon'={horizon!r} must be a positive int")
         self.body, self.num_envs, self.horizon = body, int(n), int(horizon)
@@ -492,9 +497,13 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs)
         self._sent = 0  # commands sent to every worker
         try:
-            self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
-        finally:
-            self._wait(spin=False)  # the workers' "ready" (raises if one failed)
+            try:
+                self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
+            finally:
+                self._wait(spin=False)  # the workers' "ready" (raises if one failed)
+        except BaseException:
+            self._finalizer()
+            raise
         self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
         self._needs_reset = True
 

@@ -187,7 +187,7 @@ def test_reset_seeds_and_streams():
 def test_disabled_mode_leaves_ended_envs_idle_until_reset():
     task = _short("thesis/walker2d")
     meter = StepMeter()
-    env = make_vector_env(task, 3, 0, workers=2, meter=meter, autoreset_mode="Disabled")
+    env = make_vector_env(task, 3, 0, workers=2, meter=meter, autoreset_mode="disabled")
     single = task.make_env(max_episode_steps=HORIZON["thesis/walker2d"])
     try:
         env.reset()
@@ -328,3 +328,45 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
     assert set(cli) == set(out) and cli["info_terms"] is False and cli["workers"] == 1
     with pytest.raises(SystemExit, match="has no Body"):
         perf.run_vec_perf(parser.parse_args(["vec", "--task", "gym/Pendulum-v1", "--json"]))
+
+
+def test_a_worker_error_is_raised_in_the_caller():
+    from tasks.walker2d import Walker2d
+
+    class Faulty(Walker2d):
+        def reward_terms(self, sensordata, action):
+            if len(sensordata) == 2:  # only the worker's share (rows 1-2 of 3) has two rows
+                raise ArithmeticError("boom in the worker")
+            return super().reward_terms(sensordata, action)
+
+    env = make_vector_env(Faulty(), 3, 0, workers=2)
+    procs = list(env._procs)
+    assert len(procs) == 1 and procs[0].is_alive()
+    try:
+        env.reset()
+        with pytest.raises(RuntimeError, match="vector env worker failed(.|\\n)*boom in the worker"):
+            env.step(np.zeros((3, 6)))
+    finally:
+        env.close()
+    assert not procs[0].is_alive() and env.closed  # close() stopped the worker
+
+
+def test_ppo_numbers_are_those_of_sb3s_subproc_vec_env():
+    """algorithms.ppo on the batched env (through to_sb3) = on today's SubprocVecEnv: curve, scalars, weights."""
+    from algorithms.base import EVAL_SEED_BASE, RunLog, evaluate_policy
+    from algorithms.registry import get_method
+
+    task = get_task("thesis/walker2d")
+
+    def run(batched):
+        b = Budget(env_steps=1200, eval_every=600, eval_episodes=1).bind(lambda s: task.make_env(s))
+        if not batched:
+            make = b.make_vec_env
+            b.make_vec_env = lambda n, s, subprocess=None: make(n, s, subprocess=subprocess, batched=False)
+        log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
+        pol = get_method("ppo").train(task, b, 3, {"traj_per_batch": 3, "n_envs": 2, "subprocess_envs": True}, log)
+        strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in log.curve + log.scalar_rows]
+        return b.meter.count, strip, pol.to_arrays()["flat"]
+
+    (n1, rows1, flat1), (n2, rows2, flat2) = run(True), run(False)
+    assert n1 == n2 >= 1200 and rows1 == rows2 and np.array_equal(flat1, flat2)
