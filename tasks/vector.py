@@ -281,8 +281,7 @@ class _Share:
     def _resets(self, rows: list[int], seeds: list[int | None] | None = None) -> None:
         for i, r in enumerate(rows):
             self.reset_env(r, None if seeds is None else seeds[i])
-        if rows and self.k:
-            self.due = int(self.start.min()) + self.horizon
+        # (``due`` stays a lower bound of the earliest truncation: a reset only moves a start later)
 
     # -- commands ---------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -312,14 +311,19 @@ class _Share:
         if self.info_terms:
             for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
                 row[:] = val
-        if same_step and (self.trunc_set or term.any()):
-            ended = np.flatnonzero(v["term"] | v["trunc"])
-            v["final_obs"][ended] = v["obs"][ended]
-            self._resets(ended.tolist())
+        if self.trunc_set or term.any():
+            if same_step:
+                ended = (np.flatnonzero(v["term"] | v["trunc"]) if self.trunc_set else np.flatnonzero(term)).tolist()
+                obs, final = v["obs"], v["final_obs"]
+                for r in ended:
+                    final[r] = obs[r]
+                self._resets(ended)
 
     def _truncations(self, stepped: np.ndarray | None) -> None:
         """``v["trunc"]``: the stepped rows whose episode reached the horizon (computed only when one is due)."""
         v = self.v
+        if self.clock >= self.due:
+            self.due = int(self.start.min()) + self.horizon  # was a lower bound; now exact
         if self.clock >= self.due:
             trunc = np.greater_equal(self.clock - self.start, self.horizon, out=v["trunc"])
             if stepped is not None:
@@ -349,9 +353,8 @@ class _Share:
                     row[:] = val
         else:
             v["reward"][:], v["term"][:] = 0.0, False
-        self.start[out] += 1  # an env out of the step does not age
+        self.start[out] += 1  # an env out of the step does not age (due stays a lower bound)
         self.clock += 1
-        self.due = int(self.start.min()) + self.horizon
         self._truncations(stepping)
         self._resets(resets)
 
@@ -665,12 +668,13 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
 def make_vector_env(task: Any, n: int, seed: int | None, *, workers: int | None = None, meter: Any = None,
                     autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, horizon: int | None = None,
-                    info_terms: bool = True) -> ThesisVectorEnv:
+                    info_terms: bool = True, spin_s: float = SPIN_S) -> ThesisVectorEnv:
     """``n`` batched copies of a thesis task (name, :class:`~tasks.registry.TaskSpec` or :class:`Body`).
 
     ``horizon`` defaults to the task's (a ``TaskSpec`` with a shorter ``horizon`` truncates there);
     ``workers`` processes (None: all cores, at most ``n``); ``meter.add(k)`` per step;
-    ``info_terms=False`` leaves the reward terms out of the infos (slightly faster).
+    ``info_terms=False`` leaves the reward terms out of the infos (fewer numpy calls per step); ``spin_s``:
+    seconds each process busy-waits for the other side before it blocks (0: always block).
     """
     if isinstance(task, Body):
         body, name = task, getattr(task, "harness_name", None)
@@ -687,7 +691,7 @@ def make_vector_env(task: Any, n: int, seed: int | None, *, workers: int | None 
                              f"{sorted(THESIS_TASKS)}")
         name, horizon = spec.name, int(spec.horizon if horizon is None else horizon)
     return ThesisVectorEnv(body, n, seed, horizon=horizon, workers=workers, meter=meter,
-                           autoreset_mode=autoreset_mode, info_terms=info_terms, name=name)
+                           autoreset_mode=autoreset_mode, info_terms=info_terms, spin_s=spin_s, name=name)
 
 
 _NEUTRAL_WRAPPERS = ("OrderEnforcing", "PassiveEnvChecker")
