@@ -411,7 +411,7 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
             if cmd == b"r":
                 share.reset()
             else:
-                share.step(cmd in b"SA", cmd in b"AN")
+                share.step(cmd == b"A", cmd != b"s")
             reply = b"k"
         except Exception:
             reply = b"e" + traceback.format_exc().encode()
@@ -536,7 +536,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             if cmd == b"r":
                 self._share.reset()
             else:
-                self._share.step(cmd in b"SA", cmd in b"AN")
+                self._share.step(cmd == b"A", cmd != b"s")
         finally:
             self._wait()
 
