@@ -265,9 +265,9 @@ class PPO:
 
     def _ensure_env(self) -> None:
         if self.venv is None:
-            from tasks.vector import to_sb3  # thesis tasks: the batched vector env, through its SB3 adapter
-            self.venv = to_sb3(self.budget.make_vec_env(int(self.cfg["n_envs"]), self.env_seed,
-                                                        subprocess=self.cfg["subprocess_envs"]))
+            # SB3's vec envs as before (numbers unchanged); the batched thesis vector env is issue 14's PPO
+            self.venv = self.budget.make_vec_env(int(self.cfg["n_envs"]), self.env_seed,
+                                                 subprocess=self.cfg["subprocess_envs"], batched=False)
             self._obs = np.asarray(self.venv.reset(), dtype=np.float64)
             n = self.venv.num_envs
             self._h = np.zeros((n, self.spec.recurrent)) if self.spec.recurrent else None

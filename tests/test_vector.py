@@ -352,7 +352,8 @@ def test_a_worker_error_is_raised_in_the_caller():
 
 
 def test_ppo_numbers_are_those_of_sb3s_subproc_vec_env():
-    """algorithms.ppo on the batched env (through to_sb3) = on today's SubprocVecEnv: curve, scalars, weights."""
+    """algorithms.ppo on the batched env through to_sb3 = on SB3's SubprocVecEnv (what it uses): curve, scalars,
+    weights. (DummyVecEnv, used for one env or subprocess_envs=False, rounds rewards to float32.)"""
     from algorithms.base import EVAL_SEED_BASE, RunLog, evaluate_policy
     from algorithms.registry import get_method
 
@@ -360,9 +361,9 @@ def test_ppo_numbers_are_those_of_sb3s_subproc_vec_env():
 
     def run(batched):
         b = Budget(env_steps=1200, eval_every=600, eval_episodes=1).bind(lambda s: task.make_env(s))
-        if not batched:
+        if batched:
             make = b.make_vec_env
-            b.make_vec_env = lambda n, s, subprocess=None: make(n, s, subprocess=subprocess, batched=False)
+            b.make_vec_env = lambda n, s, subprocess=None, batched=None: to_sb3(make(n, s, subprocess=subprocess))
         log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
         pol = get_method("ppo").train(task, b, 3, {"traj_per_batch": 3, "n_envs": 2, "subprocess_envs": True}, log)
         strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in log.curve + log.scalar_rows]
