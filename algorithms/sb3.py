@@ -151,7 +151,8 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
                           f"one {'rollout (n_steps x n_envs' if kind == 'ppo' else 'step of all envs (n_envs'} "
                           f"= {chunk})")
 
-    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"])
+    # SB3's own DummyVecEnv / SubprocVecEnv (the reference baseline), not the batched thesis vector env
+    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"], batched=False)
     norm = None
     if kind == "ppo" and cfg["normalize"]:
         venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))
