@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 from synthetic import SynthRun, make_thesis_results, write_runs
 
@@ -145,3 +146,40 @@ def test_candidates_fall_back_to_the_env_step_meter_and_say_so(tmp_path):
     x, y, how = claims.candidate_scores(t, W, "best")
     assert "no ppo_steps column" in how and x.values.size == 5
     assert np.allclose(np.sort(x.values), np.sort(t.candidates.groupby("run_id").final_return.max().to_numpy()))
+
+
+def test_hybrid_candidate_is_chosen_on_validation_not_on_the_evaluation_returns():
+    """The 'best' candidate compared with PPO is the one best on validation episodes (extras
+    candidates.final_validation), even when another candidate scores higher on the evaluation seeds."""
+    from bench.analysis.aggregate import Tables
+    from bench.analysis.claims import candidate_scores
+
+    w = "thesis/walker2d"
+    runs = pd.DataFrame({"run_id": ["h0", "p0"], "task": [w, w], "label": ["hybrid", "ppo"],
+                         "method": ["hybrid", "ppo"], "variant": ["ffnn", "ffnn"], "seed": [0, 0],
+                         "budget_env_steps": [5000, 1000], "final_return_mean": [0.0, 50.0]})
+    rows = []
+    for k, final in enumerate([300.0, 100.0]):   # candidate-0 is best on the evaluation seeds
+        for ps, r in [(0, 10.0), (1000, final)]:
+            rows.append({"run_id": "h0", "curve": f"candidate-{k}", "env_steps": 1000 + k * 2000 + ps,
+                         "ppo_steps": ps, "return_mean": r})
+    rows += [{"run_id": "p0", "curve": "main", "env_steps": s, "ppo_steps": np.nan, "return_mean": r}
+             for s, r in [(0, 0.0), (1000, 50.0)]]
+    curves = pd.DataFrame(rows)
+    curves_ps = curves.copy()
+    cand = pd.DataFrame({"run_id": ["h0", "h0"], "candidate": [0, 1], "curve": ["candidate-0", "candidate-1"],
+                         "final_validation": [20.0, 80.0], "ea_steps": [1000, 1000]})  # candidate-1 wins validation
+    empty = pd.DataFrame()
+    # ppo_steps on candidate curves only (PPO's main curve has none): the reader checks the candidates'
+    curves_ps.loc[curves_ps.curve == "main", "ppo_steps"] = np.nan
+    t = Tables(runs=runs, curves=curves_ps, excluded=empty, niches=empty, candidates=cand, provenance=[])
+    best, ppo, how = candidate_scores(t, w, "best")
+    assert best.values.tolist() == [100.0] and ppo.values.tolist() == [50.0]
+    assert "chosen on validation episodes" in how
+    worst, _, _ = candidate_scores(t, w, "worst")
+    assert worst.values.tolist() == [300.0]          # worst on validation is candidate-0
+    # without validation numbers it falls back to the evaluation returns, and says so
+    t2 = Tables(runs=runs, curves=curves_ps, excluded=empty, niches=empty, candidates=cand.drop(columns="final_validation"),
+                provenance=[])
+    best2, _, how2 = candidate_scores(t2, w, "best")
+    assert best2.values.tolist() == [300.0] and "no validation numbers" in how2

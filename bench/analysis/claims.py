@@ -336,8 +336,13 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
     With a ``ppo_steps`` column on the candidate curves (PPO env steps since hand-off), both are
     read at the same PPO step count: the largest every candidate and every PPO run reached. Without
     it, the candidates' final returns are compared with PPO's final returns on the env-step meter.
+    Which candidate is "best" / "worst" is decided on the hybrid's validation episodes (extras
+    ``candidates``: ``final_validation``, disjoint from the evaluation seeds), never on the
+    evaluation returns being compared; runs without validation numbers fall back to the
+    evaluation returns and the comparison says so.
     """
     pick = np.max if which == "best" else np.min
+    chosen = _validation_choice(tables, which)
     ppo_label = pick_label(tables.runs, task, "ppo")
     hy_label = pick_label(tables.runs, task, "hybrid")
     ppo_runs = tables.runs[(tables.runs.task == task) & (tables.runs.label == ppo_label)].sort_values("seed")
@@ -355,10 +360,10 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
         s_cap = min(float(cur.groupby(["run_id", "curve"]).ppo_steps.max().min()),
                     float(main.groupby("run_id").env_steps.max().min()))
         xs = []
-        for _, g in cur.groupby("run_id", sort=False):
-            per = [np.interp(s_cap, gg.sort_values("ppo_steps").ppo_steps, gg.sort_values("ppo_steps").return_mean)
-                   for _, gg in g.groupby("curve")]
-            xs.append(pick(per))
+        for rid, g in cur.groupby("run_id", sort=False):
+            per = {c: np.interp(s_cap, gg.sort_values("ppo_steps").ppo_steps, gg.sort_values("ppo_steps").return_mean)
+                   for c, gg in g.groupby("curve")}
+            xs.append(per[chosen[rid]] if chosen.get(rid) in per else pick(list(per.values())))
         ys = [np.interp(s_cap, g.sort_values("env_steps").env_steps, g.sort_values("env_steps").return_mean)
               for _, g in main.groupby("run_id")]
         how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
@@ -368,13 +373,32 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
             if ea.notna().any():
                 how += f"; the hybrid's EA phase cost a median {ea.median():,.0f} env steps before hand-off"
     else:
-        xs = [pick(g.sort_values("env_steps").groupby("curve").return_mean.last().to_numpy(float))
-              for _, g in cur.groupby("run_id")]
+        xs = []
+        for rid, g in cur.groupby("run_id"):
+            last = g.sort_values("env_steps").groupby("curve").return_mean.last()
+            xs.append(float(last[chosen[rid]]) if chosen.get(rid) in last.index else float(pick(last.to_numpy(float))))
         ys = list(ppo_runs.final_return_mean.to_numpy(float))
         how = ("no ppo_steps column on the candidate curves: final returns compared on the env-step meter "
                "(each candidate had a share of the hybrid's budget)")
+    n_val = sum(rid in chosen for rid in cur.run_id.unique())
+    how += (f"; the {which} candidate chosen on validation episodes" if n_val == cur.run_id.nunique() else
+            f"; the {which} candidate chosen on validation episodes in {n_val} of {cur.run_id.nunique()} runs, "
+            "on the evaluation returns in the rest (no validation numbers)")
     return (Side(name, np.asarray(xs, float), float(hy_b) if pd.notna(hy_b) else np.nan),
             Side("PPO", np.asarray(ys, float), float(ppo_b) if pd.notna(ppo_b) else np.nan), how)
+
+
+def _validation_choice(tables: Tables, which: str) -> dict[str, str]:
+    """run_id -> candidate curve with the best (or worst) final validation return (extras candidates)."""
+    ca = tables.candidates
+    if ca is None or ca.empty or "final_validation" not in ca.columns or "curve" not in ca.columns:
+        return {}
+    ca = ca.assign(v=pd.to_numeric(ca.final_validation, errors="coerce")).dropna(subset=["v"])
+    out = {}
+    for rid, g in ca.groupby("run_id"):
+        row = g.loc[g.v.idxmax()] if which == "best" else g.loc[g.v.idxmin()]
+        out[rid] = str(row.curve)
+    return out
 
 
 def claim_walker_hybrid_beats_ppo(tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None = None
