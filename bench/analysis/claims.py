@@ -559,6 +559,19 @@ def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = sta
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
+def claims_json(tables: Tables, profile: str, df: pd.DataFrame) -> str:
+    """The text ``locobench claims --json`` prints (and a reference folder's claims.json holds): the
+    spec's run counts and every claim row, NaN as null."""
+    import json
+    import math
+
+    rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
+            for r in df.to_dict(orient="records")]
+    return json.dumps({"experiment": tables.experiment, "profile": profile, "runs_scored": len(tables.runs),
+                       "runs_not_scored": len(tables.excluded), "not_in_current_spec": list(tables.stale.run_id),
+                       "claims": rows}, indent=2)
+
+
 def claim_lines(df) -> list[str]:
     """The claims as text: verdict, claim, source; statistic with CI, test and p; seeds, budget, rule, reason."""
     lines = []

@@ -1,5 +1,6 @@
-"""``locobench report EXP --profile P``: the PDF report of the spec's results; exits 1 when a
-claim or a figure failed internally (the error is on its page)."""
+"""``locobench report EXP --profile P``: the PDF report of the spec's results, and its reference
+folder (PDF copy, leaderboard as Markdown and CSV, claims JSON, figures as PNG, meta.json; see
+bench/report/reference.py); exits 1 when a claim or a figure failed internally (the error is on its page)."""
 from __future__ import annotations
 
 import argparse
@@ -13,21 +14,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_spec_arguments(p)
     p.add_argument("--out", default=None, help="PDF path (default: reports/<experiment>-<profile>.pdf)")
     p.add_argument("--reports", default="reports", help="reports directory (default: reports)")
+    p.add_argument("--reference-out", default=None, metavar="DIR",
+                   help="reference folder to write (default: the PDF's path without .pdf, i.e. "
+                        "reports/<experiment>-<profile>/); to commit one: reports/reference/<experiment>-<profile>")
+    p.add_argument("--no-reference", action="store_true", help="write only the PDF, no reference folder")
     add_reps_argument(p)
     p.add_argument("--no-filmstrips", action="store_true", help="skip rendering gait filmstrips")
 
 
 def main(args: argparse.Namespace) -> int:
+    from bench.analysis import claims, leaderboard
     from bench.analysis.aggregate import load_for_spec
+    from bench.report import reference
     from bench.report.report import write_report
 
     tables = load_for_spec(args.results, args.experiment, args.profile)
     name = tables.experiment
     out = Path(args.out) if args.out else Path(args.reports) / f"{name}-{args.profile}.pdf"
+    ref = None if args.no_reference else Path(args.reference_out) if args.reference_out else out.with_suffix("")
+    if ref is not None:
+        for old in (ref / "figures").glob("*.png"):  # a figure that fails now must not leave last time's
+            old.unlink()
+    claims_df = claims.check_claims(tables, reps=args.reps)
+    board = leaderboard.leaderboard_table(tables, reps=args.reps)
     errors: list[str] = []
     write_report(tables, out, name, args.profile, reps=args.reps, filmstrips=not args.no_filmstrips,
-                 strip_dir=Path(args.reports) / f"{name}-{args.profile}", errors=errors)
+                 strip_dir=Path(args.reports) / f"{name}-{args.profile}", errors=errors, claims_df=claims_df,
+                 board=board, figure_dir=None if ref is None else ref / "figures")
     print(f"written: {out}", file=sys.stderr)
+    if ref is not None:
+        reference.write_reference(ref, tables, name, args.profile, args.reps, claims_df, board, pdf=out,
+                                  experiment_arg=args.experiment)
+        print(f"written: reference folder {ref}/ (compare a new run with: locobench compare RESULTS_DIR "
+              f"--reference {ref})", file=sys.stderr)
     for e in errors:
         print(f"locobench report: error: {e}", file=sys.stderr)
     return 1 if errors else 0

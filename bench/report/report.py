@@ -150,9 +150,11 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
     return lines
 
 
-def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None) -> list[str]:
-    """The claims page: the same text as ``locobench claims``; claims that raised go to ``errors``."""
-    df = claims.check_claims(tables, reps=reps)
+def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None,
+                 df: pd.DataFrame | None = None) -> list[str]:
+    """The claims page: the same text as ``locobench claims``; claims that raised go to ``errors``.
+    ``df``: the claims already checked (:func:`bench.analysis.claims.check_claims`), else checked here."""
+    df = claims.check_claims(tables, reps=reps) if df is None else df
     if errors is not None:
         errors += [f"claim {r.statistic}: {r.reason}" for r in df.itertuples() if r.verdict == claims.ERROR]
     lines = [f"Evidence rules: >= {claims.MIN_SEEDS} seeds per side for a decided verdict; a difference needs the "
@@ -161,8 +163,10 @@ def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None) -> 
     return sum((_wrap(x) for x in lines), []) + claims.claim_lines(df)
 
 
-def leaderboard_lines(tables: Tables, reps: int) -> list[str]:
-    df, notes = leaderboard.leaderboard_table(tables, reps=reps)
+def leaderboard_lines(tables: Tables, reps: int,
+                      board: tuple[pd.DataFrame, list[str]] | None = None) -> list[str]:
+    """The leaderboard page; ``board``: :func:`bench.analysis.leaderboard.leaderboard_table`'s result, else computed."""
+    df, notes = leaderboard.leaderboard_table(tables, reps=reps) if board is None else board
     notes = [leaderboard.LEGEND] + notes + leaderboard.excluded_notes(tables)
     lines = [f"IQM of final return per task [95% CI]; aggregate: IQM of normalised final return over every seed of "
              f"every task (normalization {stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
@@ -174,10 +178,15 @@ def leaderboard_lines(tables: Tables, reps: int) -> list[str]:
     return lines + sum((_wrap(n) for n in notes), [])
 
 
-def _figure_pages(pdf: PdfPages, tables: Tables, reps: int, errors: list[str]) -> None:
+def _figure_pages(pdf: PdfPages, tables: Tables, reps: int, errors: list[str],
+                  figure_dir: Path | None = None) -> None:
+    """One page per figure; with ``figure_dir`` each figure drawn is also written there as ``<name>.png``."""
     for name, (draw, caption) in figures.FIGURES.items():
         try:
             fig = draw(tables, reps=reps) if name == "aggregates" else draw(tables)
+            if figure_dir is not None:
+                figure_dir.mkdir(parents=True, exist_ok=True)
+                fig.savefig(figure_dir / f"{name}.png", dpi=110)  # as figures.save_figure writes it
         except Exception as e:  # shown on its page, and the report exits non-zero
             errors.append(f"{caption}: {type(e).__name__}: {e}")
             fig = plt.figure(figsize=PAGE)
@@ -214,9 +223,12 @@ def _filmstrip_pages(pdf: PdfPages, strips: list[dict]) -> None:
 
 def write_report(tables: Tables, out: str | Path, experiment: str, profile: str, reps: int = stats.DEFAULT_REPS,
                  filmstrips: bool = True, strip_dir: str | Path | None = None,
-                 errors: list[str] | None = None) -> Path:
+                 errors: list[str] | None = None, claims_df: pd.DataFrame | None = None,
+                 board: tuple[pd.DataFrame, list[str]] | None = None, figure_dir: str | Path | None = None) -> Path:
     """Write the PDF report of ``tables`` to ``out``; returns its path. Internal errors of claims and
-    figures (each shown on its page) are appended to ``errors``."""
+    figures (each shown on its page) are appended to ``errors``. ``claims_df``/``board``: claims and
+    leaderboard already computed (the reference folder shares them); ``figure_dir``: also write each
+    figure as PNG there."""
     errors = [] if errors is None else errors
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -239,9 +251,9 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
         plt.close(fig)
         _text_page(pdf, "Provenance", provenance_lines(tables, experiment, profile))
         _text_page(pdf, "Matrix completeness", completeness_lines(tables, experiment, profile))
-        _text_page(pdf, "Thesis claims", claims_lines(tables, reps, errors), size=7)
-        _text_page(pdf, "Leaderboard", leaderboard_lines(tables, reps), size=7)
-        _figure_pages(pdf, tables, reps, errors)
+        _text_page(pdf, "Thesis claims", claims_lines(tables, reps, errors, claims_df), size=7)
+        _text_page(pdf, "Leaderboard", leaderboard_lines(tables, reps, board), size=7)
+        _figure_pages(pdf, tables, reps, errors, Path(figure_dir) if figure_dir is not None else None)
         _filmstrip_pages(pdf, strips)
         info = pdf.infodict()
         info["Title"] = f"locobench report {experiment} {profile}"

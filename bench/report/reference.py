@@ -1,0 +1,330 @@
+"""Reference results: the outputs of one ``locobench report`` in a folder that can be committed,
+and ``locobench compare``'s judgement of a new run against them.
+
+A reference folder (CONTRACTS.md, "Reference results") holds ``report.pdf``,
+``leaderboard.md``, ``leaderboard.csv`` (one row per task x label cell),
+``claims.json`` (exactly ``locobench claims --json``), ``figures/<name>.png`` and
+``meta.json`` (experiment, profile, commit, date, machine, packages, lock drift, run
+counts, bootstrap settings). Raw runs are never copied.
+
+:func:`compare` recomputes claims and cells from a results root for the reference's
+spec: a claim agrees when its verdict is the same; a cell agrees when each side's
+statistic lies inside the other's 95% CI. A cell on one side only, with fewer than 2
+seeds on either side (no CI) or at another budget cannot be compared, and says why.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bench.analysis import claims, leaderboard, stats
+from bench.analysis.aggregate import Tables
+
+#: meta.json's layout version (bumped when a field changes meaning).
+FORMAT = 1
+CELL_COLUMNS = ["task", "label", "method", "block", "rank", "budget_env_steps", "env_steps_used", "n",
+                "statistic", "value", "ci_low", "ci_high"]
+AGREE, DIFFERS, CANNOT = "agree", "differs", "cannot compare"
+FILES = ("report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json", "meta.json", "figures/")
+
+
+class ReferenceError(ValueError):
+    """A reference folder that cannot be read; the message names the file and what is wrong."""
+
+
+# -- writing -----------------------------------------------------------------------------------
+def cells(board: pd.DataFrame) -> pd.DataFrame:
+    """The leaderboard's (task x label) cells in long form (:data:`CELL_COLUMNS`); ``statistic`` is
+    "IQM", or "mean" under 4 seeds (the IQM's trim removes nothing); no CI under 2 seeds."""
+    rows = []
+    tasks = [c[:-4] for c in board.columns if c.endswith(" IQM")]
+    for r in board.to_dict(orient="records"):
+        for t in tasks:
+            if not r.get(f"{t} n"):
+                continue
+            rows.append({"task": t, "label": r["label"], "method": r["method"], "block": r["block"],
+                         "rank": None if pd.isna(r["rank"]) else int(r["rank"]),
+                         "budget_env_steps": r[f"{t} budget"], "env_steps_used": r[f"{t} used"],
+                         "n": int(r[f"{t} n"]), "statistic": "mean" if r[f"{t} metric"] == "mean" else "IQM",
+                         "value": r[f"{t} IQM"], "ci_low": r[f"{t} lo"], "ci_high": r[f"{t} hi"]})
+    df = pd.DataFrame(rows, columns=CELL_COLUMNS)
+    return df.sort_values(["task", "label"]).reset_index(drop=True) if not df.empty else df
+
+
+def _unique(vals) -> Any:
+    """One value when all agree, the sorted distinct values when they do not, None when none."""
+    got = sorted({str(v) for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))})
+    return None if not got else got[0] if len(got) == 1 else got
+
+
+def experiment_file(experiment: str) -> Path | None:
+    """The YAML file ``experiment`` (a name or a path) is read from, or None."""
+    from bench.run.spec import ExperimentError, find_experiment
+
+    try:
+        return find_experiment(experiment)
+    except ExperimentError:
+        return None
+
+
+def meta(tables: Tables, experiment: str, profile: str, reps: int, experiment_arg: str | None = None
+         ) -> dict[str, Any]:
+    """meta.json: where the reference came from (the runs' provenance) and how it was scored."""
+    from bench.report.report import _flat_provenance
+    from bench.run.provenance import git_state, now_iso
+
+    prov = [_flat_provenance(p) for p in tables.provenance]
+    packages: dict[str, Any] = {}
+    for p in prov:
+        for k, v in (p.get("versions") or {}).items():
+            packages.setdefault(k, []).append(v)
+    drift_seen = [p["lock_drift"] for p in tables.provenance if "lock_drift" in p]
+    drift = sorted({(d["package"], d["locked"], d["installed"]) for ds in drift_seen for d in ds}, key=str)
+    src = experiment_file(experiment_arg or experiment)
+    wall = [p.get("wall_s") for p in prov if isinstance(p.get("wall_s"), (int, float))]
+    dirty = [p.get("git_dirty") for p in prov if p.get("git_dirty") is not None]
+    return {
+        "format": FORMAT, "experiment": experiment, "profile": profile,
+        "experiment_file": str(experiment_arg) if experiment_arg and experiment_arg != experiment else None,
+        "experiment_sha256": hashlib.sha256(src.read_bytes()).hexdigest() if src else None,
+        "date": now_iso(),
+        "git": {"commit": _unique(p.get("git_commit") for p in prov), "dirty": any(dirty) if dirty else None},
+        "report_git": git_state(),
+        "machine": {"host": _unique(p.get("host") for p in prov), "cpu": _unique(p.get("cpu") for p in prov),
+                    "cores": _unique(p.get("cpu_count") for p in prov)},
+        "packages": {k: _unique(v) for k, v in sorted(packages.items())},
+        "lock_drift": None if not drift_seen else [{"package": a, "locked": b, "installed": c} for a, b, c in drift],
+        "runs": {"scored": len(tables.runs), "not_scored": len(tables.excluded),
+                 "not_in_current_spec": len(tables.stale),
+                 "expected": None if tables.expected is None else len(tables.expected),
+                 "first_start": _unique([min((p["start"] for p in prov if p.get("start")), default=None)]),
+                 "last_end": _unique([max((p["end"] for p in prov if p.get("end")), default=None)]),
+                 "total_wall_s": float(np.sum(wall)) if wall else None},
+        "scoring": {"reps": reps, "bootstrap_seed": stats.DEFAULT_SEED, "normalization": stats.DEFAULT_VERSION,
+                    "ci": "95% percentile bootstrap"},
+    }
+
+
+def write_reference(out_dir: str | Path, tables: Tables, experiment: str, profile: str, reps: int,
+                    claims_df: pd.DataFrame, board: tuple[pd.DataFrame, list[str]], pdf: str | Path | None = None,
+                    experiment_arg: str | None = None) -> dict[str, Path]:
+    """Write the reference files into ``out_dir`` (figures are written by the report into
+    ``out_dir/figures``); returns name -> path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    df, notes = board
+    paths = {"leaderboard.md": out / "leaderboard.md", "leaderboard.csv": out / "leaderboard.csv",
+             "claims.json": out / "claims.json", "meta.json": out / "meta.json"}
+    lb_notes = notes + leaderboard.excluded_notes(tables)
+    paths["leaderboard.md"].write_text(leaderboard.render(df, "md", lb_notes))
+    cells(df).to_csv(paths["leaderboard.csv"], index=False)
+    paths["claims.json"].write_text(claims.claims_json(tables, profile, claims_df) + "\n")
+    if pdf is not None:
+        paths["report.pdf"] = out / "report.pdf"
+        if Path(pdf).resolve() != paths["report.pdf"].resolve():
+            shutil.copyfile(pdf, paths["report.pdf"])
+    m = meta(tables, experiment, profile, reps, experiment_arg)
+    m["files"] = sorted([*paths, *(f"figures/{p.name}" for p in sorted((out / "figures").glob("*.png")))])
+    paths["meta.json"].write_text(json.dumps(m, indent=2) + "\n")
+    return paths
+
+
+# -- reading -----------------------------------------------------------------------------------
+def _read_json(path: Path, what: str) -> dict:
+    if not path.is_file():
+        raise ReferenceError(f"{path}: missing ({what}); is {path.parent} a folder written by "
+                             "`locobench report ... --reference-out`?")
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ReferenceError(f"{path}: unreadable ({what}): {e}") from None
+    if not isinstance(obj, dict):
+        raise ReferenceError(f"{path}: not a JSON object ({what})")
+    return obj
+
+
+def load_reference(ref_dir: str | Path) -> tuple[dict, pd.DataFrame, pd.DataFrame]:
+    """(meta, claims, cells) of a reference folder; raises ReferenceError naming the bad file."""
+    d = Path(ref_dir)
+    if not d.is_dir():
+        raise ReferenceError(f"--reference {d}: not a directory")
+    m = _read_json(d / "meta.json", "the reference's experiment, profile and provenance")
+    for key in ("experiment", "profile"):
+        if not isinstance(m.get(key), str) or not m[key]:
+            raise ReferenceError(f"{d / 'meta.json'}: field {key!r} is missing or not a string")
+    cj = _read_json(d / "claims.json", "the reference's claims")
+    if not isinstance(cj.get("claims"), list):
+        raise ReferenceError(f"{d / 'claims.json'}: field 'claims' is missing or not a list")
+    cl = pd.DataFrame(cj["claims"])
+    if len(cl) and not {"claim", "verdict"} <= set(cl.columns):
+        raise ReferenceError(f"{d / 'claims.json'}: claims lack 'claim' or 'verdict'")
+    try:
+        cel = pd.read_csv(d / "leaderboard.csv")
+    except FileNotFoundError:
+        raise ReferenceError(f"{d / 'leaderboard.csv'}: missing (the reference's leaderboard cells)") from None
+    except (OSError, ValueError) as e:
+        raise ReferenceError(f"{d / 'leaderboard.csv'}: unreadable: {e}") from None
+    if cel.empty and not len(cel.columns):
+        cel = pd.DataFrame(columns=CELL_COLUMNS)
+    missing = set(CELL_COLUMNS) - set(cel.columns)
+    if missing:
+        raise ReferenceError(f"{d / 'leaderboard.csv'}: lacks columns {sorted(missing)}")
+    return m, cl, cel
+
+
+# -- comparing ---------------------------------------------------------------------------------
+def _num(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _side(c: dict | None) -> dict | None:
+    if c is None:
+        return None
+    return {"statistic": c["statistic"], "value": _num(c["value"]), "ci_low": _num(c["ci_low"]),
+            "ci_high": _num(c["ci_high"]), "n": int(c["n"]), "budget_env_steps": _num(c["budget_env_steps"]),
+            "env_steps_used": _num(c["env_steps_used"])}
+
+
+def _inside(v: float, lo: float, hi: float) -> bool:
+    return lo <= v <= hi
+
+
+def compare_cell(ref: dict | None, new: dict | None) -> tuple[str, str]:
+    """(status, reason) of one cell: agree when each statistic lies inside the other's CI."""
+    if ref is None or new is None:
+        return CANNOT, "only in the " + ("new results" if ref is None else "reference")
+    if ref["n"] < 2 or new["n"] < 2:
+        return CANNOT, f"no CI under 2 seeds (reference n={ref['n']}, new n={new['n']})"
+    if ref["budget_env_steps"] != new["budget_env_steps"]:
+        return CANNOT, (f"different budgets (reference {ref['budget_env_steps']:,.0f}, new "
+                        f"{new['budget_env_steps']:,.0f} env steps)")
+    a = _inside(new["value"], ref["ci_low"], ref["ci_high"])
+    b = _inside(ref["value"], new["ci_low"], new["ci_high"])
+    if a and b:
+        return AGREE, "each statistic inside the other's 95% CI"
+    why = []
+    if not a:
+        why.append(f"new {new['value']:.4g} outside the reference CI [{ref['ci_low']:.4g}, {ref['ci_high']:.4g}]")
+    if not b:
+        why.append(f"reference {ref['value']:.4g} outside the new CI [{new['ci_low']:.4g}, {new['ci_high']:.4g}]")
+    return DIFFERS, "; ".join(why)
+
+
+def _package_notes(ref_meta: dict, new_meta: dict) -> list[str]:
+    notes = []
+    rp, np_ = ref_meta.get("packages") or {}, new_meta.get("packages") or {}
+    diff = [f"{k} {rp.get(k)} (reference) vs {np_.get(k)} (new)" for k in sorted(set(rp) | set(np_))
+            if rp.get(k) != np_.get(k)]
+    if diff:
+        notes.append("packages differ from the reference's: " + "; ".join(diff))
+    if new_meta.get("lock_drift"):
+        notes.append("the new runs differ from requirements.lock: " + "; ".join(
+            f"{d['package']} locked {d['locked']}, installed {d['installed'] or 'missing'}"
+            for d in new_meta["lock_drift"]))
+    if ref_meta.get("experiment_sha256") and new_meta.get("experiment_sha256") and \
+            ref_meta["experiment_sha256"] != new_meta["experiment_sha256"]:
+        notes.append("the experiment file differs from the one the reference was made with")
+    return notes
+
+
+def compare(ref_dir: str | Path, tables: Tables, reps: int, experiment: str, profile: str,
+            experiment_arg: str | None = None) -> dict[str, Any]:
+    """The comparison of ``tables`` (new results of the reference's spec) with the reference in
+    ``ref_dir``: per claim and per cell a status (agree / differs / cannot compare) and reason,
+    notes, a summary and the exit code (0 all comparable agree, 1 otherwise)."""
+    ref_meta, ref_claims, ref_cells = load_reference(ref_dir)
+    new_claims = claims.check_claims(tables, reps=reps)
+    new_cells = cells(leaderboard.leaderboard_table(tables, reps=reps)[0])
+    claim_rows = []
+    rc = {r["claim"]: r for r in ref_claims.to_dict(orient="records")}
+    nc = {r["claim"]: r for r in new_claims.to_dict(orient="records")}
+    for name in list(rc) + [k for k in nc if k not in rc]:
+        r, n = rc.get(name), nc.get(name)
+        if r is None or n is None:
+            status, why = CANNOT, "only in the " + ("new results" if r is None else "reference")
+        elif r["verdict"] == n["verdict"]:
+            status, why = AGREE, f"both {n['verdict']}"
+        else:
+            status, why = DIFFERS, f"reference {r['verdict']}, new {n['verdict']}"
+        claim_rows.append({"claim": name, "source": (r or n).get("source", ""), "status": status, "reason": why,
+                           "reference_verdict": None if r is None else r["verdict"],
+                           "new_verdict": None if n is None else n["verdict"],
+                           "new_reason": None if n is None else n["reason"]})
+    key = lambda df: {(c["task"], c["label"]): c for c in df.to_dict(orient="records")}  # noqa: E731
+    rcel, ncel = key(ref_cells), key(new_cells)
+    cell_rows = []
+    for k in sorted(set(rcel) | set(ncel)):
+        r, n = _side(rcel.get(k)), _side(ncel.get(k))
+        status, why = compare_cell(r, n)
+        cell_rows.append({"task": k[0], "label": k[1], "status": status, "reason": why, "reference": r, "new": n})
+
+    def count(rows: list[dict]) -> dict[str, int]:
+        return {s: sum(x["status"] == s for x in rows) for s in (AGREE, DIFFERS, CANNOT)}
+
+    cc, ce = count(claim_rows), count(cell_rows)
+    nothing = ce[AGREE] + ce[DIFFERS] == 0 and len(cell_rows) > 0
+    agree = cc[DIFFERS] == 0 and ce[DIFFERS] == 0 and not nothing
+    verdict = ("AGREES with the reference" if agree else
+               "NOTHING COMPARABLE: no cell could be compared" if nothing and cc[DIFFERS] + ce[DIFFERS] == 0
+               else "DIFFERS from the reference")
+    summary = (f"claims: {cc[AGREE]} same verdict, {cc[DIFFERS]} differ, {cc[CANNOT]} cannot compare; "
+               f"cells: {ce[AGREE]} agree, {ce[DIFFERS]} differ, {ce[CANNOT]} cannot compare -> {verdict}")
+    new_meta = meta(tables, experiment, profile, reps, experiment_arg)
+    return {"reference": str(ref_dir), "results": str(tables.results_dir), "experiment": experiment,
+            "profile": profile, "reps": reps,
+            "reference_meta": {k: ref_meta.get(k) for k in ("date", "git", "machine", "runs")},
+            "new_runs": new_meta["runs"], "notes": _package_notes(ref_meta, new_meta),
+            "claims": claim_rows, "cells": cell_rows, "summary": summary, "agree": agree,
+            "exit_code": 0 if agree else 1}
+
+
+def _fmt_side(s: dict | None) -> str:
+    if s is None:
+        return "-"
+    ci = f" [{s['ci_low']:.1f}, {s['ci_high']:.1f}]" if np.isfinite(s["ci_low"]) else ""
+    return f"{s['statistic']} {s['value']:.1f}{ci} n={s['n']}"
+
+
+def comparison_lines(c: dict[str, Any]) -> list[str]:
+    """The comparison as text: a header, claim by claim, cell by cell, notes, the summary line."""
+    rm = c["reference_meta"]
+    git = (rm.get("git") or {}).get("commit")
+    lines = [f"{c['experiment']} / {c['profile']}: results {c['results']} ({c['new_runs']['scored']} runs scored) "
+             f"vs reference {c['reference']} (commit {git or '?'}, {rm.get('date') or '?'}, "
+             f"{(rm.get('runs') or {}).get('scored', '?')} runs)", "",
+             "Claims (agree: the same verdict):"]
+    w = max([len(CANNOT)] + [len(x["status"]) for x in c["claims"]])
+    for x in c["claims"]:
+        lines.append(f"  {x['status'].upper():<{w}}  {x['claim']}: {x['reason']}")
+    lines += ["", "Cells, task x label (agree: each side's statistic inside the other's 95% CI):"]
+    for x in c["cells"]:
+        lines.append(f"  {x['status'].upper():<{w}}  {x['task']} {x['label']}: new {_fmt_side(x['new'])}; "
+                     f"reference {_fmt_side(x['reference'])}" + ("" if x["status"] == AGREE else f" ({x['reason']})"))
+    if c["notes"]:
+        lines += [""] + [f"note: {n}" for n in c["notes"]]
+    return lines + ["", c["summary"]]
+
+
+def jsonable(obj: Any) -> Any:
+    """NaN/inf -> None, numpy scalars -> Python, recursively (JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
