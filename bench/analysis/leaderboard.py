@@ -186,3 +186,12 @@ def excluded_notes(tables: Tables) -> list[str]:
         notes.append(f"{len(tables.stale)} run folder(s) not in the current spec, never pooled: "
                      + ", ".join(tables.stale.run_id))
     return notes
+
+
+def all_notes(tables: Tables, notes: list[str]) -> list[str]:
+    """The notes ``locobench leaderboard`` prints under the table: the table's own, every run left
+    out, and an empty spec said as such."""
+    notes = list(notes) + excluded_notes(tables)
+    if tables.runs.empty:
+        notes.append(f"no finished in-budget runs of the spec under {tables.results_dir}")
+    return notes

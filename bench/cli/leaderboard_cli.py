@@ -24,10 +24,7 @@ def main(args: argparse.Namespace) -> int:
 
     tables = load_for_spec(args.results, args.experiment, args.profile)
     df, notes = leaderboard.leaderboard_table(tables, reps=args.reps)
-    notes += leaderboard.excluded_notes(tables)
-    if tables.runs.empty:
-        notes.append(f"no finished in-budget runs of the spec under {tables.results_dir}")
-    text = leaderboard.render(df, args.format, notes)
+    text = leaderboard.render(df, args.format, leaderboard.all_notes(tables, notes))
     sys.stdout.write(text)
     targets = [Path(args.reports) / f"{tables.experiment}-{args.profile}-leaderboard.{args.format}"]
     if args.out:

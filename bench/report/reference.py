@@ -60,8 +60,12 @@ def cells(board: pd.DataFrame) -> pd.DataFrame:
 
 def _unique(vals) -> Any:
     """One value when all agree, the sorted distinct values when they do not, None when none."""
-    got = sorted({str(v) for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))})
-    return None if not got else got[0] if len(got) == 1 else got
+    got: dict[str, Any] = {}
+    for v in vals:
+        if v is not None and not (isinstance(v, float) and math.isnan(v)):
+            got.setdefault(str(v), v)
+    vs = [got[k] for k in sorted(got)]
+    return None if not vs else vs[0] if len(vs) == 1 else vs
 
 
 def experiment_file(experiment: str) -> Path | None:
@@ -122,8 +126,7 @@ def write_reference(out_dir: str | Path, tables: Tables, experiment: str, profil
     df, notes = board
     paths = {"leaderboard.md": out / "leaderboard.md", "leaderboard.csv": out / "leaderboard.csv",
              "claims.json": out / "claims.json", "meta.json": out / "meta.json"}
-    lb_notes = notes + leaderboard.excluded_notes(tables)
-    paths["leaderboard.md"].write_text(leaderboard.render(df, "md", lb_notes))
+    paths["leaderboard.md"].write_text(leaderboard.render(df, "md", leaderboard.all_notes(tables, notes)))
     cells(df).to_csv(paths["leaderboard.csv"], index=False)
     paths["claims.json"].write_text(claims.claims_json(tables, profile, claims_df) + "\n")
     if pdf is not None:
