@@ -172,8 +172,10 @@ def test_cells_on_one_side_or_without_a_ci_cannot_be_compared(ref, capsys, tmp_p
 
 
 def test_compare_cell_by_hand():
-    side = lambda v, lo, hi, n=5, b=1e5: {"statistic": "IQM", "value": v, "ci_low": lo, "ci_high": hi,  # noqa: E731
-                                          "n": n, "budget_env_steps": b, "env_steps_used": b}
+    def side(v, lo, hi, n=5, b=1e5):
+        return {"statistic": "IQM", "value": v, "ci_low": lo, "ci_high": hi, "n": n, "budget_env_steps": b,
+                "env_steps_used": b}
+
     assert reference.compare_cell(side(10, 9, 11), side(10.5, 9.5, 12))[0] == "agree"
     assert reference.compare_cell(side(10, 9, 11), side(11, 10, 12))[0] == "agree"  # CI bounds are inside
     st, why = reference.compare_cell(side(10, 9, 11), side(11.5, 10.5, 12))  # both outside

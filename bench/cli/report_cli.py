@@ -31,7 +31,8 @@ def main(args: argparse.Namespace) -> int:
     tables = load_for_spec(args.results, args.experiment, args.profile)
     name = tables.experiment
     out = Path(args.out) if args.out else Path(args.reports) / f"{name}-{args.profile}.pdf"
-    ref = None if args.no_reference else Path(args.reference_out) if args.reference_out else out.with_suffix("")
+    ref = None if args.no_reference else Path(args.reference_out) if args.reference_out else \
+        out.with_suffix("") if out.suffix else out.with_name(out.name + "-reference")
     if ref is not None:
         for old in (ref / "figures").glob("*.png"):  # a figure that fails now must not leave last time's
             old.unlink()

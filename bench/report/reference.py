@@ -263,8 +263,7 @@ def compare(ref_dir: str | Path, tables: Tables, reps: int, experiment: str, pro
                            "reference_verdict": None if r is None else r["verdict"],
                            "new_verdict": None if n is None else n["verdict"],
                            "new_reason": None if n is None else n["reason"]})
-    key = lambda df: {(c["task"], c["label"]): c for c in df.to_dict(orient="records")}  # noqa: E731
-    rcel, ncel = key(ref_cells), key(new_cells)
+    rcel, ncel = ({(x["task"], x["label"]): x for x in df.to_dict(orient="records")} for df in (ref_cells, new_cells))
     cell_rows = []
     for k in sorted(set(rcel) | set(ncel)):
         r, n = _side(rcel.get(k)), _side(ncel.get(k))
@@ -302,10 +301,10 @@ def comparison_lines(c: dict[str, Any]) -> list[str]:
     """The comparison as text: a header, claim by claim, cell by cell, notes, the summary line."""
     rm = c["reference_meta"]
     git = (rm.get("git") or {}).get("commit")
-    lines = [f"{c['experiment']} / {c['profile']}: results {c['results']} ({c['new_runs']['scored']} runs scored) "
-             f"vs reference {c['reference']} (commit {git or '?'}, {rm.get('date') or '?'}, "
-             f"{(rm.get('runs') or {}).get('scored', '?')} runs)", "",
-             "Claims (agree: the same verdict):"]
+    head = (f"{c['experiment']} / {c['profile']}: results {c['results']} ({c['new_runs']['scored']} runs scored) "
+            f"vs reference {c['reference']} (commit {git or '?'}, {rm.get('date') or '?'}, "
+            f"{(rm.get('runs') or {}).get('scored', '?')} runs)")
+    lines = [head, "", "Claims (agree: the same verdict):"]
     w = max([len(CANNOT)] + [len(x["status"]) for x in c["claims"]])
     for x in c["claims"]:
         lines.append(f"  {x['status'].upper():<{w}}  {x['claim']}: {x['reason']}")
