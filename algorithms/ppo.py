@@ -1,21 +1,33 @@
 """PPO as the thesis ran it (section 3.2.2, algorithm 2 of section 4.2, appendix B).
 
 One iteration: collect ``traj_per_batch`` whole trajectories with the Gaussian
-policy N(mu(s), sigma) on metered parallel envs, estimate advantages (section
-2.3.3: discounted return-to-go minus V, or GAE), shuffle, then per minibatch one
-Adam step on the value net (MSE to the empirical returns) and one on the policy
-(clipped surrogate). Repeat until the budget is spent.
+policy N(mu(s), sigma), estimate advantages (section 2.3.3: discounted
+return-to-go minus V, or GAE), shuffle, then per minibatch one Adam step on the
+value net (MSE to the empirical returns) and one on the policy (clipped
+surrogate). Repeat until ``max_iterations`` (appendix B's PPO_max_iterations) or
+the step budget, whichever comes first.
 
 Choices this file makes (the thesis leaves them open):
 
 * Actions: a ~ N(mu, sigma) with mu the tanh network output clipped to [-1, 1];
   the env receives clip(a, -1, 1) while the log-probability uses the unclipped a.
-* Time-limit truncation and the batch cut bootstrap the return with V of the
-  final observation (``info["terminal_observation"]``); termination does not.
-* A batch ends when ``traj_per_batch`` episodes have finished (or
-  ``max_steps_per_batch`` steps were taken). The other envs' unfinished episodes
-  are cut there (bootstrapped) and continue in the next batch, so no steps are
-  wasted; with one env a batch is exactly ``traj_per_batch`` whole episodes.
+* Thesis tasks (whole-trajectory batches, algorithm 2): a batch is exactly
+  ``traj_per_batch`` episodes, each started from a reset in this batch and run to
+  its end; episode ``j`` of batch ``b`` is seeded :func:`episode_seed` ``(env_seed,
+  b, j)`` and draws its exploration noise from its own generator, so the numbers
+  depend on neither the number of rollout envs nor the processes stepping them.
+  By default one env per trajectory (``n_envs`` null = ``traj_per_batch``), all
+  stepped together; an env whose episode ended idles (is not stepped) until the
+  batch ends. With fewer envs an env that finishes takes the next waiting
+  episode.
+* Reference tasks (gym/, dmc/): ``n_envs`` envs (null = ``traj_per_batch``) step
+  continuously; a batch ends when ``traj_per_batch`` episodes have finished or
+  after ``max_steps_per_batch`` steps; unfinished episodes are cut there
+  (bootstrapped) and continue in the next batch.
+* Hard budget: a batch never takes more steps than the budget (or ``learn``'s
+  ``until``) leaves; the episodes it cuts are bootstrapped like a time-limit
+  truncation. Time-limit truncation and every cut bootstrap the return with V of
+  the observation reached; termination does not.
 * The value net has the policy's layer sizes with one output; its hidden layers
   are tanh and its output is linear (returns are not bounded by [-1, 1]). It is
   feed-forward also for RNN policies.
@@ -23,26 +35,37 @@ Choices this file makes (the thesis leaves them open):
   update runs truncated BPTT over chunks of ``bptt_len`` consecutive steps of one
   episode, each chunk started from its stored rollout hidden state (so the first
   update's ratios are 1 up to float rounding).
-* Rollout inference runs in numpy on the flat weights (no autograd, no torch
-  per-step overhead); values and old log-probabilities are computed once per
-  batch in torch under ``no_grad``. ``torch.set_num_threads(1)``: the nets are
-  tiny, so threads only add overhead and non-determinism.
+* Rollout inference runs in numpy (in the learner's ``dtype``) on the flat weights,
+  one stacked matrix-vector product per env as the EA's lockstep loop does (each
+  env's action is independent of the others); values and old log-probabilities
+  are computed once per batch in torch under ``no_grad``. ``torch.set_num_threads(1)``:
+  the nets are tiny, so threads only add overhead and non-determinism.
+* Learner: per minibatch one forward of each net on contiguous slices of the
+  batch shuffled once per epoch, one backward of the summed losses (the nets
+  share no parameter, so each gets exactly its own loss's gradient) and one fused
+  Adam step over both nets' parameter groups (the per-parameter Adam update is
+  unchanged, up to float rounding).
 * sigma modes (section 2.3.4): ``decay`` -- one sigma for all dimensions,
-  exponential from ``sigma_start`` to ``sigma_end`` over the step budget (the
-  default, appendix B); ``param`` -- a free learned log-sigma per dimension,
-  outside the network (figure 2.8); ``network`` -- ``act_dim`` extra network
-  outputs u in [-1, 1] mapped to log sigma in [log sigma_min, log sigma_max]
-  (figure 2.7); those rows start with zero weights and a bias giving sigma_start.
+  exponential from ``sigma_start`` at iteration 0 to ``sigma_end`` at iteration
+  ``max_iterations - 1`` (appendix B; with ``max_iterations`` null, over the step
+  budget instead); ``param`` -- a free learned log-sigma per dimension, outside
+  the network (figure 2.8); ``network`` -- ``act_dim`` extra network outputs u in
+  [-1, 1] mapped to log sigma in [log sigma_min, log sigma_max] (figure 2.7);
+  those rows start with zero weights and a bias giving sigma_start.
 
 :class:`PPO` is also the hybrid's building block: ``PPO(..., init_flat=...)``
 loads a mean network, :meth:`PPO.burn_in` trains the value net only, and
 :meth:`PPO.learn` runs PPO until a step count.
+
+Version history: 1 -- first version. 2 -- machine-independent (``n_envs`` no
+longer defaults to the host's cores), ``max_iterations``, sigma decayed per
+iteration, whole-trajectory batches with per-episode seeds on thesis tasks, hard
+budget, fused learner step.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from typing import Any
 
 import numpy as np
@@ -50,9 +73,16 @@ import numpy as np
 from algorithms.advantages import estimate
 from algorithms.base import Budget, Method, RunLog, TrainingDiverged, merge_config
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_batch, make_torch_policy
+from algorithms.population_eval import episode_seed
 from algorithms.registry import register
 
-VERSION = "1"
+VERSION = "2"
+
+_NOISE_BLOCK = 256  # exploration-noise draws per block (any block size gives the same numbers)
+
+#: appendix B's PPO_max_iterations per thesis task (tables B.1-B.4)
+MAX_ITERATIONS: dict[str, int] = {"thesis/double_pendulum": 5000, "thesis/walker2d": 15000,
+                                  "thesis/quadruped": 12000, "thesis/humanoid": 40000}
 
 #: One line per config key (the CLI's --help and the docs read this).
 CONFIG_DOC: dict[str, str] = {
@@ -63,8 +93,10 @@ CONFIG_DOC: dict[str, str] = {
     "value_lr": "Adam learning rate of the value net; null = lr",
     "adam_eps": "Adam epsilon (appendix B: 1e-6)",
     "adam_betas": "Adam (beta1, beta2) (appendix B: 0.9, 0.999)",
-    "traj_per_batch": "episodes finished per batch (appendix B: 16 pendulum, 32 others)",
-    "max_steps_per_batch": "also end a batch after this many env steps (null = no limit)",
+    "max_iterations": "PPO iterations at most, and the span of the sigma decay (appendix B PPO_max_iterations: "
+                      "5000 pendulum, 15000 walker2d, 12000 quadruped, 40000 humanoid; null = until the budget)",
+    "traj_per_batch": "trajectories per batch (appendix B: 16 pendulum, 32 others)",
+    "max_steps_per_batch": "also end a batch after this many env steps, cutting its episodes (null = no limit)",
     "minibatch": "samples per minibatch (appendix B: 64)",
     "epochs": "passes over each batch (appendix B: 1)",
     "clip": "PPO clip epsilon (section 3.2.2; appendix B: 0.2)",
@@ -74,15 +106,18 @@ CONFIG_DOC: dict[str, str] = {
     "normalize_advantages": "normalise advantages to zero mean, unit variance per batch (section 2.3.3)",
     "sigma_mode": "exploration sigma (section 2.3.4): 'decay', 'param' (learned, outside the net) or 'network'",
     "sigma_start": "sigma at the start (decay schedule start; initial sigma for 'param' and 'network')",
-    "sigma_end": "sigma at the end of the budget (decay mode)",
+    "sigma_end": "sigma at the last iteration (decay mode)",
     "sigma_min": "lowest sigma the 'network' mode can output",
     "sigma_max": "highest sigma the 'network' mode can output",
     "ent_coef": "entropy bonus weight in the policy loss (thesis: 0)",
     "max_grad_norm": "clip each net's gradient norm to this (null = no clipping, the thesis)",
     "bptt_len": "RNN only: truncated-BPTT chunk length in steps",
-    "n_envs": "parallel rollout envs (default: CPU cores; changes the numbers, so fix it in experiments)",
-    "subprocess_envs": "run envs in subprocesses (null = when n_envs > 1 and > 1 core)",
-    "dtype": "torch dtype of the nets: 'float32' (fast) or 'float64' (bit-matches the EA's numpy policy)",
+    "n_envs": "rollout envs; null = traj_per_batch (one env per trajectory; never the host's core count). "
+              "Thesis tasks: the numbers do not depend on it",
+    "workers": "thesis tasks: processes stepping the vector env (null = its default); the numbers do not depend on it",
+    "subprocess_envs": "reference tasks: run the envs in subprocesses (the numbers do not depend on it)",
+    "dtype": "torch dtype of the nets and numpy dtype of rollout inference: 'float32' (fast) or 'float64' "
+             "(bit-matches the EA's float64 policy)",
 }
 
 SIGMA_MODES = ("decay", "param", "network")
@@ -98,6 +133,7 @@ def default_config(task: Any) -> dict:
         # Reference tasks: 3e-4 (the common PPO rate for 64x64 nets, RL Zoo / SB3).
         "lr": 1e-4 if pendulum else (5e-5 if thesis else 3e-4), "value_lr": None,
         "adam_eps": 1e-6, "adam_betas": [0.9, 0.999],
+        "max_iterations": MAX_ITERATIONS.get(str(getattr(task, "name", ""))),
         "traj_per_batch": 16 if pendulum else 32,
         # Reference tasks: cap a batch at 4096 steps (32 x 1000-step episodes would be 32k).
         "max_steps_per_batch": None if thesis else 4096,
@@ -105,7 +141,7 @@ def default_config(task: Any) -> dict:
         "advantage": "mc", "gae_lambda": 0.95, "normalize_advantages": True,
         "sigma_mode": "decay", "sigma_start": 0.5, "sigma_end": 0.2, "sigma_min": 0.05, "sigma_max": 1.0,
         "ent_coef": 0.0, "max_grad_norm": None, "bptt_len": 16,
-        "n_envs": int(os.cpu_count() or 1), "subprocess_envs": None, "dtype": "float32",
+        "n_envs": None, "workers": None, "subprocess_envs": False, "dtype": "float32",
     }
 
 
@@ -118,9 +154,12 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         raise ValueError(f"config 'advantage'={cfg['advantage']!r} is not allowed; allowed values: ['mc', 'gae']")
     if cfg["dtype"] not in ("float32", "float64"):
         raise ValueError(f"config 'dtype'={cfg['dtype']!r} is not allowed; allowed values: ['float32', 'float64']")
-    for k in ("traj_per_batch", "minibatch", "epochs", "n_envs", "bptt_len"):
-        if int(cfg[k]) < 1:
+    for k in ("traj_per_batch", "minibatch", "epochs", "bptt_len"):
+        if not _is_int(cfg[k]) or int(cfg[k]) < 1:
             raise ValueError(f"config {k!r}={cfg[k]!r} must be an integer >= 1")
+    for k in ("n_envs", "workers", "max_iterations", "max_steps_per_batch"):
+        if cfg[k] is not None and (not _is_int(cfg[k]) or int(cfg[k]) < 1):
+            raise ValueError(f"config {k!r}={cfg[k]!r} must be null or an integer >= 1")
     for k in ("sigma_start", "sigma_end", "sigma_min", "sigma_max"):
         if not cfg[k] > 0:
             raise ValueError(f"config {k!r}={cfg[k]!r} must be > 0")
@@ -133,6 +172,10 @@ def resolve_config(task: Any, config: dict | None) -> dict:
         raise ValueError(f"config 'layers'={cfg['layers']!r} must start with obs_dim={task.obs_dim} "
                          f"and end with act_dim={task.act_dim}")
     return cfg
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 @dataclasses.dataclass
@@ -154,12 +197,39 @@ class Batch:
         return len(self.targets)
 
 
+class _EnvPool:
+    """Rollout slots on single metered Gym envs (``budget.make_env``), stepping only the slots asked for.
+
+    The reference implementation of the vector env's per-slot semantics; the vector env path must give
+    the same numbers (tests/test_ppo.py).
+    """
+
+    def __init__(self, budget: Budget, n: int) -> None:
+        self.n = int(n)
+        self.envs = [budget.make_env(None) for _ in range(self.n)]
+
+    def reset(self, slot: int, seed: int) -> np.ndarray:
+        obs, _ = self.envs[slot].reset(seed=int(seed))
+        return np.asarray(obs, dtype=np.float64)
+
+    def step(self, slots: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step env ``slots[k]`` with ``actions[k]``: (obs, reward, terminated, truncated) per slot."""
+        out = [self.envs[s].step(a) for s, a in zip(slots.tolist(), actions)]
+        return (np.asarray([o[0] for o in out], dtype=np.float64).reshape(len(out), -1),
+                np.asarray([o[1] for o in out], dtype=np.float64),
+                np.asarray([o[2] for o in out], dtype=bool), np.asarray([o[3] for o in out], dtype=bool))
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
 class PPO:
     """A PPO learner bound to a task, a budget and a log (see the module docstring).
 
     ``init_flat`` (the mean network's flat vector, :class:`PolicySpec` layout)
     replaces the Xavier init; ``curve`` names the curve ``maybe_evaluate`` writes;
-    ``env_seed`` seeds the rollout envs (default ``1000 * seed``); ``eval_tags`` are added
+    ``env_seed`` seeds the rollout episodes (default ``1000 * seed``); ``eval_tags`` are added
     to every curve point this learner logs (e.g. the hybrid's ``niche_id``).
     """
 
@@ -178,31 +248,51 @@ class PPO:
         self.sigma_mode = cfg["sigma_mode"]
         self.spec = PolicySpec.make(cfg["layers"], cfg["policy"], int(cfg["rnn_units"]))
         out = self.act_dim * (2 if self.sigma_mode == "network" else 1)
-        self.net_spec = PolicySpec(tuple(self.spec.layers[:-1]) + (out,), self.spec.recurrent)
+        # rollout inference: numpy in the learner's precision (module doc)
+        self.net_spec = PolicySpec(tuple(self.spec.layers[:-1]) + (out,), self.spec.recurrent, cfg["dtype"])
         self.dtype = getattr(torch, cfg["dtype"])
         self.policy = make_torch_policy(self.net_spec, self.net_spec.xavier(self.rng), dtype=self.dtype)
         self.value = _make_value_net(torch, list(self.spec.layers[:-1]) + [1], self.rng).to(self.dtype)
         self.log_sigma = torch.nn.Parameter(torch.full((self.act_dim,), math.log(cfg["sigma_start"]),
                                                        dtype=self.dtype))
+        # the nets' (W, b) in forward order, for the learner's hand-written forward passes
+        self._pw = [(self.policy.param(f"l{i}.W"), self.policy.param(f"l{i}.b"))
+                    for i in range(len(self.net_spec.layers) - 1)]
+        self._vw = [(m.weight, m.bias) for m in self.value if isinstance(m, torch.nn.Linear)]
         if self.sigma_mode == "network":
             self._init_sigma_rows()
         if init_flat is not None:
             self.init_mean_from_flat(init_flat)
         self._make_optimizers()
         self._sync_numpy()
-        self.venv = None
+        self.venv = None    # reference tasks: an SB3 VecEnv stepped continuously
+        self._pool = None   # thesis tasks: per-slot rollout envs (whole-trajectory batches)
+        self.episodic = getattr(task, "kind", None) == "thesis"
+        self.n_envs = int(cfg["n_envs"] or cfg["traj_per_batch"])
         self.env_seed = 1000 * self.seed if env_seed is None else int(env_seed)
         self.eval_tags = dict(eval_tags or {})
         self.iteration = 0
+        self.n_batches = 0   # batches collected (burn-in included); seeds the episodes
         self._span: tuple[int, int] | None = None
+        self._until: int | None = None
 
     # -- parameters -----------------------------------------------------------
     def _make_optimizers(self) -> None:
+        """One Adam over two parameter groups, each one contiguous vector (policy [+ log-sigma]; value net),
+        fused where torch can: Adam is elementwise, so this is the per-parameter update with less overhead."""
         torch, cfg = self.torch, self.cfg
         kw = dict(eps=float(cfg["adam_eps"]), betas=tuple(float(b) for b in cfg["adam_betas"]))
-        params = list(self.policy.parameters()) + ([self.log_sigma] if self.sigma_mode == "param" else [])
-        self.policy_opt = torch.optim.Adam(params, lr=float(cfg["lr"]), **kw)
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=float(cfg["value_lr"] or cfg["lr"]), **kw)
+        if not hasattr(self, "_pol_flat"):
+            self._pol_flat = _contiguous(torch, list(self.policy.parameters())
+                                         + ([self.log_sigma] if self.sigma_mode == "param" else []))
+            self._val_flat = _contiguous(torch, list(self.value.parameters()))
+        self._pol_params, self._val_params = [self._pol_flat], [self._val_flat]
+        groups = [{"params": self._pol_params, "lr": float(cfg["lr"])},
+                  {"params": self._val_params, "lr": float(cfg["value_lr"] or cfg["lr"])}]
+        try:
+            self.opt = torch.optim.Adam(groups, fused=True, **kw)
+        except (RuntimeError, TypeError, ValueError):  # a torch without fused CPU Adam
+            self.opt = torch.optim.Adam(groups, **kw)
 
     def _sigma_u0(self) -> float:
         lo, hi = math.log(self.cfg["sigma_min"]), math.log(self.cfg["sigma_max"])
@@ -222,7 +312,7 @@ class PPO:
             for name, _ in self.spec.shapes():
                 p = self.policy.param(name)
                 p[: blocks[name].shape[0]] = self.torch.as_tensor(blocks[name], dtype=p.dtype)
-        if hasattr(self, "policy_opt"):
+        if hasattr(self, "opt"):
             self._make_optimizers()
             self._sync_numpy()
 
@@ -236,17 +326,30 @@ class PPO:
         return NetworkPolicy(self.spec, self.mean_flat(), meta={"method": "ppo", "sigma_mode": self.sigma_mode})
 
     def _sync_numpy(self) -> None:
-        """Copy the policy weights to numpy for rollout inference."""
-        self._np = {n: self.policy.param(n).detach().double().numpy().copy() for n, _ in self.net_spec.shapes()}
+        """Copy the policy weights to numpy (in the rollout dtype) for rollout inference."""
+        dt = self.net_spec.np_dtype
+        self._np = {n: self.policy.param(n).detach().numpy().astype(dt) for n, _ in self.net_spec.shapes()}
         self._np_log_sigma = self.log_sigma.detach().double().numpy().copy()
 
     # -- sigma ------------------------------------------------------------------
+    def sigma_at_iteration(self, k: int) -> float:
+        """Decay mode, appendix B: sigma_start * (sigma_end / sigma_start) ** (k / (max_iterations - 1))."""
+        s0, s1 = float(self.cfg["sigma_start"]), float(self.cfg["sigma_end"])
+        n = int(self.cfg["max_iterations"])
+        frac = min(1.0, max(0.0, k / max(1, n - 1)))
+        return s0 * (s1 / s0) ** frac
+
     def sigma_at(self, step: int) -> float:
-        """Decay mode: sigma_start * (sigma_end / sigma_start) ** frac, frac = progress through the span."""
+        """Decay mode without ``max_iterations``: the same exponential over the step span instead."""
         s0, s1 = float(self.cfg["sigma_start"]), float(self.cfg["sigma_end"])
         a, b = self._span or (0, int(self.budget.env_steps))
         frac = min(1.0, max(0.0, (step - a) / max(1, b - a)))
         return s0 * (s1 / s0) ** frac
+
+    def _decay_sigma(self) -> float:
+        if self.cfg["max_iterations"] is not None:
+            return self.sigma_at_iteration(self.iteration)
+        return self.sigma_at(self.budget.meter.count)
 
     def _split_out(self, out):
         """Network output -> (mean, log_sigma or None); works for numpy and torch."""
@@ -258,39 +361,147 @@ class PPO:
 
     # -- rollouts ---------------------------------------------------------------
     def _np_forward(self, obs: np.ndarray, h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        """The policy net on (n, obs) in numpy: :func:`forward_batch` on broadcast views (bit-matches NetworkPolicy)."""
+        """The policy net on (n, obs) in numpy: :func:`forward_batch` on broadcast views of the shared weights
+        (one stacked matrix-vector product per env, as the EA's lockstep loop; rows are independent)."""
         n = obs.shape[0]
         params = {k: np.broadcast_to(v, (n,) + v.shape) for k, v in self._np.items()}
-        return forward_batch(self.net_spec, params, obs, h)
+        return forward_batch(self.net_spec, params, np.asarray(obs, dtype=self.net_spec.np_dtype), h)
+
+    def _step_cap(self) -> int:
+        """Env steps this batch may take: what the budget (and ``learn``'s ``until``) leaves, and the batch cap."""
+        cap = self.budget.remaining
+        if self._until is not None:
+            cap = min(cap, int(self._until) - self.budget.meter.count)
+        if self.cfg["max_steps_per_batch"] is not None:
+            cap = min(cap, int(self.cfg["max_steps_per_batch"]))
+        return max(0, int(cap))
+
+    def _fixed_sigma(self, sigma: float | None) -> np.ndarray | None:
+        if sigma is not None:
+            return np.full(self.act_dim, float(sigma))
+        if self.sigma_mode == "decay":
+            return np.full(self.act_dim, self._decay_sigma())
+        if self.sigma_mode == "param":
+            return np.exp(self._np_log_sigma)
+        return None
+
+    def collect(self, sigma: float | None = None) -> Batch | None:
+        """One batch with the stochastic policy (module doc), advantages estimated; None if the budget
+        leaves no step. ``sigma`` overrides the sigma mode (decay schedule / learned / network) for this batch."""
+        fixed = self._fixed_sigma(sigma)
+        rows = self._collect_episodes(fixed) if self.episodic else self._collect_continuing(fixed)
+        if rows is None:
+            return None
+        obs, act, rew, nobs, term, ends, hidden, ep_returns, ep_lengths = rows
+        cfg = self.cfg
+        v = self._values(obs)
+        nv = self._values(nobs) * (~term)
+        adv, tgt = estimate(cfg["advantage"], rew, v, nv, ends, float(cfg["gamma"]), float(cfg["gae_lambda"]))
+        if cfg["normalize_advantages"] and len(adv) > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        return Batch(obs, act, hidden, adv, tgt, ends, ep_returns, ep_lengths,
+                     None if fixed is None or self.sigma_mode == "param" and sigma is None else float(fixed[0]))
+
+    def _ensure_pool(self):
+        if self._pool is None:
+            self._pool = _EnvPool(self.budget, min(self.n_envs, int(self.cfg["traj_per_batch"])))
+        return self._pool
+
+    def _collect_episodes(self, fixed: np.ndarray | None):
+        """Thesis tasks: ``traj_per_batch`` whole episodes, episode-major (module doc)."""
+        T, R = int(self.cfg["traj_per_batch"]), self.spec.recurrent
+        pool = self._ensure_pool()
+        S, b, cap = pool.n, self.n_batches, self._step_cap()
+        if cap < 1:
+            return None
+        self.n_batches += 1
+        dt = self.net_spec.np_dtype
+        slot_ep = np.full(S, -1, dtype=np.int64)
+        t, ret = np.zeros(S, dtype=np.int64), np.zeros(S)
+        obs = np.zeros((S, int(self.task.obs_dim)))
+        h = np.zeros((S, R), dtype=dt) if R else None
+        noise = np.zeros((S, _NOISE_BLOCK, self.act_dim))
+        rngs: list[Any] = [None] * S
+        finished: dict[int, tuple[float, int]] = {}
+        rec: list[tuple] = []
+        next_ep = 0
+
+        def start(s: int) -> None:
+            nonlocal next_ep
+            j, next_ep = next_ep, next_ep + 1
+            slot_ep[s], t[s], ret[s] = j, 0, 0.0
+            obs[s] = pool.reset(s, episode_seed(self.env_seed, b, j))
+            if h is not None:
+                h[s] = 0.0
+            rngs[s] = np.random.default_rng([self.env_seed, b, j])   # this episode's exploration noise
+            noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
+
+        for s in range(min(S, T)):
+            start(s)
+        live = np.arange(min(S, T))
+        while live.size:
+            if cap < live.size:   # the budget cuts the episodes beyond it (bootstrapped) and starts no more
+                live, next_ep = live[:cap], T
+                if not live.size:
+                    break
+            x = obs[live]
+            h_in = h[live] if h is not None else None
+            out, h_new = self._np_forward(x, h_in)
+            mu, log_sig = self._split_out(out)
+            sig = fixed if fixed is not None else np.exp(log_sig)
+            a = mu + sig * noise[live, t[live] % _NOISE_BLOCK]
+            nobs, r, term, trunc = pool.step(live, np.clip(a, -1.0, 1.0).astype(np.float32))
+            done = term | trunc
+            rec.append((slot_ep[live], x, a, r, nobs, term, done, h_in))
+            cap -= live.size
+            ret[live] += r
+            t[live] += 1
+            obs[live] = nobs
+            if h is not None:
+                h[live] = h_new
+            for s in live[t[live] % _NOISE_BLOCK == 0].tolist():   # the next block of this episode's noise
+                noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
+            if done.any():
+                keep = np.ones(live.size, dtype=bool)
+                for k in np.flatnonzero(done).tolist():
+                    s = int(live[k])
+                    finished[int(slot_ep[s])] = (float(ret[s]), int(t[s]))
+                    if next_ep < T:
+                        start(s)
+                    else:
+                        keep[k] = False
+                live = live[keep]
+        cat = lambda i: np.concatenate([x[i] for x in rec])   # noqa: E731
+        ep = cat(0)
+        order = np.argsort(ep, kind="stable")   # episode-major, each episode's steps in time order
+        ep = ep[order]
+        obs_b, act, rew, nobs_b, term, ends = (cat(i)[order] for i in range(1, 7))
+        ends[np.r_[ep[1:] != ep[:-1], True]] = True   # an episode's last step ends its segment (done or cut)
+        hidden = cat(7)[order] if R else None
+        js = sorted(finished)
+        return (obs_b, act, rew, nobs_b, term, ends, hidden,
+                [finished[j][0] for j in js], [finished[j][1] for j in js])
 
     def _ensure_env(self) -> None:
         if self.venv is None:
-            self.venv = self.budget.make_vec_env(int(self.cfg["n_envs"]), self.env_seed,
-                                                 subprocess=self.cfg["subprocess_envs"])
+            self.venv = self.budget.make_vec_env(self.n_envs, self.env_seed, subprocess=self.cfg["subprocess_envs"])
             self._obs = np.asarray(self.venv.reset(), dtype=np.float64)
             n = self.venv.num_envs
-            self._h = np.zeros((n, self.spec.recurrent)) if self.spec.recurrent else None
+            self._h = np.zeros((n, self.spec.recurrent), dtype=self.net_spec.np_dtype) if self.spec.recurrent else None
             self._ep_ret, self._ep_len = np.zeros(n), np.zeros(n, dtype=np.int64)
 
-    def collect(self, sigma: float | None = None) -> Batch:
-        """Run the stochastic policy until ``traj_per_batch`` episodes finished; estimate advantages.
-
-        ``sigma`` overrides the sigma mode (decay schedule / learned / network) for this batch.
-        """
+    def _collect_continuing(self, fixed: np.ndarray | None):
+        """Reference tasks: step all envs until ``traj_per_batch`` episodes finished or the step cap."""
         self._ensure_env()
-        cfg, venv, n = self.cfg, self.venv, self.venv.num_envs
-        max_steps = cfg["max_steps_per_batch"]
+        venv, n = self.venv, self.venv.num_envs
+        cap = self._step_cap()
+        if cap < n:
+            return None
+        self.n_batches += 1
         obs_l, act_l, rew_l, nobs_l, term_l, done_l, h_l = [], [], [], [], [], [], []
         ep_returns, ep_lengths = [], []
-        fixed = None
-        if sigma is not None:
-            fixed = np.full(self.act_dim, float(sigma))
-        elif self.sigma_mode == "decay":
-            fixed = np.full(self.act_dim, self.sigma_at(self.budget.meter.count))
-        elif self.sigma_mode == "param":
-            fixed = np.exp(self._np_log_sigma)
         steps = 0
-        while len(ep_returns) < int(cfg["traj_per_batch"]) and (max_steps is None or steps < int(max_steps)):
+        while len(ep_returns) < int(self.cfg["traj_per_batch"]) and steps + n <= cap:
             out, h_new = self._np_forward(self._obs, self._h)
             mu, log_sig = self._split_out(out)
             sig = fixed if fixed is not None else np.exp(log_sig)
@@ -322,27 +533,53 @@ class PPO:
             x = np.stack(xs)
             return np.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])
 
-        obs, nobs, rew = flat(obs_l), flat(nobs_l), flat(rew_l)
-        term, ends = flat(term_l), flat(done_l)
         T = len(obs_l)
+        ends = flat(done_l)
         ends[T - 1::T] = True   # the batch cut ends every env's segment (bootstrapped)
-        v = self._values(obs)
-        nv = self._values(nobs) * (~term)
-        adv, tgt = estimate(cfg["advantage"], rew, v, nv, ends, float(cfg["gamma"]), float(cfg["gae_lambda"]))
-        if cfg["normalize_advantages"] and len(adv) > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        return Batch(obs, flat(act_l), flat(h_l) if h_l else None, adv, tgt, ends, ep_returns, ep_lengths,
-                     None if fixed is None or self.sigma_mode == "param" and sigma is None else float(fixed[0]))
+        return (flat(obs_l), flat(act_l), flat(rew_l), flat(nobs_l), flat(term_l), ends,
+                flat(h_l) if h_l else None, ep_returns, ep_lengths)
 
     def _values(self, obs: np.ndarray) -> np.ndarray:
         with self.torch.no_grad():
-            return self.value(self.torch.as_tensor(obs, dtype=self.dtype)).squeeze(-1).double().numpy()
+            return self._value_forward(self.torch.as_tensor(obs, dtype=self.dtype)).double().numpy()
 
     # -- update -----------------------------------------------------------------
+    def _value_forward(self, x):
+        """V(s) (figure 2.9): tanh hidden layers, linear output; (B, in) -> (B,)."""
+        torch, last = self.torch, len(self._vw) - 1
+        for i, (W, b) in enumerate(self._vw):
+            x = torch.addmm(b, x, W.t())
+            if i < last:
+                x = torch.tanh(x)
+        return x.squeeze(-1)
+
+    def _policy_forward(self, x):
+        """The FFNN policy net on (B, in): tanh layers (the output in [-1, 1], so the clip is the identity)."""
+        torch = self.torch
+        for W, b in self._pw:
+            x = torch.tanh(torch.addmm(b, x, W.t()))
+        return x
+
+    def _gauss_log_prob(self, out, a):
+        """Log N(a | mu, sigma) (eq. 2.17) and the entropy, per sample; sigma per the batch / mode."""
+        torch = self.torch
+        mu, log_sig = self._split_out(out)
+        c = 0.5 * math.log(2 * math.pi)
+        if self._batch_sigma is not None:   # decay mode, or a burn-in override: one constant sigma
+            s = float(self._batch_sigma)
+            z = (a - mu) / s
+            logp = -0.5 * (z * z).sum(-1) - self.act_dim * (math.log(s) + c)
+            ent = torch.full_like(logp, self.act_dim * (math.log(s) + c + 0.5))
+            return logp, ent
+        if log_sig is None:
+            log_sig = self.log_sigma.expand_as(mu)
+        z = (a - mu) / torch.exp(log_sig)
+        logp = (-0.5 * z * z - log_sig - c).sum(-1)
+        ent = (log_sig + c + 0.5).sum(-1)
+        return logp, ent
+
     def _chunks(self, batch: Batch) -> np.ndarray:
-        """Sample indices as (n_chunks, L), -1 padded; L = 1 for FFNN, bptt_len within one segment for RNN."""
-        if not self.spec.recurrent:
-            return np.arange(batch.n)[:, None]
+        """RNN: sample indices as (n_chunks, bptt_len) rows within one segment, -1 padded."""
         L = int(self.cfg["bptt_len"])
         rows, cur = [], []
         for t in range(batch.n):
@@ -352,28 +589,50 @@ class PPO:
                 cur = []
         return np.asarray(rows, dtype=np.int64)
 
-    def _log_prob(self, idx, batch: Batch, obs_t, act_t, h_t):
-        """Log N(a | mu, sigma) per valid sample of chunk rows ``idx`` (and the entropy); eq. 2.17."""
+    def _rnn_log_prob(self, idx: np.ndarray, obs_t, act_t, h_t):
+        """Log-probs (and entropies) of the valid samples of chunk rows ``idx``, with their sample indices."""
         torch = self.torch
         valid = idx >= 0
         safe = np.where(valid, idx, 0)
-        if not self.spec.recurrent:
-            out = self.policy(obs_t[safe[:, 0]])
-            a = act_t[safe[:, 0]]
+        out, _ = self.policy(obs_t[safe.T], h_t[safe[:, 0]])   # (L, B, out)
+        out = out.transpose(0, 1)[torch.as_tensor(valid)]      # (n_valid, out)
+        logp, ent = self._gauss_log_prob(out, act_t[safe[valid]])
+        return logp, ent, safe[valid]
+
+    def _step(self, v_loss, p_loss) -> None:
+        """One backward of the summed losses (no shared parameters) and one Adam step on both nets.
+
+        Gradients accumulate into the contiguous buffers (:func:`_contiguous`); without a policy loss the
+        policy's vector has no gradient for the step, so Adam leaves it and its state untouched.
+        """
+        gn = self.cfg["max_grad_norm"]
+        pol, val = self._pol_flat, self._val_flat
+        val.grad.zero_()
+        if p_loss is None:
+            g, pol.grad = pol.grad, None
+            v_loss.backward()
         else:
-            h = h_t[safe[:, 0]]
-            out, _ = self.policy(obs_t[safe.T], h)          # (L, B, out)
-            out = out.transpose(0, 1)[torch.as_tensor(valid)]  # (n_valid, out)
-            a = act_t[safe[valid]]
-        mu, log_sig = self._split_out(out)
-        if self._batch_sigma is not None:   # decay mode, or a burn-in override
-            log_sig = torch.full_like(mu[:1], math.log(self._batch_sigma)).expand_as(mu)
-        elif log_sig is None:
-            log_sig = self.log_sigma.expand_as(mu)
-        z = (a - mu) / torch.exp(log_sig)
-        logp = (-0.5 * z * z - log_sig - 0.5 * math.log(2 * math.pi)).sum(-1)
-        ent = (log_sig + 0.5 * math.log(2 * math.pi * math.e)).sum(-1)
-        return logp, ent, (safe[:, 0] if not self.spec.recurrent else safe[valid])
+            pol.grad.zero_()
+            (v_loss + p_loss).backward()
+        if gn is not None:
+            self.torch.nn.utils.clip_grad_norm_(self._val_params, float(gn))
+            if p_loss is not None:
+                self.torch.nn.utils.clip_grad_norm_(self._pol_params, float(gn))
+        self.opt.step()
+        if p_loss is None:
+            pol.grad = g
+
+    def _policy_loss(self, logp, ent, old_logp, adv):
+        """Clipped surrogate minus the entropy bonus, and the stats row (policy loss, entropy, KL, clip frac)."""
+        torch, clip = self.torch, float(self.cfg["clip"])
+        log_ratio = logp - old_logp
+        ratio = torch.exp(log_ratio)
+        ent_m = ent.mean()
+        pl = ppo_clip_loss(ratio, adv, clip) - float(self.cfg["ent_coef"]) * ent_m
+        with torch.no_grad():
+            row = torch.stack([pl, ent_m, ((ratio - 1) - log_ratio).mean(),
+                               ((ratio - 1).abs() > clip).to(ratio.dtype).mean()])
+        return pl, row
 
     def update(self, batch: Batch, policy: bool = True) -> dict[str, float]:
         """Shuffle, then per minibatch one value step and (if ``policy``) one clipped-surrogate step."""
@@ -382,54 +641,71 @@ class PPO:
         dt = self.dtype
         obs_t = torch.as_tensor(batch.obs, dtype=dt)
         act_t = torch.as_tensor(batch.actions, dtype=dt)
-        h_t = torch.as_tensor(batch.hidden, dtype=dt) if batch.hidden is not None else None
         adv_t = torch.as_tensor(batch.advantages, dtype=dt)
         tgt_t = torch.as_tensor(batch.targets, dtype=dt)
-        chunks = self._chunks(batch)
-        with torch.no_grad():
-            old_logp_all = torch.zeros(batch.n, dtype=dt)
-            if policy:
-                lp, _, ix = self._log_prob(chunks, batch, obs_t, act_t, h_t)
-                old_logp_all[torch.as_tensor(ix)] = lp
-        per_mb = max(1, int(cfg["minibatch"]) // chunks.shape[1])
-        clip, gn = float(cfg["clip"]), cfg["max_grad_norm"]
-        stats = {k: [] for k in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")}
-        for _ in range(int(cfg["epochs"])):
-            perm = self.rng.permutation(len(chunks))
-            for s in range(0, len(perm), per_mb):
-                rows = chunks[perm[s:s + per_mb]]
-                ix = rows[rows >= 0]
-                ix_t = torch.as_tensor(ix)
-                # value net: regression on the empirical returns (section 2.3.5)
-                v_loss = ((self.value(obs_t[ix_t]).squeeze(-1) - tgt_t[ix_t]) ** 2).mean()
-                self.value_opt.zero_grad(set_to_none=True)
-                v_loss.backward()
-                if gn is not None:
-                    torch.nn.utils.clip_grad_norm_(self.value.parameters(), float(gn))
-                self.value_opt.step()
-                stats["value_loss"].append(v_loss.item())
-                if not policy:
-                    continue
-                # policy: clipped surrogate (section 3.2.2)
-                logp, ent, ixp = self._log_prob(rows, batch, obs_t, act_t, h_t)
-                ixp_t = torch.as_tensor(ixp)
-                log_ratio = logp - old_logp_all[ixp_t]
-                ratio = torch.exp(log_ratio)
-                pl = ppo_clip_loss(ratio, adv_t[ixp_t], clip) - float(cfg["ent_coef"]) * ent.mean()
-                self.policy_opt.zero_grad(set_to_none=True)
-                pl.backward()
-                if gn is not None:
-                    torch.nn.utils.clip_grad_norm_(self.policy_opt.param_groups[0]["params"], float(gn))
-                self.policy_opt.step()
-                with torch.no_grad():
-                    stats["policy_loss"].append(pl.item())
-                    stats["entropy"].append(ent.mean().item())
-                    stats["approx_kl"].append(((ratio - 1) - log_ratio).mean().item())
-                    stats["clip_fraction"].append(((ratio - 1).abs() > clip).float().mean().item())
-        out = {k: float(np.mean(v)) for k, v in stats.items() if v}
+        if self.spec.recurrent:
+            v_rows, p_rows = self._update_rnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
+        else:
+            v_rows, p_rows = self._update_ffnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
+        out = {"value_loss": float(torch.stack(v_rows).double().mean())}
+        if p_rows:
+            p = torch.stack(p_rows).double().mean(0).tolist()
+            out.update(zip(("policy_loss", "entropy", "approx_kl", "clip_fraction"), p))
         self._check_finite(out)
         self._sync_numpy()
         return out
+
+    def _update_ffnn(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
+        """Each epoch: one shuffle of the whole batch, then contiguous minibatch slices (no per-minibatch gathers)."""
+        torch, mb = self.torch, int(self.cfg["minibatch"])
+        with torch.no_grad():
+            old_all = self._gauss_log_prob(self._policy_forward(obs_t), act_t)[0] if policy else None
+        v_rows, p_rows = [], []
+        for _ in range(int(self.cfg["epochs"])):
+            perm = torch.as_tensor(self.rng.permutation(batch.n))
+            o, tg = obs_t[perm], tgt_t[perm]
+            if policy:
+                a, ad, old = act_t[perm], adv_t[perm], old_all[perm]
+            for s in range(0, batch.n, mb):
+                e = s + mb
+                # value net: regression on the empirical returns (section 2.3.5)
+                v_loss = (self._value_forward(o[s:e]) - tg[s:e]).square().mean()
+                pl = None
+                if policy:   # policy: clipped surrogate (section 3.2.2)
+                    logp, ent = self._gauss_log_prob(self._policy_forward(o[s:e]), a[s:e])
+                    pl, row = self._policy_loss(logp, ent, old[s:e], ad[s:e])
+                    p_rows.append(row)
+                self._step(v_loss, pl)
+                v_rows.append(v_loss.detach())
+        return v_rows, p_rows
+
+    def _update_rnn(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
+        """Truncated BPTT over chunks of one segment, each from its stored rollout hidden state."""
+        torch = self.torch
+        h_t = torch.as_tensor(batch.hidden, dtype=self.dtype)
+        chunks = self._chunks(batch)
+        with torch.no_grad():
+            old_all = torch.zeros(batch.n, dtype=self.dtype)
+            if policy:
+                lp, _, ix = self._rnn_log_prob(chunks, obs_t, act_t, h_t)
+                old_all[torch.as_tensor(ix)] = lp
+        per_mb = max(1, int(self.cfg["minibatch"]) // chunks.shape[1])
+        v_rows, p_rows = [], []
+        for _ in range(int(self.cfg["epochs"])):
+            perm = self.rng.permutation(len(chunks))
+            for s in range(0, len(perm), per_mb):
+                rows = chunks[perm[s:s + per_mb]]
+                ix_t = torch.as_tensor(rows[rows >= 0])
+                v_loss = (self._value_forward(obs_t[ix_t]) - tgt_t[ix_t]).square().mean()
+                pl = None
+                if policy:
+                    logp, ent, ixp = self._rnn_log_prob(rows, obs_t, act_t, h_t)
+                    ixp_t = torch.as_tensor(ixp)
+                    pl, row = self._policy_loss(logp, ent, old_all[ixp_t], adv_t[ixp_t])
+                    p_rows.append(row)
+                self._step(v_loss, pl)
+                v_rows.append(v_loss.detach())
+        return v_rows, p_rows
 
     def _check_finite(self, stats: dict[str, float]) -> None:
         bad = [k for k, v in stats.items() if not math.isfinite(v)]
@@ -440,7 +716,7 @@ class PPO:
 
     def current_sigma(self) -> float:
         if self.sigma_mode == "decay":
-            return self.sigma_at(self.budget.meter.count)
+            return self._decay_sigma()
         if self.sigma_mode == "param":
             return float(np.exp(self._np_log_sigma).mean())
         return float("nan")
@@ -455,38 +731,49 @@ class PPO:
             if self.budget.spent():
                 break
             batch = self.collect(sigma=sigma)
+            if batch is None:
+                break
             stats = self.update(batch, policy=False)
             self.log.scalars(iteration=self.iteration, burn_in=1.0, sigma=float(sigma), batch_steps=batch.n,
                              episodes=len(batch.episode_returns), **stats,
                              **_ret_stats(batch))
             self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, phase="burn_in",
-                                  **self.eval_tags)
+                                    **self.eval_tags)
 
     def learn(self, until: int | None = None) -> NetworkPolicy:
-        """PPO iterations until the meter reaches ``until`` (default: the budget) or the budget is spent.
+        """PPO iterations until ``max_iterations``, the meter reaching ``until`` (default: the budget) or
+        the budget being spent; no batch passes either step limit.
 
-        The decay schedule spans from the meter at the first call to ``until`` (or the budget).
+        Without ``max_iterations`` the decay schedule spans from the meter at the first call to ``until``
+        (or the budget).
         """
         if self._span is None:
             self._span = (int(self.budget.meter.count), int(until if until is not None else self.budget.env_steps))
+        self._until = None if until is None else int(until)
+        max_it = self.cfg["max_iterations"]
         self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration,
                                 **self.eval_tags)
-        while not self.budget.spent() and (until is None or self.budget.meter.count < until):
+        while (not self.budget.spent() and (until is None or self.budget.meter.count < until)
+               and (max_it is None or self.iteration < int(max_it))):
             sigma = self.current_sigma()
             batch = self.collect()
+            if batch is None:
+                break
             stats = self.update(batch)
             self.iteration += 1
             row = {"sigma": sigma} if math.isfinite(sigma) else {}
             self.log.scalars(iteration=self.iteration, batch_steps=batch.n, episodes=len(batch.episode_returns),
                              **row, **stats, **_ret_stats(batch))
             self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration,
-                                **self.eval_tags)
+                                    **self.eval_tags)
         return self.deterministic_policy()
 
     def close(self) -> None:
-        if self.venv is not None:
-            self.venv.close()
-            self.venv = None
+        for name in ("venv", "_pool"):
+            env = getattr(self, name)
+            if env is not None:
+                env.close()
+                setattr(self, name, None)
 
 
 def ppo_clip_loss(ratio, adv, clip: float):
@@ -500,6 +787,25 @@ def _ret_stats(batch: Batch) -> dict[str, float]:
         return {}
     return {"train_return_mean": float(np.mean(batch.episode_returns)),
             "train_length_mean": float(np.mean(batch.episode_lengths))}
+
+
+def _contiguous(torch: Any, params: list) -> Any:
+    """One Parameter holding ``params`` back to back: each keeps its identity, its data and its ``.grad``
+    become views into the vector's data and gradient buffers (autograd accumulates into them in place)."""
+    n = sum(p.numel() for p in params)
+    data = torch.empty(n, dtype=params[0].dtype)
+    grad = torch.zeros(n, dtype=params[0].dtype)
+    i = 0
+    with torch.no_grad():
+        for p in params:
+            k = p.numel()
+            data[i:i + k].copy_(p.reshape(-1))
+            p.data = data[i:i + k].view_as(p)
+            p.grad = grad[i:i + k].view_as(p)
+            i += k
+    flat = torch.nn.Parameter(data)
+    flat.grad = grad
+    return flat
 
 
 def _make_value_net(torch: Any, layers: list[int], rng: np.random.Generator):
