@@ -486,7 +486,9 @@ class PPO:
 
     def _ensure_env(self) -> None:
         if self.venv is None:
-            self.venv = self.budget.make_vec_env(self.n_envs, self.env_seed, subprocess=self.cfg["subprocess_envs"])
+            # reference tasks: Stable-Baselines3's DummyVecEnv / SubprocVecEnv
+            self.venv = self.budget.make_vec_env(self.n_envs, self.env_seed, subprocess=self.cfg["subprocess_envs"],
+                                                 batched=False)
             self._obs = np.asarray(self.venv.reset(), dtype=np.float64)
             n = self.venv.num_envs
             self._h = np.zeros((n, self.spec.recurrent), dtype=self.net_spec.np_dtype) if self.spec.recurrent else None
