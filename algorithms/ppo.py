@@ -198,19 +198,17 @@ class Batch:
 
 
 class _EnvPool:
-    """Rollout slots on single metered Gym envs (``budget.make_env``), stepping only the slots asked for.
-
-    The reference implementation of the vector env's per-slot semantics; the vector env path must give
-    the same numbers (tests/test_ppo.py).
-    """
+    """Rollout slots on single metered Gym envs (``budget.make_env``), stepping only the slots asked for:
+    the per-env reference of :class:`_VectorPool` (the same numbers, tests/test_ppo.py)."""
 
     def __init__(self, budget: Budget, n: int) -> None:
         self.n = int(n)
         self.envs = [budget.make_env(None) for _ in range(self.n)]
 
-    def reset(self, slot: int, seed: int) -> np.ndarray:
-        obs, _ = self.envs[slot].reset(seed=int(seed))
-        return np.asarray(obs, dtype=np.float64)
+    def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
+        """Reset env ``slots[k]`` with seed ``seeds[k]``; their first observations."""
+        return np.asarray([self.envs[s].reset(seed=int(sd))[0] for s, sd in zip(slots, seeds)],
+                          dtype=np.float64).reshape(len(slots), -1)
 
     def step(self, slots: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step env ``slots[k]`` with ``actions[k]``: (obs, reward, terminated, truncated) per slot."""
@@ -224,18 +222,52 @@ class _EnvPool:
             env.close()
 
 
+class _VectorPool:
+    """Rollout slots on the harness's batched vector env (``Budget.make_vec_env``, a
+    :class:`tasks.vector.ThesisVectorEnv`) in ``AutoresetMode.DISABLED``: an env whose episode ended is not
+    stepped (nor metered) until it is reset, so the live slots are exactly the envs that step."""
+
+    def __init__(self, budget: Budget, n: int, seed: int, act_dim: int, workers: int | None) -> None:
+        self.n = int(n)
+        self.venv = budget.make_vec_env(self.n, int(seed), batched=True, workers=workers,
+                                        autoreset_mode="Disabled", info_terms=False)
+        self._act = np.zeros((self.n, int(act_dim)), dtype=np.float32)
+
+    def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
+        all_seeds: list[int | None] = [None] * self.n
+        for s, sd in zip(slots, seeds):
+            all_seeds[s] = int(sd)
+        if len(slots) == self.n:
+            obs, _ = self.venv.reset(seed=all_seeds)
+        else:
+            mask = np.zeros(self.n, dtype=bool)
+            mask[slots] = True
+            obs, _ = self.venv.reset(seed=all_seeds, options={"reset_mask": mask})
+        return obs[slots]
+
+    def step(self, slots: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        self._act[slots] = actions   # the other rows belong to envs that wait for a reset: not stepped
+        obs, r, term, trunc, _ = self.venv.step(self._act)
+        return obs[slots], np.asarray(r, dtype=np.float64)[slots], term[slots], trunc[slots]
+
+    def close(self) -> None:
+        self.venv.close()
+
+
 class PPO:
     """A PPO learner bound to a task, a budget and a log (see the module docstring).
 
     ``init_flat`` (the mean network's flat vector, :class:`PolicySpec` layout)
     replaces the Xavier init; ``curve`` names the curve ``maybe_evaluate`` writes;
     ``env_seed`` seeds the rollout episodes (default ``1000 * seed``); ``eval_tags`` are added
-    to every curve point this learner logs (e.g. the hybrid's ``niche_id``).
+    to every curve point this learner logs (e.g. the hybrid's ``niche_id``). ``rollout_envs`` (thesis
+    tasks): "vector" (the batched vector env) or "gym" (one single Gym env per slot, its reference;
+    the same numbers).
     """
 
     def __init__(self, task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog,
                  init_flat: np.ndarray | None = None, curve: str = "main", env_seed: int | None = None,
-                 eval_tags: dict | None = None) -> None:
+                 eval_tags: dict | None = None, rollout_envs: str = "vector") -> None:
         import torch
 
         self.torch = torch
@@ -268,6 +300,9 @@ class PPO:
         self.venv = None    # reference tasks: an SB3 VecEnv stepped continuously
         self._pool = None   # thesis tasks: per-slot rollout envs (whole-trajectory batches)
         self.episodic = getattr(task, "kind", None) == "thesis"
+        if rollout_envs not in ("vector", "gym"):
+            raise ValueError(f"argument 'rollout_envs'={rollout_envs!r} is not allowed; allowed values: ['vector', 'gym']")
+        self.rollout_envs = rollout_envs
         self.n_envs = int(cfg["n_envs"] or cfg["traj_per_batch"])
         self.env_seed = 1000 * self.seed if env_seed is None else int(env_seed)
         self.eval_tags = dict(eval_tags or {})
@@ -406,15 +441,21 @@ class PPO:
 
     def _ensure_pool(self):
         if self._pool is None:
-            self._pool = _EnvPool(self.budget, min(self.n_envs, int(self.cfg["traj_per_batch"])))
+            n = min(self.n_envs, int(self.cfg["traj_per_batch"]))
+            body = getattr(self.task, "body", None)
+            if self.rollout_envs == "vector" and callable(body) and body() is not None:
+                self._pool = _VectorPool(self.budget, n, self.env_seed, self.act_dim, self.cfg["workers"])
+            else:
+                self._pool = _EnvPool(self.budget, n)
         return self._pool
 
     def _collect_episodes(self, fixed: np.ndarray | None):
-        """Thesis tasks: ``traj_per_batch`` whole episodes, episode-major (module doc)."""
+        """Thesis tasks: ``traj_per_batch`` whole episodes, episode-major (module doc). If the step cap is
+        smaller than the number of live envs, the batch ends there, cutting every live episode."""
         T, R = int(self.cfg["traj_per_batch"]), self.spec.recurrent
         pool = self._ensure_pool()
         S, b, cap = pool.n, self.n_batches, self._step_cap()
-        if cap < 1:
+        if cap < min(S, T):
             return None
         self.n_batches += 1
         dt = self.net_spec.np_dtype
@@ -428,24 +469,22 @@ class PPO:
         rec: list[tuple] = []
         next_ep = 0
 
-        def start(s: int) -> None:
+        def start(slots: list[int]) -> None:
+            """Reset ``slots`` into the next waiting episodes (each with its seed and noise generator)."""
             nonlocal next_ep
-            j, next_ep = next_ep, next_ep + 1
-            slot_ep[s], t[s], ret[s] = j, 0, 0.0
-            obs[s] = pool.reset(s, episode_seed(self.env_seed, b, j))
-            if h is not None:
-                h[s] = 0.0
-            rngs[s] = np.random.default_rng([self.env_seed, b, j])   # this episode's exploration noise
-            noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
+            js = list(range(next_ep, next_ep + len(slots)))
+            next_ep += len(slots)
+            obs[slots] = pool.reset(slots, [episode_seed(self.env_seed, b, j) for j in js])
+            for s, j in zip(slots, js):
+                slot_ep[s], t[s], ret[s] = j, 0, 0.0
+                if h is not None:
+                    h[s] = 0.0
+                rngs[s] = np.random.default_rng([self.env_seed, b, j])   # this episode's exploration noise
+                noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
 
-        for s in range(min(S, T)):
-            start(s)
         live = np.arange(min(S, T))
-        while live.size:
-            if cap < live.size:   # the budget cuts the episodes beyond it (bootstrapped) and starts no more
-                live, next_ep = live[:cap], T
-                if not live.size:
-                    break
+        start(live.tolist())
+        while live.size and cap >= live.size:
             x = obs[live]
             h_in = h[live] if h is not None else None
             out, h_new = self._np_forward(x, h_in)
@@ -464,15 +503,13 @@ class PPO:
             for s in live[t[live] % _NOISE_BLOCK == 0].tolist():   # the next block of this episode's noise
                 noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
             if done.any():
-                keep = np.ones(live.size, dtype=bool)
-                for k in np.flatnonzero(done).tolist():
-                    s = int(live[k])
+                ended = live[done]
+                for s in ended.tolist():
                     finished[int(slot_ep[s])] = (float(ret[s]), int(t[s]))
-                    if next_ep < T:
-                        start(s)
-                    else:
-                        keep[k] = False
-                live = live[keep]
+                refill = ended[: max(0, T - next_ep)].tolist()
+                if refill:
+                    start(refill)
+                live = np.sort(np.concatenate([live[~done], np.asarray(refill, dtype=live.dtype)]))
         cat = lambda i: np.concatenate([x[i] for x in rec])   # noqa: E731
         ep = cat(0)
         order = np.argsort(ep, kind="stable")   # episode-major, each episode's steps in time order
