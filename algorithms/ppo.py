@@ -72,7 +72,7 @@ import numpy as np
 
 from algorithms.advantages import estimate
 from algorithms.base import Budget, Method, RunLog, TrainingDiverged, merge_config
-from algorithms.policies import NetworkPolicy, PolicySpec, forward_batch, make_torch_policy
+from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
 from algorithms.population_eval import episode_seed
 from algorithms.registry import register
 
@@ -365,7 +365,11 @@ class PPO:
     def _sync_numpy(self) -> None:
         """Copy the policy weights to numpy (in the rollout dtype) for rollout inference."""
         dt = self.net_spec.np_dtype
-        self._np = {n: self.policy.param(n).detach().numpy().astype(dt) for n, _ in self.net_spec.shapes()}
+        if getattr(self, "_np", None) is None:
+            self._np = {n: np.zeros(shape, dtype=dt) for n, shape in self.net_spec.shapes()}
+            self._plans: dict[int, Any] = {}   # forward plans by row count, reading self._np in place
+        for n, _ in self.net_spec.shapes():
+            self._np[n][...] = self.policy.param(n).detach().numpy()
         self._np_log_sigma = self.log_sigma.detach().double().numpy().copy()
 
     # -- sigma ------------------------------------------------------------------
@@ -398,11 +402,23 @@ class PPO:
 
     # -- rollouts ---------------------------------------------------------------
     def _np_forward(self, obs: np.ndarray, h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        """The policy net on (n, obs) in numpy: :func:`forward_batch` on broadcast views of the shared weights
-        (one stacked matrix-vector product per env, as the EA's lockstep loop; rows are independent)."""
+        """The policy net on (n, obs) in numpy: a :func:`forward_plan` per row count n on broadcast views of
+        the shared weights (one stacked matrix-vector product per env, as the EA's lockstep loop; each row's
+        result is independent of the others). Returns fresh arrays."""
         n = obs.shape[0]
-        params = {k: np.broadcast_to(v, (n,) + v.shape) for k, v in self._np.items()}
-        return forward_batch(self.net_spec, params, np.asarray(obs, dtype=self.net_spec.np_dtype), h)
+        plan = self._plans.get(n)
+        if plan is None:
+            dt = self.net_spec.np_dtype
+            params = {k: np.broadcast_to(v, (n,) + v.shape) for k, v in self._np.items()}
+            x = np.zeros((n, self.net_spec.obs_dim), dtype=dt)
+            hb = np.zeros((n, self.spec.recurrent), dtype=dt) if self.spec.recurrent else None
+            plan = self._plans[n] = (forward_plan(self.net_spec, params, x, hb), x, hb)
+        run, x, hb = plan
+        x[...] = obs
+        if hb is not None:
+            hb[...] = 0.0 if h is None else h
+        out, h_new = run()
+        return out.copy(), (None if h_new is None else h_new.copy())
 
     def _step_cap(self) -> int:
         """Env steps this batch may take: what the budget (and ``learn``'s ``until``) leaves, and the batch cap."""
