@@ -36,6 +36,7 @@ class ConstEnv(gym.Env):
 @dataclasses.dataclass
 class TinyTask:
     terminate: bool = False
+    kind: str = "test"   # "thesis": whole-trajectory batches on one Gym env per trajectory
     name: str = "test/const"
     obs_dim: int = 2
     act_dim: int = 1
@@ -125,11 +126,133 @@ def test_decay_schedule_endpoints():
     task = get_task("thesis/double_pendulum")
     b = Budget(env_steps=10_000).bind(lambda s: task.make_env(s))
     ppo = PPO(task, b, 0, FAST, RunLog(b))
+    # appendix B: per iteration, over PPO_max_iterations (5000 on the pendulum)
+    assert ppo.cfg["max_iterations"] == 5000
+    assert ppo.sigma_at_iteration(0) == pytest.approx(0.5)
+    assert ppo.sigma_at_iteration(4999) == pytest.approx(0.2) and ppo.sigma_at_iteration(9999) == pytest.approx(0.2)
+    assert ppo.sigma_at_iteration(2499.5) == pytest.approx(np.sqrt(0.5 * 0.2))   # exponential: geometric mean halfway
+    # without max_iterations: the same exponential over the step span
     assert ppo.sigma_at(0) == pytest.approx(0.5)
     assert ppo.sigma_at(10_000) == pytest.approx(0.2)
-    assert ppo.sigma_at(5_000) == pytest.approx(np.sqrt(0.5 * 0.2))   # exponential: geometric mean halfway
+    assert ppo.sigma_at(5_000) == pytest.approx(np.sqrt(0.5 * 0.2))
     ppo._span = (2_000, 4_000)   # the hybrid's span: from learn() start to ``until``
     assert ppo.sigma_at(2_000) == pytest.approx(0.5) and ppo.sigma_at(4_000) == pytest.approx(0.2)
+
+
+def test_max_iterations_stops_and_sigma_decays_per_iteration():
+    """3 iterations at most; sigma 0.5, sqrt(0.5 * 0.2), 0.2 at iterations 0, 1, 2 whatever the steps."""
+    task = get_task("thesis/double_pendulum")
+    b, log, _ = _run(task, 1_000_000, {**FAST, "max_iterations": 3})
+    rows = log.scalar_rows
+    assert [r["iteration"] for r in rows] == [1, 2, 3] and b.meter.count < 1_000_000
+    np.testing.assert_allclose([r["sigma"] for r in rows], [0.5, np.sqrt(0.1), 0.2], rtol=1e-12)
+    assert len({r["batch_steps"] for r in rows}) > 1   # batches of different lengths, the same schedule
+
+
+def _registry_configs() -> dict:
+    from algorithms.registry import list_methods
+    out = {}
+    for task_name in ("thesis/double_pendulum", "thesis/walker2d", "thesis/humanoid", "gym/Walker2d-v5"):
+        task = get_task(task_name)
+        for name in ("ppo", "ea", "hybrid", "sb3_ppo", "sb3_sac", "sb3_td3"):
+            if task.kind != "thesis" and name in ("ea", "hybrid"):
+                continue   # the EA needs a Body
+            out[(task_name, name)] = get_method(name).resolve_config(task, {})
+    assert {"ppo", "ea", "hybrid", "sb3_ppo", "sb3_sac", "sb3_td3"} <= {m[0] for m in list_methods()}
+    return out
+
+
+def test_configs_and_run_ids_do_not_depend_on_the_host(monkeypatch):
+    """Issue 13 item 5: every built-in method's resolved config, and the thesis experiment's run ids,
+    are the same with 1, 2 or 64 cores."""
+    import os
+
+    from bench.runner import expand
+
+    seen = []
+    for cores in (1, 2, 64):
+        monkeypatch.setattr(os, "cpu_count", lambda cores=cores: cores)
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid, cores=cores: set(range(cores)), raising=False)
+        seen.append((_registry_configs(), [s.run_id for s in expand("thesis", "smoke")]))
+    assert seen[0] == seen[1] == seen[2]
+    ppo_cfg = seen[0][0][("thesis/walker2d", "ppo")]
+    assert ppo_cfg["n_envs"] is None and ppo_cfg["max_iterations"] == 15000   # one env per trajectory
+
+
+def test_rollout_env_count_is_one_per_trajectory():
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=100_000).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, {"traj_per_batch": 3}, RunLog(b))
+    batch = ppo.collect()
+    assert ppo._pool.n == 3 and ppo._pool.venv.num_envs == 3
+    ppo.close()
+    # a batch is exactly traj_per_batch whole episodes, episode-major
+    assert len(batch.episode_returns) == 3 and int(batch.ends.sum()) == 3 and batch.n == sum(batch.episode_lengths)
+    with pytest.raises(ValueError, match="n_envs"):
+        resolve_config(task, {"n_envs": 0})
+
+
+def _collect_twice(task, cfg, rollout_envs="vector", steps=100_000):
+    b = Budget(env_steps=steps).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, cfg, RunLog(b), rollout_envs=rollout_envs)
+    out = [ppo.collect(), ppo.collect()]
+    ppo.close()
+    return out, b.meter.count
+
+
+@pytest.mark.parametrize("task_name", ["thesis/walker2d", "thesis/double_pendulum"])
+def test_vector_rollouts_equal_the_per_env_gym_reference(task_name):
+    """The batched vector env (1 and 2 workers, or 3 envs for 4 trajectories) gives the batches that one
+    single Gym env per trajectory gives, bit for bit: the numbers depend on neither workers nor n_envs."""
+    task = get_task(task_name)
+    ref, n_ref = _collect_twice(task, {"traj_per_batch": 4}, "gym")
+    for cfg in ({"workers": 1}, {"workers": 2}, {"n_envs": 3, "workers": 2}):
+        got, n = _collect_twice(task, {"traj_per_batch": 4, **cfg})
+        assert n == n_ref
+        for x, y in zip(ref, got):
+            for f in ("obs", "actions", "advantages", "targets", "ends"):
+                np.testing.assert_array_equal(getattr(x, f), getattr(y, f), err_msg=f"{cfg} {f}")
+            assert x.episode_returns == y.episode_returns and x.episode_lengths == y.episode_lengths
+
+
+def test_training_identical_for_1_and_2_workers():
+    task = get_task("thesis/walker2d")
+    runs = [_run(task, 4000, {"traj_per_batch": 4, "workers": w}, seed=2, eval_every=1000) for w in (1, 2)]
+    (b1, l1, p1), (b2, l2, p2) = runs
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]   # noqa: E731
+    assert b1.meter.count == b2.meter.count <= 4000
+    assert strip(l1.curve) == strip(l2.curve) and strip(l1.scalar_rows) == strip(l2.scalar_rows)
+    np.testing.assert_array_equal(p1.to_arrays()["flat"], p2.to_arrays()["flat"])
+
+
+@pytest.mark.parametrize("task_name,cfg", [("thesis/double_pendulum", {"traj_per_batch": 4}),
+                                           ("thesis/walker2d", {}),
+                                           ("gym/InvertedPendulum-v5", {"n_envs": 2, "max_steps_per_batch": 512})])
+def test_hard_budget(task_name, cfg):
+    """Issue 13 item 4: the meter never passes the budget, nor does the harness's final evaluation."""
+    task = get_task(task_name)
+    budget = 2_345
+    b, log, pol = _run(task, budget, cfg)
+    final = log.evaluate(pol)   # the harness's final point (bench/runner.py compute_record)
+    assert b.meter.count <= budget and final["env_steps"] <= budget
+    assert b.meter.count > budget - 2 * int(cfg.get("n_envs") or resolve_config(task, cfg)["traj_per_batch"])
+
+
+def test_budget_cut_bootstraps_like_a_truncation():
+    """A thesis-style batch cut by the budget after 2 of 3 steps: G1 = 1 + .5 V(s2), G0 = 1 + .5 G1 (V == 7)."""
+    task = TinyTask(terminate=True, kind="thesis")
+    b = Budget(env_steps=2).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, {"traj_per_batch": 1, "gamma": 0.5, "normalize_advantages": False}, RunLog(b))
+    with torch.no_grad():
+        for m in ppo.value:
+            if isinstance(m, torch.nn.Linear):
+                m.weight.zero_(); m.bias.zero_()
+        ppo.value[-1].bias.fill_(7.0)
+    batch = ppo.collect()
+    assert ppo.collect() is None and b.meter.count == 2   # nothing fits any more
+    ppo.close()
+    assert batch.n == 2 and batch.ends.tolist() == [False, True] and batch.episode_returns == []
+    np.testing.assert_allclose(batch.targets, [1 + 0.5 * 4.5, 4.5])
 
 
 @pytest.mark.parametrize("policy", ["ffnn", "rnn"])
