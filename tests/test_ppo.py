@@ -357,3 +357,49 @@ def test_ppo_balances_double_pendulum():
     best = max(log.curve, key=lambda r: r["return_mean"])
     print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, {time.time() - t0:.0f} s")
     assert best["return_mean"] >= target and b.meter.count <= b.env_steps
+
+
+def test_ppo_learns_on_the_double_pendulum_quickly():
+    """A short learning check for the fast suite: appendix B's pendulum PPO (16 trajectories per batch,
+    minibatch 64, 1 epoch, sigma decay) but lr 3e-3, seed 0, 250k env steps on the vector env.
+
+    Measured (this seed, CPU; deterministic): evaluation return 267 at 0 steps -> 837 at 250k (3
+    episodes; 3.1x), training return of the batches 201 -> 516; 49 s under load with another run beside
+    it on the 2 cores. Thresholds: 2x the starting evaluation, 1.5x the first batches' training return.
+    """
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=250_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
+                                                          [EVAL_SEED_BASE + i for i in range(3)]))
+    ppo = PPO(task, b, 0, {"lr": 3e-3}, log)
+    try:
+        pol = ppo.learn()
+    finally:
+        ppo.close()
+    start, final = log.curve[0]["return_mean"], log.evaluate(pol)["return_mean"]
+    train = [r["train_return_mean"] for r in log.scalar_rows]
+    assert b.meter.count <= 250_000
+    assert final >= 2.0 * start, (start, final)
+    assert np.mean(train[-5:]) >= 1.5 * np.mean(train[:5]), (train[:5], train[-5:])
+
+
+def test_perf_ppo_thesis_json_has_the_rates_ratio_and_shares(capsys):
+    """``locobench perf ppo --task thesis/walker2d --json`` on a tiny run: both SB3 vec envs measured, the
+    faster one the baseline, the ratio and the rollout/learner shares of this PPO's time."""
+    import argparse
+    import json
+
+    from bench import perf
+
+    parser = argparse.ArgumentParser()
+    perf.add_arguments(parser)
+    args = parser.parse_args(["ppo", "--task", "thesis/walker2d", "--steps", "3000", "--sb3-steps", "256", "--json"])
+    assert perf.main(args) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for k in ("steps_per_s", "env_steps_per_s", "sb3_dummy_steps_per_s", "sb3_subproc_steps_per_s", "sb3_steps_per_s",
+              "ratio", "rollout_share", "learner_share", "batch_steps_mean", "sb3_n_steps"):
+        assert out[k] > 0, k
+    assert (out["traj_per_batch"], out["minibatch"], out["epochs"], out["layers"]) == (32, 64, 1, [21, 64, 32, 32, 6])
+    assert out["sb3_steps_per_s"] == max(out["sb3_dummy_steps_per_s"], out["sb3_subproc_steps_per_s"])
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["sb3_steps_per_s"], rel=1e-2)
+    assert out["env_steps"] <= 3000 and out["rollout_share"] + out["learner_share"] <= 1.0
