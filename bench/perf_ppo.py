@@ -18,7 +18,7 @@ Options (argparse, added by bench/perf.py): ``--task`` (thesis/walker2d), ``--st
 steps; thesis 200000, reference 40960), ``--sb3-steps`` (thesis: SB3's env steps per variant, 16384),
 ``--sb3-envs`` (thesis: cores), ``--workers`` (thesis: vector env processes, default all cores),
 ``--n-envs`` (2), ``--n-steps`` (1024), ``--minibatch`` (64), ``--epochs`` (1), ``--hidden`` ("64,64"),
-``--subprocess`` (auto|yes|no), ``--seed`` (0), ``--json``.
+``--subprocess`` (auto|yes|no), ``--seed`` (0), ``--learner-only`` (time only ``PPO.update``, below), ``--json``.
 """
 from __future__ import annotations
 
@@ -53,6 +53,8 @@ def add_arguments(parser: Any) -> None:
     parser.add_argument("--subprocess", choices=["auto", "yes", "no"], default=DEFAULTS["subprocess"],
                         help="reference tasks: subprocess envs (auto: when n_envs > 1 and > 1 core)")
     parser.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="seed")
+    parser.add_argument("--learner-only", dest="learner_only", action="store_true",
+                        help="time only PPO.update on a random batch of --steps samples (default 65536)")
     parser.add_argument("--json", action="store_true", help="print only the JSON object")
 
 
@@ -151,6 +153,34 @@ def run_thesis(args: Any) -> dict:
     return out
 
 
+def run_learner(args: Any) -> dict:
+    """``--learner-only``: one :meth:`PPO.update` on a fixed random batch of ``--steps`` samples (default
+    65536) at the task's appendix B settings (walker2d: minibatch 64, 64x32x32 tanh, sigma 0.4 as in decay
+    mode), one torch thread; samples per second of wall and of CPU time (after one warm-up update)."""
+    from algorithms import ppo as our_ppo
+    from algorithms.base import Budget, RunLog
+    from tasks.registry import get_task
+
+    task = get_task(_opt(args, "task"))
+    n = int(getattr(args, "steps", None) or 65536)
+    b = Budget(env_steps=10**9).bind(lambda s: task.make_env(s))
+    learner = our_ppo.PPO(task, b, int(_opt(args, "seed")), {"minibatch": int(_opt(args, "minibatch")),
+                                                              "epochs": int(_opt(args, "epochs"))}, RunLog(b))
+    rng = np.random.default_rng(0)
+    ends = np.zeros(n, dtype=bool)
+    ends[999::1000] = ends[-1] = True
+    batch = our_ppo.Batch(rng.standard_normal((n, task.obs_dim)), rng.standard_normal((n, task.act_dim)), None,
+                          rng.standard_normal(n), rng.standard_normal(n), ends, [], [], 0.4)
+    learner.update(batch)
+    t0, c0 = time.perf_counter(), time.process_time()
+    learner.update(batch)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"task": task.name, "samples": n, "minibatch": int(learner.cfg["minibatch"]),
+            "layers": list(learner.cfg["layers"]), "wall_s": round(wall, 3), "cpu_s": round(cpu, 3),
+            "samples_per_s": round(n / wall, 1), "samples_per_cpu_s": round(n / cpu, 1),
+            "load_average": round(os.getloadavg()[0], 2)}
+
+
 def run_reference(args: Any) -> dict:
     """Reference tasks: SB3 PPO and this PPO on the same metered SB3 vec env and settings."""
     from algorithms import ppo as our_ppo
@@ -187,6 +217,10 @@ def run(args: Any) -> dict:
     from tasks.registry import get_task
 
     task = get_task(_opt(args, "task"))
+    if getattr(args, "learner_only", False):
+        out = run_learner(args)
+        print(json.dumps(out))
+        return out
     out = run_thesis(args) if task.kind == "thesis" else run_reference(args)
     if getattr(args, "json", False) or task.kind != "thesis":
         print(json.dumps(out))
