@@ -327,18 +327,16 @@ class _Reached(Exception):
 
 @pytest.mark.slow
 def test_ppo_balances_double_pendulum():
-    """Thesis task 5.1: >= 95% of max_return (7200) within a 6M env-step budget.
+    """Thesis task 5.1 with appendix B's own PPO settings (lr 1e-4, 16 trajectories per batch, minibatch
+    64, 1 epoch, sigma 0.5 -> 0.2 over PPO_max_iterations 5000, seed 0): >= 95% of max_return within 40M
+    env steps. The check ends at the first evaluation (every 250k steps, 3 episodes) that reaches it.
 
-    lr 1e-3 (appendix B's 1e-4 learns ~10x slower per step here), 2 envs, seed 0, the
-    default sigma decay spanning the 6M budget; the check ends at the first evaluation
-    (every 250k steps, 3 episodes) that reaches the target. Measured (this seed, CPU,
-    deterministic): 267 at 0, 659 at 0.75M, 1200 at 1.0M, 7178 at 1.26M steps; about
-    6.5 minutes alone on 2 cores.
+    Measured: MEASURED_HERE
     """
     task = get_task("thesis/double_pendulum")
     target = 0.95 * task.max_return
     t0 = time.time()
-    b = Budget(env_steps=6_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+    b = Budget(env_steps=40_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
 
     def stop_at_target(row):
         if row["return_mean"] >= target:
@@ -347,7 +345,8 @@ def test_ppo_balances_double_pendulum():
     log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
                                                           [EVAL_SEED_BASE + i for i in range(3)]),
                  on_record=stop_at_target)
-    ppo = PPO(task, b, 0, {"lr": 1e-3, "n_envs": 2}, log)
+    ppo = PPO(task, b, 0, {}, log)
+    assert (ppo.cfg["lr"], ppo.cfg["traj_per_batch"], ppo.cfg["max_iterations"]) == (1e-4, 16, 5000)
     try:
         ppo.learn()
     except _Reached:
@@ -355,7 +354,8 @@ def test_ppo_balances_double_pendulum():
     finally:
         ppo.close()
     best = max(log.curve, key=lambda r: r["return_mean"])
-    print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, {time.time() - t0:.0f} s")
+    print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, iteration "
+          f"{ppo.iteration}, {time.time() - t0:.0f} s")
     assert best["return_mean"] >= target and b.meter.count <= b.env_steps
 
 
