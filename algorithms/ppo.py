@@ -180,7 +180,8 @@ def _is_int(v: Any) -> bool:
 
 @dataclasses.dataclass
 class Batch:
-    """One iteration's samples, flat, env-major (each env's steps contiguous)."""
+    """One iteration's samples, flat: episode-major on thesis tasks, env-major on reference tasks (each
+    episode's or env's steps contiguous, in time order)."""
 
     obs: np.ndarray          # (N, obs_dim)
     actions: np.ndarray      # (N, act_dim) unclipped samples
@@ -210,12 +211,14 @@ class _EnvPool:
         return np.asarray([self.envs[s].reset(seed=int(sd))[0] for s, sd in zip(slots, seeds)],
                           dtype=np.float64).reshape(len(slots), -1)
 
-    def step(self, slots: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step env ``slots[k]`` with ``actions[k]``: (obs, reward, terminated, truncated) per slot."""
-        out = [self.envs[s].step(a) for s, a in zip(slots.tolist(), actions)]
-        return (np.asarray([o[0] for o in out], dtype=np.float64).reshape(len(out), -1),
-                np.asarray([o[1] for o in out], dtype=np.float64),
-                np.asarray([o[2] for o in out], dtype=bool), np.asarray([o[3] for o in out], dtype=bool))
+    def step(self, live: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step the envs where ``live`` with their rows of ``actions`` (n, act_dim): (obs, reward, terminated,
+        truncated), each (n, ...); the other rows are zero / False."""
+        obs = np.zeros((self.n,) + self.envs[0].observation_space.shape)
+        r, term, trunc = np.zeros(self.n), np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
+        for s in np.flatnonzero(live).tolist():
+            obs[s], r[s], term[s], trunc[s], _ = self.envs[s].step(actions[s])
+        return obs, r, term, trunc
 
     def close(self) -> None:
         for env in self.envs:
@@ -227,11 +230,10 @@ class _VectorPool:
     :class:`tasks.vector.ThesisVectorEnv`) in ``AutoresetMode.DISABLED``: an env whose episode ended is not
     stepped (nor metered) until it is reset, so the live slots are exactly the envs that step."""
 
-    def __init__(self, budget: Budget, n: int, seed: int, act_dim: int, workers: int | None) -> None:
+    def __init__(self, budget: Budget, n: int, seed: int, workers: int | None) -> None:
         self.n = int(n)
         self.venv = budget.make_vec_env(self.n, int(seed), batched=True, workers=workers,
                                         autoreset_mode="Disabled", info_terms=False)
-        self._act = np.zeros((self.n, int(act_dim)), dtype=np.float32)
 
     def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
         all_seeds: list[int | None] = [None] * self.n
@@ -245,10 +247,11 @@ class _VectorPool:
             obs, _ = self.venv.reset(seed=all_seeds, options={"reset_mask": mask})
         return obs[slots]
 
-    def step(self, slots: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        self._act[slots] = actions   # the other rows belong to envs that wait for a reset: not stepped
-        obs, r, term, trunc, _ = self.venv.step(self._act)
-        return obs[slots], np.asarray(r, dtype=np.float64)[slots], term[slots], trunc[slots]
+    def step(self, live: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The envs that did not end step (``live`` is exactly them); the others' rows are their final
+        observation, reward 0 and False flags (DISABLED autoreset), their actions ignored."""
+        obs, r, term, trunc, _ = self.venv.step(actions)
+        return obs, np.asarray(r, dtype=np.float64), term, trunc
 
     def close(self) -> None:
         self.venv.close()
@@ -460,7 +463,7 @@ class PPO:
             n = min(self.n_envs, int(self.cfg["traj_per_batch"]))
             body = getattr(self.task, "body", None)
             if self.rollout_envs == "vector" and callable(body) and body() is not None:
-                self._pool = _VectorPool(self.budget, n, self.env_seed, self.act_dim, self.cfg["workers"])
+                self._pool = _VectorPool(self.budget, n, self.env_seed, self.cfg["workers"])
             else:
                 self._pool = _EnvPool(self.budget, n)
         return self._pool
@@ -475,7 +478,7 @@ class PPO:
             return None
         self.n_batches += 1
         dt = self.net_spec.np_dtype
-        slot_ep = np.full(S, -1, dtype=np.int64)
+        slot_ep = np.zeros(S, dtype=np.int64)
         t, ret = np.zeros(S, dtype=np.int64), np.zeros(S)
         obs = np.zeros((S, int(self.task.obs_dim)))
         h = np.zeros((S, R), dtype=dt) if R else None
@@ -498,41 +501,44 @@ class PPO:
                 rngs[s] = np.random.default_rng([self.env_seed, b, j])   # this episode's exploration noise
                 noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
 
-        live = np.arange(min(S, T))
-        start(live.tolist())
-        while live.size and cap >= live.size:
-            x = obs[live]
-            h_in = h[live] if h is not None else None
-            out, h_new = self._np_forward(x, h_in)
+        live = np.zeros(S, dtype=bool)   # the envs whose episode runs (the others idle, not stepped)
+        live[: min(S, T)] = True
+        start(list(range(min(S, T))))
+        n_live, rows = int(live.sum()), np.arange(S)
+        while n_live and cap >= n_live:
+            # every row is computed (each is independent of the others); idle rows are discarded
+            out, h_new = self._np_forward(obs, h)
             mu, log_sig = self._split_out(out)
             sig = fixed if fixed is not None else np.exp(log_sig)
-            a = mu + sig * noise[live, t[live] % _NOISE_BLOCK]
-            nobs, r, term, trunc = pool.step(live, np.clip(a, -1.0, 1.0).astype(np.float32))
-            done = term | trunc
-            rec.append((slot_ep[live], x, a, r, nobs, term, done, h_in))
-            cap -= live.size
-            ret[live] += r
-            t[live] += 1
-            obs[live] = nobs
-            if h is not None:
-                h[live] = h_new
-            for s in live[t[live] % _NOISE_BLOCK == 0].tolist():   # the next block of this episode's noise
+            a = mu + sig * noise[rows, t % _NOISE_BLOCK]
+            # the envs clip to [-1, 1] themselves (clip and float32 rounding commute)
+            nobs, r, term, trunc = pool.step(live, a.astype(np.float32))
+            done = (term | trunc) & live
+            rec.append((live.copy(), slot_ep.copy(), obs, a, r, nobs, term, done, h))
+            cap -= n_live
+            ret += r   # idle envs return reward 0
+            t += live
+            for s in np.flatnonzero(live & (t % _NOISE_BLOCK == 0)).tolist():   # this episode's next noise block
                 noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
+            obs, h = nobs, h_new
             if done.any():
-                ended = live[done]
+                obs = nobs.copy()   # the recorded final observations stay as they are
+                ended = np.flatnonzero(done)
                 for s in ended.tolist():
                     finished[int(slot_ep[s])] = (float(ret[s]), int(t[s]))
                 refill = ended[: max(0, T - next_ep)].tolist()
+                live[ended[len(refill):]] = False
+                n_live = int(live.sum())
                 if refill:
                     start(refill)
-                live = np.sort(np.concatenate([live[~done], np.asarray(refill, dtype=live.dtype)]))
-        cat = lambda i: np.concatenate([x[i] for x in rec])   # noqa: E731
-        ep = cat(0)
+        stack = lambda i: np.stack([x[i] for x in rec])   # noqa: E731  (steps, envs, ...)
+        mask = stack(0)
+        ep = stack(1)[mask]   # rows in time order
         order = np.argsort(ep, kind="stable")   # episode-major, each episode's steps in time order
         ep = ep[order]
-        obs_b, act, rew, nobs_b, term, ends = (cat(i)[order] for i in range(1, 7))
+        obs_b, act, rew, nobs_b, term, ends = (stack(i)[mask][order] for i in range(2, 8))
         ends[np.r_[ep[1:] != ep[:-1], True]] = True   # an episode's last step ends its segment (done or cut)
-        hidden = cat(7)[order] if R else None
+        hidden = stack(8)[mask][order] if R else None
         js = sorted(finished)
         return (obs_b, act, rew, nobs_b, term, ends, hidden,
                 [finished[j][0] for j in js], [finished[j][1] for j in js])
