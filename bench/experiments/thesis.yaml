@@ -52,27 +52,34 @@ profiles:
   # machine; env_steps / wall_s from provenance.json, start-up and evaluation
   # included), env steps/s:
   #                  ea     ea_rnn  ppo    hybrid  sb3_ppo  sb3_sac (s/update)
-  #   double_pend    74k      -     2.3k   3.4k    0.84k    0.040
-  #   walker2d       19.8k  18.3k   2.4k   2.5k    0.59k    0.030
-  #   quadruped      22k      -     1.5k   1.5k*   0.66k    0.024
-  #   humanoid       9.1k     -     2.7k   1.7k    0.86k    0.034
+  #   double_pend    74k      -     7.0k   3.4k    0.84k    0.040
+  #   walker2d       19.8k  18.3k   9.0k   2.5k    0.59k    0.030
+  #   quadruped      22k      -     7.2k   1.5k*   0.66k    0.024
+  #   humanoid       9.1k     -     5.8k   1.7k    0.86k    0.034
   #   (* the 60k-step probe was all EA phase; PPO's rate assumed)
+  # The ppo column is from `locobench perf ppo --task thesis/<task> --json --sb3-steps 4096`
+  # (steps_per_s: 200k env steps at appendix B settings, whole-trajectory batches on the batched
+  # vector env with 2 workers, learner included, evaluation and start-up excluded), ppo VERSION 2,
+  # measured while other sessions loaded the machine (load average 4.2-5.5 before each run), so a
+  # quiet machine is faster (one walker2d run at load 2.8 gave 22.3k). The hybrid column predates
+  # ppo VERSION 2 (its PPO phase now runs at the ppo rate); the other columns are unchanged.
   # Base budget B per task (250k, 250k, 200k, 150k) x method_scale: EA rows 6x
   # (it is ~10x cheaper per step, and one generation is up to 128 x horizon
   # steps, so at 1x it would run only 1-2 generations), sb3_ppo 0.25x, sb3_sac
   # 0.015x (one gradient update per step after learning_starts=1000).
   # Seconds per run = steps / rate (SAC: (steps - 1000) x s/update):
-  #   double_pend  ea 20  ppo 109  hybrid 74  sb3_ppo 74  sb3_sac 110           = 387
-  #   walker2d     ea 76  ea_rnn 82  ppo 104  hybrid 100  sb3_ppo 106  sac 82   = 550
-  #   quadruped    ea 55  ppo 133  hybrid 133  sb3_ppo 76  sb3_sac 48           = 445
-  #   humanoid     ea 99  ppo 56  hybrid 88  sb3_ppo 44  sb3_sac 42             = 329
-  # per seed 1711 s; x 3 seeds = 5133 s. Evaluation: 6 points x 5 episodes (3 on
-  # the 6000-step double pendulum), <= ~12 s per run x 63 runs <= 750 s; process
+  #   double_pend  ea 20  ppo 36  hybrid 74  sb3_ppo 74  sb3_sac 110            = 314
+  #   walker2d     ea 76  ea_rnn 82  ppo 28  hybrid 100  sb3_ppo 106  sac 82    = 474
+  #   quadruped    ea 55  ppo 28  hybrid 133  sb3_ppo 76  sb3_sac 48            = 340
+  #   humanoid     ea 99  ppo 26  hybrid 88  sb3_ppo 44  sb3_sac 42             = 299
+  # per seed 1427 s; x 3 seeds = 4281 s (before ppo VERSION 2: 1711 s and 5133 s).
+  # Evaluation: 6 points x 5 episodes (3 on the 6000-step double pendulum), <= ~12 s per run x 63 runs <= 750 s; process
   # start-up ~2 s x 63. Total ~6000 s < 7200 s (2 h), ~15% headroom. Runs are
   # measured one at a time on the whole machine, so the sum holds with --jobs 1
   # or 2 alike. Re-measure with `locobench perf` and adjust B or the scales here.
-  # The budgets below are 0.6x the B above (150k, 150k, 120k, 90k): ~1030 s
-  # per seed by the same arithmetic, ~3100 s for 3 seeds plus evaluation, so
+  # The budgets below are 0.6x the B above (150k, 150k, 120k, 90k): ~860 s
+  # per seed by the same arithmetic (~1030 s before ppo VERSION 2), ~2600 s for
+  # 3 seeds plus evaluation, so
   # `make reproduce` leaves room for the report and a busy machine. The wall
   # time measured for `make reproduce` is in the README.
   # Every thesis method (ea, ea_rnn, ppo, hybrid) gets the same env-step budget on
