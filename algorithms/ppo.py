@@ -41,10 +41,14 @@ Choices this file makes (the thesis leaves them open):
   are computed once per batch in torch under ``no_grad``. ``torch.set_num_threads(1)``:
   the nets are tiny, so threads only add overhead and non-determinism.
 * Learner: per minibatch one forward of each net on contiguous slices of the
-  batch shuffled once per epoch, one backward of the summed losses (the nets
-  share no parameter, so each gets exactly its own loss's gradient) and one fused
-  Adam step over both nets' parameter groups (the per-parameter Adam update is
-  unchanged, up to float rounding).
+  batch shuffled once per epoch (the same minibatches as gathering them), one
+  backward of the summed losses (the nets share no parameter, so each gets
+  exactly its own loss's gradient) and one fused Adam step over each net's
+  parameters held as one contiguous vector (Adam is elementwise: the same update,
+  up to float rounding). Batch tensors are converted once per update, the stats
+  stay tensors until its end. Measured (``locobench perf ppo --learner-only``,
+  walker2d, 65536 samples, under load): 19-23k samples per CPU second before,
+  36-49k after.
 * sigma modes (section 2.3.4): ``decay`` -- one sigma for all dimensions,
   exponential from ``sigma_start`` at iteration 0 to ``sigma_end`` at iteration
   ``max_iterations - 1`` (appendix B; with ``max_iterations`` null, over the step
@@ -313,7 +317,6 @@ class PPO:
         self.n_batches = 0   # batches collected (burn-in included); seeds the episodes
         self._span: tuple[int, int] | None = None
         self._until: int | None = None
-        self._p_layout = self._v_layout = None
 
     # -- parameters -----------------------------------------------------------
     def _make_optimizers(self) -> None:
@@ -608,16 +611,20 @@ class PPO:
 
     # -- update -----------------------------------------------------------------
     def _value_forward(self, x):
-        """V(s) (figure 2.9): tanh hidden layers, linear output; (B, in) -> (B,). One autograd node."""
-        if self._v_layout is None:
-            self._v_layout = _layout(self._val_flat, self._vw)
-        return _mlp_fn(self.torch).apply(x, self._val_flat, self._v_layout, False).squeeze(-1)
+        """V(s) (figure 2.9): tanh hidden layers, linear output; (B, in) -> (B,)."""
+        torch, last = self.torch, len(self._vw) - 1
+        for i, (W, b) in enumerate(self._vw):
+            x = torch.addmm(b, x, W.t())
+            if i < last:
+                x = torch.tanh(x)
+        return x.squeeze(-1)
 
     def _policy_forward(self, x):
         """The FFNN policy net on (B, in): tanh layers (the output in [-1, 1], so the clip is the identity)."""
-        if self._p_layout is None:
-            self._p_layout = _layout(self._pol_flat, self._pw)
-        return _mlp_fn(self.torch).apply(x, self._pol_flat, self._p_layout, True)
+        torch = self.torch
+        for W, b in self._pw:
+            x = torch.tanh(torch.addmm(b, x, W.t()))
+        return x
 
     def _gauss_log_prob(self, out, a):
         """Log N(a | mu, sigma) (eq. 2.17) and the entropy, per sample; sigma per the batch / mode."""
@@ -686,8 +693,10 @@ class PPO:
         torch, clip = self.torch, float(self.cfg["clip"])
         log_ratio = logp - old_logp
         ratio = torch.exp(log_ratio)
-        ent_m = ent.mean()
-        pl = ppo_clip_loss(ratio, adv, clip) - float(self.cfg["ent_coef"]) * ent_m
+        ent_m, ent_coef = ent.mean(), float(self.cfg["ent_coef"])
+        pl = ppo_clip_loss(ratio, adv, clip)
+        if ent_coef:   # (the thesis: 0; subtracting 0 * entropy would change nothing)
+            pl = pl - ent_coef * ent_m
         with torch.no_grad():
             row = torch.stack([pl, ent_m, ((ratio - 1) - log_ratio).mean(),
                                ((ratio - 1).abs() > clip).to(ratio.dtype).mean()])
@@ -720,12 +729,6 @@ class PPO:
         with torch.no_grad():
             old_all = self._gauss_log_prob(self._policy_forward(obs_t), act_t)[0] if policy else None
         v_rows, p_rows = [], []
-        # constant sigma, no entropy bonus (the thesis's decay mode): the surrogate's gradient in closed form
-        fused = self._batch_sigma is not None and float(self.cfg["ent_coef"]) == 0.0
-        if fused:
-            surrogate = _surrogate_fn(torch).apply
-            sig = float(self._batch_sigma)
-            head = (sig, float(self.cfg["clip"]), self.act_dim * (math.log(sig) + 0.5 * math.log(2 * math.pi)))
         for _ in range(int(self.cfg["epochs"])):
             perm = torch.as_tensor(self.rng.permutation(batch.n))
             o, tg = obs_t[perm], tgt_t[perm]
@@ -736,10 +739,7 @@ class PPO:
                 # value net: regression on the empirical returns (section 2.3.5)
                 v_loss = (self._value_forward(o[s:e]) - tg[s:e]).square().mean()
                 pl = None
-                if policy and fused:   # policy: clipped surrogate (section 3.2.2), one node (_surrogate_fn)
-                    pl, row = surrogate(self._policy_forward(o[s:e]), a[s:e], old[s:e], ad[s:e], *head)
-                    p_rows.append(row)
-                elif policy:
+                if policy:   # policy: clipped surrogate (section 3.2.2)
                     logp, ent = self._gauss_log_prob(self._policy_forward(o[s:e]), a[s:e])
                     pl, row = self._policy_loss(logp, ent, old[s:e], ad[s:e])
                     p_rows.append(row)
@@ -855,103 +855,6 @@ def _ret_stats(batch: Batch) -> dict[str, float]:
         return {}
     return {"train_return_mean": float(np.mean(batch.episode_returns)),
             "train_length_mean": float(np.mean(batch.episode_lengths))}
-
-
-_SURROGATE: list = []
-
-
-def _surrogate_fn(torch: Any) -> Any:
-    """The clipped surrogate of a Gaussian policy with one constant sigma as one autograd node.
-
-    ``apply(mu, a, old_logp, adv, sigma, clip, c)`` -> (loss, stats row [loss, entropy, approx KL, clip
-    fraction]) with log pi = -|a - mu|^2 / (2 sigma^2) - c (eq. 2.17, c = k (log sigma + log(2 pi) / 2)).
-    Its gradient is autograd's for :func:`ppo_clip_loss` of that log-probability, in closed form: d loss /
-    d ratio = -A / B where the unclipped term is the minimum or ties with it (torch's ``min`` splits a tie
-    evenly and ``clamp`` passes the gradient inside its range, which adds up to the same), else 0; then
-    d ratio / d mu = ratio (a - mu) / sigma^2. Equal to autograd's up to float rounding.
-    """
-    if _SURROGATE:
-        return _SURROGATE[0]
-
-    class Surrogate(torch.autograd.Function):
-        @staticmethod
-        def forward(ctx, mu, a, old_logp, adv, sigma, clip, c):
-            d = a - mu
-            z = d / sigma
-            logp = -0.5 * (z * z).sum(-1) - c
-            log_ratio = logp - old_logp
-            ratio = torch.exp(log_ratio)
-            s1, s2 = ratio * adv, torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * adv
-            loss = -torch.minimum(s1, s2).mean()
-            g = torch.where(s1 <= s2, adv, 0.0) * ratio * (-1.0 / (sigma * sigma * len(adv)))
-            ctx.save_for_backward(g[:, None] * d)
-            row = torch.stack([loss, torch.full_like(loss, c + 0.5 * d.shape[-1]), ((ratio - 1) - log_ratio).mean(),
-                               ((ratio - 1).abs() > clip).to(ratio.dtype).mean()])
-            ctx.mark_non_differentiable(row)
-            return loss, row
-
-        @staticmethod
-        def backward(ctx, grad_loss, grad_row):
-            (coef,) = ctx.saved_tensors
-            return grad_loss * coef, None, None, None, None, None, None
-
-    _SURROGATE.append(Surrogate)
-    return Surrogate
-
-
-_MLP: list = []
-
-
-def _mlp_fn(torch: Any) -> Any:
-    """A tanh MLP as one autograd node: ``apply(x, flat, layers, tanh_out)`` with ``layers`` the
-    ``(W, b, w_offset, b_offset)`` of each layer, ``W`` and ``b`` views into ``flat`` (:func:`_contiguous`).
-
-    Forward: ``y = tanh(b + x W^T)`` per layer (the last one linear unless ``tanh_out``). Backward writes
-    each layer's gradient (``g^T x`` and the column sums of ``g``, ``g`` the gradient after the tanh
-    derivative ``1 - y^2``) straight into one vector shaped like ``flat``: the same products autograd
-    takes for ``addmm`` and ``tanh``, without its per-operation overhead.
-    """
-    if _MLP:
-        return _MLP[0]
-
-    class MLP(torch.autograd.Function):
-        @staticmethod
-        def forward(ctx, x, flat, layers, tanh_out):
-            xs = [x]
-            last = len(layers) - 1
-            for i, (W, b, _, _) in enumerate(layers):
-                x = torch.addmm(b, x, W.t())
-                if i < last or tanh_out:
-                    x = torch.tanh_(x)
-                xs.append(x)
-            ctx.xs, ctx.layers, ctx.tanh_out, ctx.n = xs, layers, tanh_out, flat.numel()
-            return x
-
-        @staticmethod
-        def backward(ctx, g):
-            xs, layers = ctx.xs, ctx.layers
-            grad = g.new_zeros(ctx.n)
-            last = len(layers) - 1
-            for i in range(last, -1, -1):
-                W, b, wo, bo = layers[i]
-                if i < last or ctx.tanh_out:
-                    y = xs[i + 1]
-                    g = g * (1.0 - y * y)
-                torch.mm(g.t(), xs[i], out=grad[wo:wo + W.numel()].view_as(W))
-                torch.sum(g, 0, out=grad[bo:bo + b.numel()])
-                if i > 0:
-                    g = g.mm(W)
-            return None, grad, None, None
-
-    _MLP.append(MLP)
-    return MLP
-
-
-def _layout(flat: Any, pairs: list) -> list:
-    """``(W, b, w_offset, b_offset)`` per layer: ``W``, ``b`` as plain views of ``flat``'s data."""
-    size = flat.element_size()
-    off = lambda p: (p.data_ptr() - flat.data_ptr()) // size   # noqa: E731
-    return [(W.detach(), b.detach(), off(W), off(b)) for W, b in pairs]
 
 
 def _contiguous(torch: Any, params: list) -> Any:
