@@ -331,7 +331,10 @@ def test_ppo_balances_double_pendulum():
     64, 1 epoch, sigma 0.5 -> 0.2 over PPO_max_iterations 5000, seed 0): >= 95% of max_return within 40M
     env steps. The check ends at the first evaluation (every 250k steps, 3 episodes) that reaches it.
 
-    Measured: MEASURED_HERE
+    Measured (seed 0, CPU, deterministic; evaluation return at env steps): 267 at 0, 303 at 0.75M, 259
+    at 1.0M, 626 at 6.0M, 982 at 7.5M, 1578 at 8.25M, 7049 (>= 6840 = 95% of 7200) at 9.03M, iteration
+    1453 of 5000. Wall time: 1661 s with one single Gym env per trajectory (``rollout_envs="gym"``, same
+    numbers) under load from other sessions; 695 s on the vector env (ppo VERSION 2 as committed; the same curve), also under load.
     """
     task = get_task("thesis/double_pendulum")
     target = 0.95 * task.max_return
