@@ -36,6 +36,7 @@ class ConstEnv(gym.Env):
 @dataclasses.dataclass
 class TinyTask:
     terminate: bool = False
+    kind: str = "test"   # "thesis": whole-trajectory batches on one Gym env per trajectory
     name: str = "test/const"
     obs_dim: int = 2
     act_dim: int = 1
@@ -125,11 +126,133 @@ def test_decay_schedule_endpoints():
     task = get_task("thesis/double_pendulum")
     b = Budget(env_steps=10_000).bind(lambda s: task.make_env(s))
     ppo = PPO(task, b, 0, FAST, RunLog(b))
+    # appendix B: per iteration, over PPO_max_iterations (5000 on the pendulum)
+    assert ppo.cfg["max_iterations"] == 5000
+    assert ppo.sigma_at_iteration(0) == pytest.approx(0.5)
+    assert ppo.sigma_at_iteration(4999) == pytest.approx(0.2) and ppo.sigma_at_iteration(9999) == pytest.approx(0.2)
+    assert ppo.sigma_at_iteration(2499.5) == pytest.approx(np.sqrt(0.5 * 0.2))   # exponential: geometric mean halfway
+    # without max_iterations: the same exponential over the step span
     assert ppo.sigma_at(0) == pytest.approx(0.5)
     assert ppo.sigma_at(10_000) == pytest.approx(0.2)
-    assert ppo.sigma_at(5_000) == pytest.approx(np.sqrt(0.5 * 0.2))   # exponential: geometric mean halfway
+    assert ppo.sigma_at(5_000) == pytest.approx(np.sqrt(0.5 * 0.2))
     ppo._span = (2_000, 4_000)   # the hybrid's span: from learn() start to ``until``
     assert ppo.sigma_at(2_000) == pytest.approx(0.5) and ppo.sigma_at(4_000) == pytest.approx(0.2)
+
+
+def test_max_iterations_stops_and_sigma_decays_per_iteration():
+    """3 iterations at most; sigma 0.5, sqrt(0.5 * 0.2), 0.2 at iterations 0, 1, 2 whatever the steps."""
+    task = get_task("thesis/double_pendulum")
+    b, log, _ = _run(task, 1_000_000, {**FAST, "max_iterations": 3})
+    rows = log.scalar_rows
+    assert [r["iteration"] for r in rows] == [1, 2, 3] and b.meter.count < 1_000_000
+    np.testing.assert_allclose([r["sigma"] for r in rows], [0.5, np.sqrt(0.1), 0.2], rtol=1e-12)
+    assert len({r["batch_steps"] for r in rows}) > 1   # batches of different lengths, the same schedule
+
+
+def _registry_configs() -> dict:
+    from algorithms.registry import list_methods
+    out = {}
+    for task_name in ("thesis/double_pendulum", "thesis/walker2d", "thesis/humanoid", "gym/Walker2d-v5"):
+        task = get_task(task_name)
+        for name in ("ppo", "ea", "hybrid", "sb3_ppo", "sb3_sac", "sb3_td3"):
+            if task.kind != "thesis" and name in ("ea", "hybrid"):
+                continue   # the EA needs a Body
+            out[(task_name, name)] = get_method(name).resolve_config(task, {})
+    assert {"ppo", "ea", "hybrid", "sb3_ppo", "sb3_sac", "sb3_td3"} <= {m[0] for m in list_methods()}
+    return out
+
+
+def test_configs_and_run_ids_do_not_depend_on_the_host(monkeypatch):
+    """Issue 13 item 5: every built-in method's resolved config, and the thesis experiment's run ids,
+    are the same with 1, 2 or 64 cores."""
+    import os
+
+    from bench.run.runner import expand
+
+    seen = []
+    for cores in (1, 2, 64):
+        monkeypatch.setattr(os, "cpu_count", lambda cores=cores: cores)
+        monkeypatch.setattr(os, "sched_getaffinity", lambda pid, cores=cores: set(range(cores)), raising=False)
+        seen.append((_registry_configs(), [s.run_id for s in expand("thesis", "smoke")]))
+    assert seen[0] == seen[1] == seen[2]
+    ppo_cfg = seen[0][0][("thesis/walker2d", "ppo")]
+    assert ppo_cfg["n_envs"] is None and ppo_cfg["max_iterations"] == 15000   # one env per trajectory
+
+
+def test_rollout_env_count_is_one_per_trajectory():
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=100_000).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, {"traj_per_batch": 3}, RunLog(b))
+    batch = ppo.collect()
+    assert ppo._pool.n == 3 and ppo._pool.venv.num_envs == 3
+    ppo.close()
+    # a batch is exactly traj_per_batch whole episodes, episode-major
+    assert len(batch.episode_returns) == 3 and int(batch.ends.sum()) == 3 and batch.n == sum(batch.episode_lengths)
+    with pytest.raises(ValueError, match="n_envs"):
+        resolve_config(task, {"n_envs": 0})
+
+
+def _collect_twice(task, cfg, rollout_envs="vector", steps=100_000):
+    b = Budget(env_steps=steps).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, cfg, RunLog(b), rollout_envs=rollout_envs)
+    out = [ppo.collect(), ppo.collect()]
+    ppo.close()
+    return out, b.meter.count
+
+
+@pytest.mark.parametrize("task_name", ["thesis/walker2d", "thesis/double_pendulum"])
+def test_vector_rollouts_equal_the_per_env_gym_reference(task_name):
+    """The batched vector env (1 and 2 workers, or 3 envs for 4 trajectories) gives the batches that one
+    single Gym env per trajectory gives, bit for bit: the numbers depend on neither workers nor n_envs."""
+    task = get_task(task_name)
+    ref, n_ref = _collect_twice(task, {"traj_per_batch": 4}, "gym")
+    for cfg in ({"workers": 1}, {"workers": 2}, {"n_envs": 3, "workers": 2}):
+        got, n = _collect_twice(task, {"traj_per_batch": 4, **cfg})
+        assert n == n_ref
+        for x, y in zip(ref, got):
+            for f in ("obs", "actions", "advantages", "targets", "ends"):
+                np.testing.assert_array_equal(getattr(x, f), getattr(y, f), err_msg=f"{cfg} {f}")
+            assert x.episode_returns == y.episode_returns and x.episode_lengths == y.episode_lengths
+
+
+def test_training_identical_for_1_and_2_workers():
+    task = get_task("thesis/walker2d")
+    runs = [_run(task, 4000, {"traj_per_batch": 4, "workers": w}, seed=2, eval_every=1000) for w in (1, 2)]
+    (b1, l1, p1), (b2, l2, p2) = runs
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]   # noqa: E731
+    assert b1.meter.count == b2.meter.count <= 4000
+    assert strip(l1.curve) == strip(l2.curve) and strip(l1.scalar_rows) == strip(l2.scalar_rows)
+    np.testing.assert_array_equal(p1.to_arrays()["flat"], p2.to_arrays()["flat"])
+
+
+@pytest.mark.parametrize("task_name,cfg", [("thesis/double_pendulum", {"traj_per_batch": 4}),
+                                           ("thesis/walker2d", {}),
+                                           ("gym/InvertedPendulum-v5", {"n_envs": 2, "max_steps_per_batch": 512})])
+def test_hard_budget(task_name, cfg):
+    """Issue 13 item 4: the meter never passes the budget, nor does the harness's final evaluation."""
+    task = get_task(task_name)
+    budget = 2_345
+    b, log, pol = _run(task, budget, cfg)
+    final = log.evaluate(pol)   # the harness's final point (bench/runner.py compute_record)
+    assert b.meter.count <= budget and final["env_steps"] <= budget
+    assert b.meter.count > budget - 2 * int(cfg.get("n_envs") or resolve_config(task, cfg)["traj_per_batch"])
+
+
+def test_budget_cut_bootstraps_like_a_truncation():
+    """A thesis-style batch cut by the budget after 2 of 3 steps: G1 = 1 + .5 V(s2), G0 = 1 + .5 G1 (V == 7)."""
+    task = TinyTask(terminate=True, kind="thesis")
+    b = Budget(env_steps=2).bind(lambda s: task.make_env(s))
+    ppo = PPO(task, b, 0, {"traj_per_batch": 1, "gamma": 0.5, "normalize_advantages": False}, RunLog(b))
+    with torch.no_grad():
+        for m in ppo.value:
+            if isinstance(m, torch.nn.Linear):
+                m.weight.zero_(); m.bias.zero_()
+        ppo.value[-1].bias.fill_(7.0)
+    batch = ppo.collect()
+    assert ppo.collect() is None and b.meter.count == 2   # nothing fits any more
+    ppo.close()
+    assert batch.n == 2 and batch.ends.tolist() == [False, True] and batch.episode_returns == []
+    np.testing.assert_allclose(batch.targets, [1 + 0.5 * 4.5, 4.5])
 
 
 @pytest.mark.parametrize("policy", ["ffnn", "rnn"])
@@ -204,18 +327,19 @@ class _Reached(Exception):
 
 @pytest.mark.slow
 def test_ppo_balances_double_pendulum():
-    """Thesis task 5.1: >= 95% of max_return (7200) within a 6M env-step budget.
+    """Thesis task 5.1 with appendix B's own PPO settings (lr 1e-4, 16 trajectories per batch, minibatch
+    64, 1 epoch, sigma 0.5 -> 0.2 over PPO_max_iterations 5000, seed 0): >= 95% of max_return within 40M
+    env steps. The check ends at the first evaluation (every 250k steps, 3 episodes) that reaches it.
 
-    lr 1e-3 (appendix B's 1e-4 learns ~10x slower per step here), 2 envs, seed 0, the
-    default sigma decay spanning the 6M budget; the check ends at the first evaluation
-    (every 250k steps, 3 episodes) that reaches the target. Measured (this seed, CPU,
-    deterministic): 267 at 0, 659 at 0.75M, 1200 at 1.0M, 7178 at 1.26M steps; about
-    6.5 minutes alone on 2 cores.
+    Measured (seed 0, CPU, deterministic; evaluation return at env steps): 267 at 0, 303 at 0.75M, 259
+    at 1.0M, 626 at 6.0M, 982 at 7.5M, 1578 at 8.25M, 7049 (>= 6840 = 95% of 7200) at 9.03M, iteration
+    1453 of 5000. Wall time: 1661 s with one single Gym env per trajectory (``rollout_envs="gym"``, same
+    numbers) under load from other sessions; 695 s on the vector env (ppo VERSION 2 as committed; the same curve), also under load.
     """
     task = get_task("thesis/double_pendulum")
     target = 0.95 * task.max_return
     t0 = time.time()
-    b = Budget(env_steps=6_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+    b = Budget(env_steps=40_000_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
 
     def stop_at_target(row):
         if row["return_mean"] >= target:
@@ -224,7 +348,8 @@ def test_ppo_balances_double_pendulum():
     log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
                                                           [EVAL_SEED_BASE + i for i in range(3)]),
                  on_record=stop_at_target)
-    ppo = PPO(task, b, 0, {"lr": 1e-3, "n_envs": 2}, log)
+    ppo = PPO(task, b, 0, {}, log)
+    assert (ppo.cfg["lr"], ppo.cfg["traj_per_batch"], ppo.cfg["max_iterations"]) == (1e-4, 16, 5000)
     try:
         ppo.learn()
     except _Reached:
@@ -232,5 +357,54 @@ def test_ppo_balances_double_pendulum():
     finally:
         ppo.close()
     best = max(log.curve, key=lambda r: r["return_mean"])
-    print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, {time.time() - t0:.0f} s")
+    print(f"double pendulum: {best['return_mean']:.0f} at {best['env_steps']} steps, iteration "
+          f"{ppo.iteration}, {time.time() - t0:.0f} s")
     assert best["return_mean"] >= target and b.meter.count <= b.env_steps
+
+
+def test_ppo_learns_on_the_double_pendulum_quickly():
+    """A short learning check for the fast suite: appendix B's pendulum PPO (16 trajectories per batch,
+    minibatch 64, 1 epoch, sigma decay) but lr 3e-3, seed 0, 250k env steps on the vector env.
+
+    Measured (this seed, CPU; deterministic): evaluation return 267 at 0 steps -> 523 at 250k (3
+    episodes; 2.0x), mean training return of the first / last 5 batches 199 -> 392 (2.0x); 40-52 s
+    under load on the 2 cores. A learner that differed only in float rounding gave 267 -> 837 and
+    201 -> 516, so the thresholds, 1.5x each, leave room for rounding-level changes.
+    """
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=250_000, eval_every=250_000, eval_episodes=3).bind(lambda s: task.make_env(s))
+    log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol,
+                                                          [EVAL_SEED_BASE + i for i in range(3)]))
+    ppo = PPO(task, b, 0, {"lr": 3e-3}, log)
+    try:
+        pol = ppo.learn()
+    finally:
+        ppo.close()
+    start, final = log.curve[0]["return_mean"], log.evaluate(pol)["return_mean"]
+    train = [r["train_return_mean"] for r in log.scalar_rows if "train_return_mean" in r]   # (a cut batch has none)
+    print(f"pendulum 250k: eval {start:.0f} -> {final:.0f}, train {np.mean(train[:5]):.0f} -> {np.mean(train[-5:]):.0f}")
+    assert b.meter.count <= 250_000
+    assert final >= 1.5 * start, (start, final)
+    assert np.mean(train[-5:]) >= 1.5 * np.mean(train[:5]), (train[:5], train[-5:])
+
+
+def test_perf_ppo_thesis_json_has_the_rates_ratio_and_shares(capsys):
+    """``locobench perf ppo --task thesis/walker2d --json`` on a tiny run: both SB3 vec envs measured, the
+    faster one the baseline, the ratio and the rollout/learner shares of this PPO's time."""
+    import argparse
+    import json
+
+    from bench.perf import perf
+
+    parser = argparse.ArgumentParser()
+    perf.add_arguments(parser)
+    args = parser.parse_args(["ppo", "--task", "thesis/walker2d", "--steps", "3000", "--sb3-steps", "256", "--json"])
+    assert perf.main(args) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for k in ("steps_per_s", "env_steps_per_s", "sb3_dummy_steps_per_s", "sb3_subproc_steps_per_s", "sb3_steps_per_s",
+              "ratio", "rollout_share", "learner_share", "batch_steps_mean", "sb3_n_steps"):
+        assert out[k] > 0, k
+    assert (out["traj_per_batch"], out["minibatch"], out["epochs"], out["layers"]) == (32, 64, 1, [21, 64, 32, 32, 6])
+    assert out["sb3_steps_per_s"] == max(out["sb3_dummy_steps_per_s"], out["sb3_subproc_steps_per_s"])
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["sb3_steps_per_s"], rel=1e-2)
+    assert out["env_steps"] <= 3000 and out["rollout_share"] + out["learner_share"] <= 1.0

@@ -316,7 +316,7 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
     assert out["task"] == "thesis/double_pendulum" and out["envs"] == 6 and out["workers"] == 2
     assert out["env_steps"] > 0 and out["env_steps"] % 6 == 0 and out["steps_per_s"] > 0
     assert out["limit_steps_per_s"] > 0 and len(out["ratio_per_round"]) == out["rounds"] == 2
-    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2, abs=1e-3)  # the JSON rounds the ratio to 3 decimals
     assert out["steps_per_cpu_s"] > 0 and out["cpu_ratio"] > 0 and out["info_terms"] is True
     # the CLI prints the same keys as JSON
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "perf", "vec", "--task", "thesis/walker2d", "--envs", "3",
@@ -351,23 +351,25 @@ def test_a_worker_error_is_raised_in_the_caller():
     assert not procs[0].is_alive() and env.closed  # close() stopped the worker
 
 
-def test_ppo_numbers_are_those_of_sb3s_subproc_vec_env():
-    """algorithms.ppo on the batched env through to_sb3 = on SB3's SubprocVecEnv (what it uses): curve, scalars,
-    weights. (DummyVecEnv, used for one env or subprocess_envs=False, rounds rewards to float32.)"""
+def test_sb3_ppo_numbers_on_the_adapter_are_those_of_sb3s_subproc_vec_env():
+    """SB3 code trained on the batched env through to_sb3 = on SB3's own SubprocVecEnv: the sb3_ppo
+    baseline's curve, scalars and weights, value for value. (DummyVecEnv, used for one env or
+    subprocess_envs=False, rounds rewards to float32; the batched env gives float64 as SubprocVecEnv.)"""
     from algorithms.base import EVAL_SEED_BASE, RunLog, evaluate_policy
     from algorithms.registry import get_method
 
     task = get_task("thesis/walker2d")
 
     def run(batched):
-        b = Budget(env_steps=1200, eval_every=600, eval_episodes=1).bind(lambda s: task.make_env(s))
+        b = Budget(env_steps=1024, eval_every=512, eval_episodes=1).bind(lambda s: task.make_env(s))
         if batched:
-            make = b.make_vec_env
-            b.make_vec_env = lambda n, s, subprocess=None, batched=None: to_sb3(make(n, s, subprocess=subprocess))
+            b.make_vec_env = lambda n, s, subprocess=None, batched=None: to_sb3(make_vector_env(task, n, s, meter=b.meter))
         log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
-        pol = get_method("ppo").train(task, b, 3, {"traj_per_batch": 3, "n_envs": 2, "subprocess_envs": True}, log)
+        cfg = {"n_envs": 2, "subprocess_envs": True, "n_steps": 128, "batch_size": 64, "n_epochs": 1}
+        pol = get_method("sb3_ppo").train(task, b, 3, cfg, log)
         strip = [{k: v for k, v in r.items() if k != "wall_s"} for r in log.curve + log.scalar_rows]
-        return b.meter.count, strip, pol.to_arrays()["flat"]
+        return strip, {k: v for k, v in pol.to_arrays().items()}
 
-    (n1, rows1, flat1), (n2, rows2, flat2) = run(True), run(False)
-    assert n1 == n2 >= 1200 and rows1 == rows2 and np.array_equal(flat1, flat2)
+    (rows1, w1), (rows2, w2) = run(True), run(False)
+    assert rows1 == rows2 and rows1
+    assert w1.keys() == w2.keys() and all(np.array_equal(w1[k], w2[k]) for k in w1)
