@@ -701,14 +701,18 @@ def body_of_env(env: Any) -> tuple[Body, int] | None:
     """(Body, horizon) of a Gym env that is a :class:`tasks.gym_env.BodyEnv` under only behaviour-neutral
     wrappers (those ``gymnasium.make`` adds), else None (then the vector env would not be the same env)."""
     from tasks.gym_env import BodyEnv
-    e = env
+    e, limit = env, None
     while isinstance(e, gymnasium.Wrapper):
-        if type(e).__name__ not in _NEUTRAL_WRAPPERS:
+        if isinstance(e, gymnasium.wrappers.TimeLimit):
+            # truncated once its step count reaches max_episode_steps, whatever `terminated` says: exactly
+            # BodyEnv's own rule at its horizon, so the pair is BodyEnv with the smaller horizon
+            limit = int(e._max_episode_steps) if limit is None else min(limit, int(e._max_episode_steps))
+        elif type(e).__name__ not in _NEUTRAL_WRAPPERS:
             return None
         e = e.env
     if type(e) is not BodyEnv:
         return None
-    return e.body, int(e.horizon)
+    return e.body, int(e.horizon) if limit is None else min(int(e.horizon), limit)
 
 
 # --- Stable-Baselines3 -----------------------------------------------------------------------------

@@ -233,8 +233,17 @@ def test_budget_make_vec_env_gives_the_metered_vector_env_for_thesis_tasks():
     assert type(gym_b.make_vec_env(2, 0, subprocess=False)).__name__ == "VecMeter"
     with pytest.raises(ValueError, match="batched=True needs a thesis task"):
         gym_b.make_vec_env(2, 0, batched=True)
-    wrapped = Budget(env_steps=10).bind(lambda s: task.make_env(s, max_episode_steps=5))  # a TimeLimit: not neutral
-    assert type(wrapped.make_vec_env(2, 0, subprocess=False)).__name__ == "VecMeter"
+    # gymnasium's TimeLimit truncates at its step count whatever `terminated` says, as BodyEnv does at its
+    # horizon: the batched env takes the smaller horizon (every parity test compares against such singles)
+    wrapped = Budget(env_steps=100).bind(lambda s: task.make_env(s, max_episode_steps=5))
+    venv = wrapped.make_vec_env(2, 0, subprocess=False)
+    assert isinstance(venv, ThesisVectorEnv)
+    venv.reset()
+    flags = [venv.step(np.zeros((2, 1)))[3].tolist() for _ in range(5)]
+    assert flags == [[False, False]] * 4 + [[True, True]]
+    venv.close()
+    other = Budget(env_steps=10).bind(lambda s: gymnasium.wrappers.ClipReward(task.make_env(s), -1.0, 1.0))
+    assert type(other.make_vec_env(2, 0, subprocess=False)).__name__ == "VecMeter"   # not behaviour-neutral
 
 
 def test_sb3_adapter_matches_dummy_vec_env():

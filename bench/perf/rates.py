@@ -3,8 +3,9 @@
 A rate is env steps per wall second of whole runs (evaluation and start-up included), summed
 over finished runs as their provenance recorded them. Either from the finished runs of the
 experiment's current spec in ``--results``, or (``--measure``) by running seed 0 of every
-cell now, its budget cut to ``--steps`` x the row's method_scale (evaluation interval and
-episodes unchanged, so evaluation costs the same share of a run), ``--jobs`` runs at once.
+cell now, its budget cut to ``--steps`` (or the smallest budget the method accepts, e.g. one
+whole EA generation for the hybrid; evaluation interval and episodes unchanged, so evaluation
+costs the same share of a run), ``--jobs`` runs at once.
 """
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run seed 0 of every cell now (short budgets, in a temporary results folder) "
                         "instead of reading --results")
     p.add_argument("--steps", type=int, default=100_000,
-                   help="with --measure: env steps per calibration run, times the row's method_scale "
-                        "(default 100000; never more than the profile's budget)")
+                   help="with --measure: env steps per calibration run (default 100000; never more than "
+                        "the cell's budget, never less than the method accepts)")
     p.add_argument("--out", default=None, help="where to write the table (default: bench/experiments/rates.json)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
 
@@ -46,7 +47,7 @@ def main(args: argparse.Namespace) -> int:
 
             source += f" --measure --steps {args.steps}"
             with tempfile.TemporaryDirectory(prefix="locobench-rates-") as tmp:
-                specs = calibration_specs(specs, exp.profile(args.profile).method_scale or {}, args.steps)
+                specs = calibration_specs(specs, args.steps)
                 run_specs(specs, tmp, args.jobs)
                 table = plan.measure_rates(specs, tmp, args.jobs, source=source)
         else:
@@ -64,8 +65,9 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def calibration_specs(specs: list, method_scale: dict, steps: int) -> list:
-    """Seed 0 (the first seed) of every cell, its budget cut to ``steps`` x the row's scale."""
+def calibration_specs(specs: list, steps: int) -> list:
+    """Seed 0 (the first seed) of every cell, its budget cut to ``steps`` (never below what the
+    method's own budget check needs, never above the cell's budget)."""
     import dataclasses
 
     out, seen = [], set()
@@ -73,10 +75,27 @@ def calibration_specs(specs: list, method_scale: dict, steps: int) -> list:
         if (s.task, s.label) in seen:
             continue
         seen.add((s.task, s.label))
-        n = int(min(s.budget["env_steps"], max(1, round(steps * float(method_scale.get(s.label, 1.0))))))
+        n = _smallest_feasible(s, int(min(s.budget["env_steps"], steps)))
         budget = dict(s.budget, env_steps=n, eval_every=min(int(s.budget["eval_every"]), n))
         out.append(dataclasses.replace(s, budget=budget, run_id=f"{s.run_id[:8]}cal{n:x}"[:16]))
     return out
+
+
+def _smallest_feasible(spec, n: int) -> int:
+    """``n``, or (x1.25 steps) the smallest budget up to the cell's own that the method's
+    ``check_budget`` accepts (e.g. the hybrid needs one whole EA generation before PPO)."""
+    from algorithms.registry import get_method
+    from tasks.registry import get_task
+
+    method, task, full = get_method(spec.method), get_task(spec.task), int(spec.budget["env_steps"])
+    while True:
+        try:
+            method.validate_budget(task, spec.config, dict(spec.budget, env_steps=n))
+            return n
+        except ValueError:
+            if n >= full:
+                return full
+            n = min(full, int(n * 1.25) + 1)
 
 
 def run_specs(specs: list, results: str, jobs: int) -> None:
