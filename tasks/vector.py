@@ -73,7 +73,13 @@ from mujoco import batch as mjbatch
 
 from tasks.base import Body, make_rng, reset_episode
 
+try:  # the ufunc np.clip calls (np.clip itself costs two Python-level wrappers per call)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - numpy 1.x
+    from numpy.core.umath import clip as _clip
+
 NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
+PARENT_WEIGHT = 0.85  # the calling process's share of envs relative to a worker's (it also runs the API)
 PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -183,8 +189,9 @@ class _Layout:
 
     def fields(self) -> list[tuple[str, Any, tuple[int, ...]]]:
         n = self.n
-        # seq / ack: per worker, the commands sent and the replies done (a cache line apart)
-        return [("seq", np.int64, (self.workers, 8)), ("ack", np.int64, (self.workers, 8)),
+        # seq / ack: per worker, [0] the count of commands sent / replies done (32-bit futex words), seq[1]
+        # the command, ack[1] 0 = done / 1 = failed (traceback on the pipe); a cache line apart
+        return [("seq", np.int32, (self.workers, 16)), ("ack", np.int32, (self.workers, 16)),
                 ("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
                 ("final_obs", np.float64, (n, self.obs_dim)), ("reward", np.float64, (n,)),
                 ("terms", np.float64, (max(1, self.n_terms), n)), ("seed", np.int64, (n,)),
@@ -299,7 +306,7 @@ class _Share:
             return
         if self.k == 0:
             return
-        np.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's clip, float64
+        _clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's np.clip, float64
         if not bb.plain_clip:
             self._controls(None)
         bb.sim.step(None, 1, STAGE_VEL)  # per env in C: mj_step2, then mj_step1 at the new state
@@ -372,23 +379,84 @@ class _Share:
             bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
 
 
-def _spin(flag: np.ndarray, value: int, seconds: float) -> None:
-    """Busy-wait up to ``seconds`` for ``flag[0] == value`` (saves a sleeping process's wake-up latency)."""
-    if seconds > 0.0 and flag[0] != value:
+_CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4, b"q": 5}  # command codes in seq[w, 1]
+_WAIT_S = 0.5  # a blocked side wakes this often to check that the other process is alive
+
+
+class _Futex:
+    """Linux futex wait/wake on 32-bit words of the shared block (``syscall(SYS_futex)`` through ctypes):
+    a blocked process sleeps in the kernel until the other side changes the word and wakes it. Falls back
+    to short sleeps where there is no futex (non-Linux, unknown architecture)."""
+
+    _NR = {"x86_64": 202, "aarch64": 98, "arm64": 98}
+
+    def __init__(self) -> None:
+        import ctypes
+        import platform
+        self.nr = self._NR.get(platform.machine())
+        self.call = None
+        if self.nr is not None and os.uname().sysname == "Linux":
+            libc = ctypes.CDLL(None, use_errno=True)
+            self.call = libc.syscall
+            self.call.restype = ctypes.c_long
+            self.call.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p,
+                                  ctypes.c_void_p, ctypes.c_int]
+            self.ts = (ctypes.c_long * 2)(int(_WAIT_S), int((_WAIT_S % 1) * 1e9))
+            self.ts_p = ctypes.addressof(self.ts)
+
+    def wait(self, addr: int, value: int) -> None:
+        """Sleep while the word at ``addr`` equals ``value`` (at most ``_WAIT_S``; may return early)."""
+        if self.call is None:
+            time.sleep(0.0001)
+        else:
+            self.call(self.nr, addr, 0, value, self.ts_p, None, 0)  # FUTEX_WAIT (shared: no PRIVATE flag)
+
+    def wake(self, addr: int) -> None:
+        if self.call is not None:
+            self.call(self.nr, addr, 1, 1, None, None, 0)  # FUTEX_WAKE one waiter
+
+
+def _await(word: np.ndarray, old: int, seconds: float, futex: _Futex, alive: Any) -> bool:
+    """Wait until ``word[0] != old``: busy-wait up to ``seconds`` (saves a sleeping process's wake-up),
+    then block on the futex. False if ``alive()`` turns False first."""
+    if word[0] != old:
+        return True
+    if seconds > 0.0:
         deadline = time.perf_counter() + seconds
-        while flag[0] != value and time.perf_counter() < deadline:
+        while word[0] == old and time.perf_counter() < deadline:
             os.sched_yield()  # a waiting process on this core runs first
+    addr = word.__array_interface__["data"][0]
+    while word[0] == old:
+        futex.wait(addr, old)
+        if word[0] == old and not alive():
+            return False
+    return True
+
+
+def _next(count: int) -> int:
+    return (count + 1) & 0x7FFFFFFF  # the counters are 32-bit futex words
+
+
+def share_bounds(n: int, workers: int, parent_weight: float = PARENT_WEIGHT) -> list[int]:
+    """Row bounds of the shares: share 0 (the calling process, which also runs the Gymnasium API and the
+    infos while the workers idle) gets ``parent_weight`` times a worker's envs; the rest split evenly."""
+    if workers <= 1:
+        return [0, n]
+    k0 = max(1, min(n - (workers - 1), int(round(n * parent_weight / (parent_weight + workers - 1)))))
+    rest = n - k0
+    return [0] + [k0 + rest * w // (workers - 1) for w in range(workers)]
 
 
 def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horizon: int, lo: int, hi: int,
                  seed: int | None, info_terms: bool, spin_s: float) -> None:
-    """A worker process: its share of the envs, one byte command at a time (r reset, q quit, step: A = every
-    env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
+    """A worker process: its share of the envs, one command at a time (seq[w, 1]: r reset, q quit, step: A =
+    every env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
 
-    The command byte comes through the pipe; ``seq[w]`` counts commands and ``ack[w]`` replies, so that
-    either side can spin briefly on the shared block before it blocks on the pipe."""
+    ``seq[w, 0]`` counts commands and ``ack[w, 0]`` replies, in the shared block; either side spins briefly
+    on the other's counter, then blocks on it (futex). The pipe carries the start-up reply and tracebacks."""
     views = layout.views(buf)
     seq, ack = views["seq"][w], views["ack"][w]
+    futex, parent = _Futex(), os.getppid()
     try:
         share = _Share(body, horizon, lo, hi, seed, views, info_terms)
         reply = b"k"
@@ -397,14 +465,13 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
     conn.send_bytes(reply)
     if share is None:
         return
-    done = 0
+    done, names = 0, {v: k for k, v in _CMDS.items()}
+    ack_addr = ack.__array_interface__["data"][0]
     while True:
-        _spin(seq, done + 1, spin_s)
-        try:
-            cmd = conn.recv_bytes()  # immediate when the spin saw the command
-        except EOFError:
+        if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent):
             return
-        done += 1
+        done = _next(done)
+        cmd = names.get(int(seq[1]), b"q")
         if cmd == b"q":
             return
         try:
@@ -412,19 +479,21 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
                 share.reset()
             else:
                 share.step(cmd == b"A", cmd != b"s")
-            reply = b"k"
+            ack[1] = 0
         except Exception:
-            reply = b"e" + traceback.format_exc().encode()
-        conn.send_bytes(reply)
+            conn.send_bytes(b"e" + traceback.format_exc().encode())
+            ack[1] = 1
         ack[0] = done
+        futex.wake(ack_addr)
 
 
-def _stop_workers(conns: list[Any], procs: list[Any]) -> None:
-    for c in conns:
-        try:
-            c.send_bytes(b"q")
-        except (BrokenPipeError, OSError):
-            pass
+def _stop_workers(conns: list[Any], procs: list[Any], seq: np.ndarray | None = None) -> None:
+    if seq is not None and procs:
+        futex = _Futex()
+        for w in range(1, len(procs) + 1):
+            seq[w, 1] = _CMDS[b"q"]
+            seq[w, 0] = _next(int(seq[w, 0]))
+            futex.wake(seq[w].ctypes.data)
     for p in procs:
         p.join(timeout=5)
         if p.is_alive():
@@ -481,7 +550,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         # MAP_SHARED anonymous memory: shared with the workers forked below
         self._mm = mmap.mmap(-1, self._layout.nbytes())
         self._v = self._layout.views(self._mm)
-        bounds = [self.num_envs * w // self.workers for w in range(self.workers + 1)]
+        bounds = share_bounds(self.num_envs, self.workers)
         self._conns: list[Any] = []
         self._procs: list[Any] = []
         if self.workers > 1:
@@ -497,8 +566,10 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
                 child.close()
                 self._procs.append(p)
                 self._conns.append(parent)
-        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs)
-        self._sent = 0  # commands sent to every worker
+        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs, self._v["seq"])
+        self._futex = _Futex()
+        self._seq_addr = [row.__array_interface__["data"][0] for row in self._v["seq"]]
+        self._sent = self._acked = 0  # commands sent to every worker, replies received
         try:
             try:
                 self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
@@ -507,6 +578,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         except BaseException:
             self._finalizer()
             raise
+        self._all_true = np.ones((max(1, len(self.term_names)), self.num_envs), dtype=bool)
         self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
         self._needs_reset = True
 
@@ -514,24 +586,33 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
     def _wait(self, spin: bool = True) -> None:
         """One reply from every worker (all are read before an error is raised, to stay in step)."""
         errors = []
-        for w, c in enumerate(self._conns, start=1):
-            if spin:
-                _spin(self._v["ack"][w], self._sent, self.spin_s)
-            try:
-                msg = c.recv_bytes()
-            except EOFError:
-                msg = b"eworker process died"
-            if msg != b"k":
-                errors.append(msg[1:].decode(errors="replace"))
+        if not spin:  # the workers' start-up replies
+            for c in self._conns:
+                try:
+                    msg = c.recv_bytes()
+                except EOFError:
+                    msg = b"eworker process died"
+                if msg != b"k":
+                    errors.append(msg[1:].decode(errors="replace"))
+        else:
+            ack = self._v["ack"]
+            for w, (c, p) in enumerate(zip(self._conns, self._procs), start=1):
+                if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive):
+                    errors.append("worker process died")
+                elif ack[w, 1]:
+                    errors.append(c.recv_bytes()[1:].decode(errors="replace"))
+            self._acked = self._sent
         if errors:
             raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
 
     def _run(self, cmd: bytes) -> None:
-        seq = self._v["seq"]
-        self._sent += 1
-        for w, c in enumerate(self._conns, start=1):
-            c.send_bytes(cmd)  # before the counter: a worker that sees the counter finds the byte
+        seq, futex = self._v["seq"], self._futex
+        self._sent = _next(self._sent)
+        code = _CMDS[cmd]
+        for w in range(1, self.workers):
+            seq[w, 1] = code  # before the counter: a worker that sees the counter finds the command
             seq[w, 0] = self._sent
+            futex.wake(self._seq_addr[w])
         try:
             if cmd == b"r":
                 self._share.reset()
@@ -627,13 +708,14 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         if ended is not None:
             show = ~ended if stepped is None else stepped & ~ended
         if self.info_terms and (show is None or show.any()):
-            for row, key in zip(terms, self.term_names):
-                val = row.copy()
-                if show is None:
-                    infos[key], infos["_" + key] = val, np.ones(n, dtype=bool)
-                else:
-                    val[~show] = 0.0
-                    infos[key], infos["_" + key] = val, show.copy()
+            vals = terms.copy()  # one copy; each info array is a row of it
+            if show is None:
+                masks = self._all_true.copy()
+            else:
+                vals[:, ~show] = 0.0
+                masks = np.broadcast_to(show, vals.shape).copy()
+            for i, key in enumerate(self.term_names):
+                infos[key], infos["_" + key] = vals[i], masks[i]
         if ended is not None:
             final_obs = np.full(n, None, dtype=object)
             fo = self._v["final_obs"]
