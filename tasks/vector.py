@@ -84,6 +84,7 @@ PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+STAGE_VEL_INT = int(STAGE_VEL)
 #: accepted spellings of the autoreset modes: the enum's values ("SameStep") and names ("SAME_STEP", "same_step")
 _MODES = {**{m.value: m for m in AutoresetMode}, **{m.name: m for m in AutoresetMode},
           **{m.name.lower(): m for m in AutoresetMode}}
@@ -231,6 +232,8 @@ class _Share:
         self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
         self.rngs: list[np.random.Generator | None] = [None] * self.k
         self.ready: list[collections.deque] = [collections.deque() for _ in range(self.k)]  # starts made ahead
+        self.low: collections.deque = collections.deque()  # envs whose queue top_up fills (in turn)
+        self.in_low = [False] * self.k
         # steps taken so far (by every env in the share) and the count at each env's episode start
         self.clock, self.start = 0, np.zeros(self.k, dtype=np.int64)
         self.due = self.horizon        # the clock at which the earliest truncation is due
@@ -238,6 +241,10 @@ class _Share:
         # clipped float64 actions: a plain clip writes them straight into the batch's controls
         self.a = bb.ctrl if bb.plain_clip else np.zeros((self.k, body.act_dim))
         self.plan = body.lockstep_plan(bb.sensordata, self.a, v["obs"])  # observations into the block
+        # Batch.step without its Python argument checks (ids None = every env): the C call, status checked
+        self.raw_step = getattr(getattr(bb.sim, "_b", None), "step", None) if hasattr(bb.sim, "_check") else None
+        if self.raw_step is None:  # pragma: no cover - another mujoco.batch
+            self.raw_step = lambda ids, nstep, stage: bb.sim.step(ids, nstep, stage) or 0
         if bb.noise_std is not None:  # pre-drawn motor noise: the block, the generator state before it, draws used
             self.noise = np.zeros((self.k, NOISE_BLOCK, body.act_dim))
             self.noise_state: list[Any] = [None] * self.k
@@ -277,6 +284,9 @@ class _Share:
             if not self.ready[r]:
                 self.ready[r].extend(self.bb.reset_state(self.rngs[r]) for _ in range(PREFETCH))
             state, obs = self.ready[r].popleft()
+            if not self.in_low[r]:
+                self.low.append(r)
+                self.in_low[r] = True
         else:
             state, obs = self.bb.reset_state(self.rngs[r])
         self.bb.sim.state[r] = state
@@ -284,6 +294,20 @@ class _Share:
         self.start[r] = self.clock
         if self.bb.noise_std is not None:
             self._new_block(r)
+
+    def top_up(self) -> None:
+        """Make one episode start ahead for the env first in line whose queue is short: run while this
+        process waits for another, it takes the resets' work off the step (plain-clip bodies)."""
+        low = self.low
+        if low:
+            r = low[0]
+            q = self.ready[r]
+            if len(q) < PREFETCH:
+                q.append(self.bb.reset_state(self.rngs[r]))
+                if len(q) < PREFETCH:
+                    return
+            low.popleft()
+            self.in_low[r] = False
 
     def _resets(self, rows: list[int], seeds: list[int | None] | None = None) -> None:
         for i, r in enumerate(rows):
@@ -309,16 +333,19 @@ class _Share:
         _clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's np.clip, float64
         if not bb.plain_clip:
             self._controls(None)
-        bb.sim.step(None, 1, STAGE_VEL)  # per env in C: mj_step2, then mj_step1 at the new state
+        nfail = self.raw_step(None, 1, STAGE_VEL_INT)  # per env in C: mj_step2, then mj_step1 at the new state
+        if nfail:
+            bb.sim._check(None, nfail)  # raises mujoco.batch.SimulationError, as Batch.step
         reward, term = self.plan()       # observations written into the block
         np.copyto(v["reward"], reward)
         np.copyto(v["term"], term)
         self.clock += 1
-        self._truncations(None)
+        if self.clock >= self.due or self.trunc_set:
+            self._truncations(None)
         if self.info_terms:
             for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
-                row[:] = val
-        if self.trunc_set or term.any():
+                np.copyto(row, val)
+        if self.trunc_set or np.count_nonzero(term):
             if same_step:
                 ended = (np.flatnonzero(v["term"] | v["trunc"]) if self.trunc_set else np.flatnonzero(term)).tolist()
                 obs, final = v["obs"], v["final_obs"]
@@ -416,11 +443,14 @@ class _Futex:
             self.call(self.nr, addr, 1, 1, None, None, 0)  # FUTEX_WAKE one waiter
 
 
-def _await(word: np.ndarray, old: int, seconds: float, futex: _Futex, alive: Any) -> bool:
-    """Wait until ``word[0] != old``: busy-wait up to ``seconds`` (saves a sleeping process's wake-up),
-    then block on the futex. False if ``alive()`` turns False first."""
+def _await(word: np.ndarray, old: int, seconds: float, futex: _Futex, alive: Any, idle: Any = None) -> bool:
+    """Wait until ``word[0] != old``: first ``idle()`` once (work made ahead), then busy-wait up to
+    ``seconds`` (saves a sleeping process's wake-up), then block on the futex. False if ``alive()``
+    turns False first."""
     if word[0] != old:
         return True
+    if idle is not None:
+        idle()
     if seconds > 0.0:
         deadline = time.perf_counter() + seconds
         while word[0] == old and time.perf_counter() < deadline:
@@ -468,7 +498,7 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
     done, names = 0, {v: k for k, v in _CMDS.items()}
     ack_addr = ack.__array_interface__["data"][0]
     while True:
-        if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent):
+        if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent, share.top_up):
             return
         done = _next(done)
         cmd = names.get(int(seq[1]), b"q")
@@ -578,6 +608,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         except BaseException:
             self._finalizer()
             raise
+        self._actions = self._v["actions"]
         self._all_true = np.ones((max(1, len(self.term_names)), self.num_envs), dtype=bool)
         self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
         self._needs_reset = True
@@ -597,7 +628,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         else:
             ack = self._v["ack"]
             for w, (c, p) in enumerate(zip(self._conns, self._procs), start=1):
-                if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive):
+                if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive, self._share.top_up):
                     errors.append("worker process died")
                 elif ack[w, 1]:
                     errors.append(c.recv_bytes()[1:].decode(errors="replace"))
@@ -670,7 +701,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             self._check_open()
             raise RuntimeError("ThesisVectorEnv.step called before reset()")
         v, n, mode = self._v, self.num_envs, self.autoreset_mode
-        act = v["actions"]
+        act = self._actions
         try:
             act[...] = actions  # cast to float64 (as BodyEnv.step does), no rounding
         except ValueError:
@@ -679,9 +710,16 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"step: actions have shape {np.shape(actions)}; expected {act.shape}") from None
             act[...] = a.reshape(act.shape)
         ended = self._ended
-        same = mode is AutoresetMode.SAME_STEP
-        if same or not ended.any():
-            stepped, cmd = n, b"A" if same else b"N"
+        if mode is AutoresetMode.SAME_STEP:
+            self._run(b"A")
+            if self.meter is not None:
+                self.meter.add(n)
+            term, trunc = v["term"].copy(), v["trunc"].copy()
+            # (count_nonzero: one C call; the ends are rare)
+            done = term | trunc if np.count_nonzero(term) or np.count_nonzero(trunc) else None
+            return v["obs"].copy(), v["reward"].copy(), term, trunc, self._infos(None, done)
+        if not np.count_nonzero(ended):
+            stepped, cmd = n, b"N"
         else:
             np.logical_not(ended, out=v["do_step"])
             v["do_reset"][:] = ended if mode is AutoresetMode.NEXT_STEP else False
@@ -693,10 +731,9 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         done = term | trunc
         if mode is AutoresetMode.NEXT_STEP:
             self._ended = done
-        elif mode is AutoresetMode.DISABLED:
+        else:
             self._ended = ended | done
-        any_done = bool(done.any())
-        infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), done if same and any_done else None)
+        infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), None)
         return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
 
     def _infos(self, stepped: np.ndarray | None, ended: np.ndarray | None) -> dict[str, Any]:
