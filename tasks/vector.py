@@ -8,18 +8,22 @@ seeding is :meth:`algorithms.base.Budget.make_vec_env`'s. The body's own code ru
 ``ctrl_from_action``, ``lockstep_plan``, ``reward_terms``); nothing about a body is defined here.
 
 How it steps. The envs are split into ``workers`` contiguous shares; share 0 runs in the calling
-process, the others in forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
+process (0.85x a worker's envs, :func:`share_bounds`: it also runs the Gymnasium API), the others in
+forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
 Each share holds one persistent ``mujoco.batch.Batch`` of its envs, so a step is one Python call per
 share, not per env: clip the actions (``np.clip`` to [-1, 1] in float64, as ``BodyEnv.step``), map them
 to controls (a plain clip is a copy; verified additive Gaussian motor noise is pre-drawn per env in
 blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
 env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
 :func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
-stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
-per step there is one byte message to and from each worker, and each side busy-waits up to ``spin_s``
-(2 ms, yielding the core to any waiting process) on a counter in the block before it blocks on the pipe,
-which saves a sleeping process's wake-up at every step. Results do not depend on ``workers`` (each env's
-arithmetic is independent of the rows beside it).
+stacked ``sensordata``. Actions, observations, rewards and the commands travel through one block of
+shared memory: per worker a command counter and a reply counter (32-bit words). A waiting side first
+makes one episode start ahead (plain-clip bodies: the reset's work off the step), then busy-waits up to
+``spin_s`` (2 ms, yielding the core to any waiting process) on the other's counter, which saves a
+sleeping process's wake-up at every step, then blocks on it (Linux futex; every 0.5 s it checks that the
+other process lives). The pipe carries start-up replies and tracebacks (and, on CPUs without x86's store
+order, a byte per command and reply, whose kernel locks order the memory). Results do not depend on
+``workers`` or the split (each env's arithmetic is independent of the rows beside it).
 
 RNG. Every env has its own ``numpy.random.Generator`` (:func:`tasks.base.make_rng`, as Gymnasium seeds
 ``np_random``), drawn from in the single env's order: the reset noise at each reset, then the motor
@@ -57,6 +61,7 @@ import dataclasses
 import mmap
 import multiprocessing as mp
 import os
+import platform
 import time
 import traceback
 import weakref
@@ -406,6 +411,10 @@ class _Share:
             bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
 
 
+#: stores become visible to other cores in program order (x86 TSO): a counter seen in the shared block
+#: implies the data written before it. Elsewhere every command and reply also goes through the pipe,
+#: whose kernel locks order the memory (the counters then only decide when to read it).
+_ORDERED = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
 _CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4, b"q": 5}  # command codes in seq[w, 1]
 _WAIT_S = 0.5  # a blocked side wakes this often to check that the other process is alive
 
@@ -419,7 +428,6 @@ class _Futex:
 
     def __init__(self) -> None:
         import ctypes
-        import platform
         self.nr = self._NR.get(platform.machine())
         self.call = None
         if self.nr is not None and os.uname().sysname == "Linux":
@@ -501,6 +509,11 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
         if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent, share.top_up):
             return
         done = _next(done)
+        if not _ORDERED:
+            try:
+                conn.recv_bytes()  # the command's byte: orders the parent's writes before ours
+            except EOFError:
+                return
         cmd = names.get(int(seq[1]), b"q")
         if cmd == b"q":
             return
@@ -510,6 +523,8 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
             else:
                 share.step(cmd == b"A", cmd != b"s")
             ack[1] = 0
+            if not _ORDERED:
+                conn.send_bytes(b"k")
         except Exception:
             conn.send_bytes(b"e" + traceback.format_exc().encode())
             ack[1] = 1
@@ -522,6 +537,11 @@ def _stop_workers(conns: list[Any], procs: list[Any], seq: np.ndarray | None = N
         futex = _Futex()
         for w in range(1, len(procs) + 1):
             seq[w, 1] = _CMDS[b"q"]
+            if not _ORDERED:
+                try:
+                    conns[w - 1].send_bytes(b"c")
+                except (BrokenPipeError, OSError):
+                    pass
             seq[w, 0] = _next(int(seq[w, 0]))
             futex.wake(seq[w].ctypes.data)
     for p in procs:
@@ -630,8 +650,10 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             for w, (c, p) in enumerate(zip(self._conns, self._procs), start=1):
                 if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive, self._share.top_up):
                     errors.append("worker process died")
-                elif ack[w, 1]:
-                    errors.append(c.recv_bytes()[1:].decode(errors="replace"))
+                elif ack[w, 1] or not _ORDERED:
+                    msg = c.recv_bytes()
+                    if msg != b"k":
+                        errors.append(msg[1:].decode(errors="replace"))
             self._acked = self._sent
         if errors:
             raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
@@ -642,6 +664,8 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         code = _CMDS[cmd]
         for w in range(1, self.workers):
             seq[w, 1] = code  # before the counter: a worker that sees the counter finds the command
+            if not _ORDERED:
+                self._conns[w - 1].send_bytes(b"c")
             seq[w, 0] = self._sent
             futex.wake(self._seq_addr[w])
         try:
@@ -930,4 +954,4 @@ def to_sb3(venv: Any) -> Any:
 
 
 __all__ = ["BatchedBody", "ThesisVectorEnv", "additive_gaussian_noise_std", "body_of_env",
-           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "to_sb3"]
+           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "share_bounds", "to_sb3"]

@@ -316,7 +316,8 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
     assert out["task"] == "thesis/double_pendulum" and out["envs"] == 6 and out["workers"] == 2
     assert out["env_steps"] > 0 and out["env_steps"] % 6 == 0 and out["steps_per_s"] > 0
     assert out["limit_steps_per_s"] > 0 and len(out["ratio_per_round"]) == out["rounds"] == 2
-    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2)
+    # (the ratio is rounded to 3 decimals: abs 1e-3 covers a small ratio on a loaded machine)
+    assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2, abs=1e-3)
     assert out["steps_per_cpu_s"] > 0 and out["cpu_ratio"] > 0 and out["info_terms"] is True
     # the CLI prints the same keys as JSON
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "perf", "vec", "--task", "thesis/walker2d", "--envs", "3",
@@ -371,3 +372,32 @@ def test_ppo_numbers_are_those_of_sb3s_subproc_vec_env():
 
     (n1, rows1, flat1), (n2, rows2, flat2) = run(True), run(False)
     assert n1 == n2 >= 1200 and rows1 == rows2 and np.array_equal(flat1, flat2)
+
+
+def test_share_bounds_give_the_caller_fewer_envs_and_every_share_one():
+    from tasks.vector import share_bounds
+    assert share_bounds(64, 2) == [0, 29, 64]       # round(64 * 0.85 / 1.85) = 29 in the calling process
+    assert share_bounds(64, 3) == [0, 19, 41, 64]   # round(64 * 0.85 / 2.85) = 19, then 45 split evenly
+    assert share_bounds(3, 2) == [0, 1, 3] and share_bounds(3, 3) == [0, 1, 2, 3] and share_bounds(7, 1) == [0, 7]
+    for n in range(2, 40):
+        for w in range(2, min(n, 5) + 1):
+            b = share_bounds(n, w)
+            assert b[0] == 0 and b[-1] == n and all(hi > lo for lo, hi in zip(b, b[1:]))
+
+
+def test_a_killed_worker_is_reported_not_waited_for():
+    import os
+    import signal
+    import time as _time
+
+    env = make_vector_env(get_task("thesis/walker2d"), 4, 0, workers=2)
+    try:
+        env.reset()
+        os.kill(env._procs[0].pid, signal.SIGKILL)
+        env._procs[0].join(timeout=5)
+        t0 = _time.perf_counter()
+        with pytest.raises(RuntimeError, match="worker process died"):
+            env.step(np.zeros((4, 6)))
+        assert _time.perf_counter() - t0 < 5.0  # the blocked wait checks the worker every 0.5 s
+    finally:
+        env.close()
