@@ -292,8 +292,12 @@ def run_vec_perf(args: Any) -> dict:
         raise SystemExit(f"locobench perf vec: --envs {args.envs} must be >= 1")
     spin = SPIN_S if args.spin_s is None else float(args.spin_s)
     load = os.getloadavg()[0]
-    episodes = random_episodes(task, 64)
-    pool = np.random.default_rng(1).uniform(-1.0, 1.0, size=(64, args.envs, task.act_dim))
+    # 256 recorded episodes for the limit (64 before: less sampling spread in its episode lengths)
+    episodes = random_episodes(task, 256)
+    # 1024 steps of actions per env, cycled (drawn before the timed loop): a 64-step cycle replayed nearly
+    # the same actions in consecutive episodes, which ran longer than the single env's (thesis/walker2d:
+    # mean 63.5 steps vs the limit's 59.8; with 1024, 61.8)
+    pool = np.random.default_rng(1).uniform(-1.0, 1.0, size=(1024, args.envs, task.act_dim))
     steps = env_steps = ended = 0
     elapsed = cpu = lim_steps = lim_s = lim_cpu = 0.0
     per_round = []
