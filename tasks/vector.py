@@ -8,18 +8,22 @@ seeding is :meth:`algorithms.base.Budget.make_vec_env`'s. The body's own code ru
 ``ctrl_from_action``, ``lockstep_plan``, ``reward_terms``); nothing about a body is defined here.
 
 How it steps. The envs are split into ``workers`` contiguous shares; share 0 runs in the calling
-process, the others in forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
+process (0.85x a worker's envs, :func:`share_bounds`: it also runs the Gymnasium API), the others in
+forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
 Each share holds one persistent ``mujoco.batch.Batch`` of its envs, so a step is one Python call per
 share, not per env: clip the actions (``np.clip`` to [-1, 1] in float64, as ``BodyEnv.step``), map them
 to controls (a plain clip is a copy; verified additive Gaussian motor noise is pre-drawn per env in
 blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
 env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
 :func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
-stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
-per step there is one byte message to and from each worker, and each side busy-waits up to ``spin_s``
-(2 ms, yielding the core to any waiting process) on a counter in the block before it blocks on the pipe,
-which saves a sleeping process's wake-up at every step. Results do not depend on ``workers`` (each env's
-arithmetic is independent of the rows beside it).
+stacked ``sensordata``. Actions, observations, rewards and the commands travel through one block of
+shared memory: per worker a command counter and a reply counter (32-bit words). A waiting side first
+makes one episode start ahead (plain-clip bodies: the reset's work off the step), then busy-waits up to
+``spin_s`` (2 ms, yielding the core to any waiting process) on the other's counter, which saves a
+sleeping process's wake-up at every step, then blocks on it (Linux futex; every 0.5 s it checks that the
+other process lives). The pipe carries start-up replies and tracebacks (and, on CPUs without x86's store
+order, a byte per command and reply, whose kernel locks order the memory). Results do not depend on
+``workers`` or the split (each env's arithmetic is independent of the rows beside it).
 
 RNG. Every env has its own ``numpy.random.Generator`` (:func:`tasks.base.make_rng`, as Gymnasium seeds
 ``np_random``), drawn from in the single env's order: the reset noise at each reset, then the motor
@@ -57,6 +61,7 @@ import dataclasses
 import mmap
 import multiprocessing as mp
 import os
+import platform
 import time
 import traceback
 import weakref
@@ -73,11 +78,18 @@ from mujoco import batch as mjbatch
 
 from tasks.base import Body, make_rng, reset_episode
 
+try:  # the ufunc np.clip calls (np.clip itself costs two Python-level wrappers per call)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - numpy 1.x
+    from numpy.core.umath import clip as _clip
+
 NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
+PARENT_WEIGHT = 0.85  # the calling process's share of envs relative to a worker's (it also runs the API)
 PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
+STAGE_VEL_INT = int(STAGE_VEL)
 #: accepted spellings of the autoreset modes: the enum's values ("SameStep") and names ("SAME_STEP", "same_step")
 _MODES = {**{m.value: m for m in AutoresetMode}, **{m.name: m for m in AutoresetMode},
           **{m.name.lower(): m for m in AutoresetMode}}
@@ -183,8 +195,9 @@ class _Layout:
 
     def fields(self) -> list[tuple[str, Any, tuple[int, ...]]]:
         n = self.n
-        # seq / ack: per worker, the commands sent and the replies done (a cache line apart)
-        return [("seq", np.int64, (self.workers, 8)), ("ack", np.int64, (self.workers, 8)),
+        # seq / ack: per worker, [0] the count of commands sent / replies done (32-bit futex words), seq[1]
+        # the command, ack[1] 0 = done / 1 = failed (traceback on the pipe); a cache line apart
+        return [("seq", np.int32, (self.workers, 16)), ("ack", np.int32, (self.workers, 16)),
                 ("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
                 ("final_obs", np.float64, (n, self.obs_dim)), ("reward", np.float64, (n,)),
                 ("terms", np.float64, (max(1, self.n_terms), n)), ("seed", np.int64, (n,)),
@@ -224,6 +237,8 @@ class _Share:
         self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
         self.rngs: list[np.random.Generator | None] = [None] * self.k
         self.ready: list[collections.deque] = [collections.deque() for _ in range(self.k)]  # starts made ahead
+        self.low: collections.deque = collections.deque()  # envs whose queue top_up fills (in turn)
+        self.in_low = [False] * self.k
         # steps taken so far (by every env in the share) and the count at each env's episode start
         self.clock, self.start = 0, np.zeros(self.k, dtype=np.int64)
         self.due = self.horizon        # the clock at which the earliest truncation is due
@@ -231,6 +246,10 @@ class _Share:
         # clipped float64 actions: a plain clip writes them straight into the batch's controls
         self.a = bb.ctrl if bb.plain_clip else np.zeros((self.k, body.act_dim))
         self.plan = body.lockstep_plan(bb.sensordata, self.a, v["obs"])  # observations into the block
+        # Batch.step without its Python argument checks (ids None = every env): the C call, status checked
+        self.raw_step = getattr(getattr(bb.sim, "_b", None), "step", None) if hasattr(bb.sim, "_check") else None
+        if self.raw_step is None:  # pragma: no cover - another mujoco.batch
+            self.raw_step = lambda ids, nstep, stage: bb.sim.step(ids, nstep, stage) or 0
         if bb.noise_std is not None:  # pre-drawn motor noise: the block, the generator state before it, draws used
             self.noise = np.zeros((self.k, NOISE_BLOCK, body.act_dim))
             self.noise_state: list[Any] = [None] * self.k
@@ -270,6 +289,9 @@ class _Share:
             if not self.ready[r]:
                 self.ready[r].extend(self.bb.reset_state(self.rngs[r]) for _ in range(PREFETCH))
             state, obs = self.ready[r].popleft()
+            if not self.in_low[r]:
+                self.low.append(r)
+                self.in_low[r] = True
         else:
             state, obs = self.bb.reset_state(self.rngs[r])
         self.bb.sim.state[r] = state
@@ -277,6 +299,20 @@ class _Share:
         self.start[r] = self.clock
         if self.bb.noise_std is not None:
             self._new_block(r)
+
+    def top_up(self) -> None:
+        """Make one episode start ahead for the env first in line whose queue is short: run while this
+        process waits for another, it takes the resets' work off the step (plain-clip bodies)."""
+        low = self.low
+        if low:
+            r = low[0]
+            q = self.ready[r]
+            if len(q) < PREFETCH:
+                q.append(self.bb.reset_state(self.rngs[r]))
+                if len(q) < PREFETCH:
+                    return
+            low.popleft()
+            self.in_low[r] = False
 
     def _resets(self, rows: list[int], seeds: list[int | None] | None = None) -> None:
         for i, r in enumerate(rows):
@@ -299,19 +335,22 @@ class _Share:
             return
         if self.k == 0:
             return
-        np.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's clip, float64
+        _clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's np.clip, float64
         if not bb.plain_clip:
             self._controls(None)
-        bb.sim.step(None, 1, STAGE_VEL)  # per env in C: mj_step2, then mj_step1 at the new state
+        nfail = self.raw_step(None, 1, STAGE_VEL_INT)  # per env in C: mj_step2, then mj_step1 at the new state
+        if nfail:
+            bb.sim._check(None, nfail)  # raises mujoco.batch.SimulationError, as Batch.step
         reward, term = self.plan()       # observations written into the block
         np.copyto(v["reward"], reward)
         np.copyto(v["term"], term)
         self.clock += 1
-        self._truncations(None)
+        if self.clock >= self.due or self.trunc_set:
+            self._truncations(None)
         if self.info_terms:
             for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
-                row[:] = val
-        if self.trunc_set or term.any():
+                np.copyto(row, val)
+        if self.trunc_set or np.count_nonzero(term):
             if same_step:
                 ended = (np.flatnonzero(v["term"] | v["trunc"]) if self.trunc_set else np.flatnonzero(term)).tolist()
                 obs, final = v["obs"], v["final_obs"]
@@ -372,23 +411,90 @@ class _Share:
             bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
 
 
-def _spin(flag: np.ndarray, value: int, seconds: float) -> None:
-    """Busy-wait up to ``seconds`` for ``flag[0] == value`` (saves a sleeping process's wake-up latency)."""
-    if seconds > 0.0 and flag[0] != value:
+#: stores become visible to other cores in program order (x86 TSO): a counter seen in the shared block
+#: implies the data written before it. Elsewhere every command and reply also goes through the pipe,
+#: whose kernel locks order the memory (the counters then only decide when to read it).
+_ORDERED = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
+_CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4, b"q": 5}  # command codes in seq[w, 1]
+_WAIT_S = 0.5  # a blocked side wakes this often to check that the other process is alive
+
+
+class _Futex:
+    """Linux futex wait/wake on 32-bit words of the shared block (``syscall(SYS_futex)`` through ctypes):
+    a blocked process sleeps in the kernel until the other side changes the word and wakes it. Falls back
+    to short sleeps where there is no futex (non-Linux, unknown architecture)."""
+
+    _NR = {"x86_64": 202, "aarch64": 98, "arm64": 98}
+
+    def __init__(self) -> None:
+        import ctypes
+        self.nr = self._NR.get(platform.machine())
+        self.call = None
+        if self.nr is not None and os.uname().sysname == "Linux":
+            libc = ctypes.CDLL(None, use_errno=True)
+            self.call = libc.syscall
+            self.call.restype = ctypes.c_long
+            self.call.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p,
+                                  ctypes.c_void_p, ctypes.c_int]
+            self.ts = (ctypes.c_long * 2)(int(_WAIT_S), int((_WAIT_S % 1) * 1e9))
+            self.ts_p = ctypes.addressof(self.ts)
+
+    def wait(self, addr: int, value: int) -> None:
+        """Sleep while the word at ``addr`` equals ``value`` (at most ``_WAIT_S``; may return early)."""
+        if self.call is None:
+            time.sleep(0.0001)
+        else:
+            self.call(self.nr, addr, 0, value, self.ts_p, None, 0)  # FUTEX_WAIT (shared: no PRIVATE flag)
+
+    def wake(self, addr: int) -> None:
+        if self.call is not None:
+            self.call(self.nr, addr, 1, 1, None, None, 0)  # FUTEX_WAKE one waiter
+
+
+def _await(word: np.ndarray, old: int, seconds: float, futex: _Futex, alive: Any, idle: Any = None) -> bool:
+    """Wait until ``word[0] != old``: first ``idle()`` once (work made ahead), then busy-wait up to
+    ``seconds`` (saves a sleeping process's wake-up), then block on the futex. False if ``alive()``
+    turns False first."""
+    if word[0] != old:
+        return True
+    if idle is not None:
+        idle()
+    if seconds > 0.0:
         deadline = time.perf_counter() + seconds
-        while flag[0] != value and time.perf_counter() < deadline:
+        while word[0] == old and time.perf_counter() < deadline:
             os.sched_yield()  # a waiting process on this core runs first
+    addr = word.__array_interface__["data"][0]
+    while word[0] == old:
+        futex.wait(addr, old)
+        if word[0] == old and not alive():
+            return False
+    return True
+
+
+def _next(count: int) -> int:
+    return (count + 1) & 0x7FFFFFFF  # the counters are 32-bit futex words
+
+
+def share_bounds(n: int, workers: int, parent_weight: float = PARENT_WEIGHT) -> list[int]:
+    """Row bounds of the shares: share 0 (the calling process, which also runs the Gymnasium API and the
+    infos while the workers idle) gets ``parent_weight`` times a worker's envs; the rest split evenly."""
+    if workers <= 1:
+        return [0, n]
+    k0 = max(1, min(n - (workers - 1), int(round(n * parent_weight / (parent_weight + workers - 1)))))
+    rest = n - k0
+    return [0] + [k0 + rest * w // (workers - 1) for w in range(workers)]
 
 
 def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horizon: int, lo: int, hi: int,
                  seed: int | None, info_terms: bool, spin_s: float) -> None:
-    """A worker process: its share of the envs, one byte command at a time (r reset, q quit, step: A = every
-    env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
+    """A worker process: its share of the envs, one command at a time (seq[w, 1]: r reset, q quit, step: A =
+    every env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
 
-    The command byte comes through the pipe; ``seq[w]`` counts commands and ``ack[w]`` replies, so that
-    either side can spin briefly on the shared block before it blocks on the pipe."""
+    ``seq[w, 0]`` counts commands and ``ack[w, 0]`` replies, in the shared block; either side spins briefly
+    on the other's counter, then blocks on it (futex). The pipe carries the start-up reply and tracebacks."""
     views = layout.views(buf)
     seq, ack = views["seq"][w], views["ack"][w]
+    futex, parent = _Futex(), os.getppid()
     try:
         share = _Share(body, horizon, lo, hi, seed, views, info_terms)
         reply = b"k"
@@ -397,14 +503,18 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
     conn.send_bytes(reply)
     if share is None:
         return
-    done = 0
+    done, names = 0, {v: k for k, v in _CMDS.items()}
+    ack_addr = ack.__array_interface__["data"][0]
     while True:
-        _spin(seq, done + 1, spin_s)
-        try:
-            cmd = conn.recv_bytes()  # immediate when the spin saw the command
-        except EOFError:
+        if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent, share.top_up):
             return
-        done += 1
+        done = _next(done)
+        if not _ORDERED:
+            try:
+                conn.recv_bytes()  # the command's byte: orders the parent's writes before ours
+            except EOFError:
+                return
+        cmd = names.get(int(seq[1]), b"q")
         if cmd == b"q":
             return
         try:
@@ -412,19 +522,28 @@ def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horiz
                 share.reset()
             else:
                 share.step(cmd == b"A", cmd != b"s")
-            reply = b"k"
+            ack[1] = 0
+            if not _ORDERED:
+                conn.send_bytes(b"k")
         except Exception:
-            reply = b"e" + traceback.format_exc().encode()
-        conn.send_bytes(reply)
+            conn.send_bytes(b"e" + traceback.format_exc().encode())
+            ack[1] = 1
         ack[0] = done
+        futex.wake(ack_addr)
 
 
-def _stop_workers(conns: list[Any], procs: list[Any]) -> None:
-    for c in conns:
-        try:
-            c.send_bytes(b"q")
-        except (BrokenPipeError, OSError):
-            pass
+def _stop_workers(conns: list[Any], procs: list[Any], seq: np.ndarray | None = None) -> None:
+    if seq is not None and procs:
+        futex = _Futex()
+        for w in range(1, len(procs) + 1):
+            seq[w, 1] = _CMDS[b"q"]
+            if not _ORDERED:
+                try:
+                    conns[w - 1].send_bytes(b"c")
+                except (BrokenPipeError, OSError):
+                    pass
+            seq[w, 0] = _next(int(seq[w, 0]))
+            futex.wake(seq[w].ctypes.data)
     for p in procs:
         p.join(timeout=5)
         if p.is_alive():
@@ -481,7 +600,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         # MAP_SHARED anonymous memory: shared with the workers forked below
         self._mm = mmap.mmap(-1, self._layout.nbytes())
         self._v = self._layout.views(self._mm)
-        bounds = [self.num_envs * w // self.workers for w in range(self.workers + 1)]
+        bounds = share_bounds(self.num_envs, self.workers)
         self._conns: list[Any] = []
         self._procs: list[Any] = []
         if self.workers > 1:
@@ -497,8 +616,10 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
                 child.close()
                 self._procs.append(p)
                 self._conns.append(parent)
-        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs)
-        self._sent = 0  # commands sent to every worker
+        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs, self._v["seq"])
+        self._futex = _Futex()
+        self._seq_addr = [row.__array_interface__["data"][0] for row in self._v["seq"]]
+        self._sent = self._acked = 0  # commands sent to every worker, replies received
         try:
             try:
                 self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
@@ -507,6 +628,8 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         except BaseException:
             self._finalizer()
             raise
+        self._actions = self._v["actions"]
+        self._all_true = np.ones((max(1, len(self.term_names)), self.num_envs), dtype=bool)
         self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
         self._needs_reset = True
 
@@ -514,24 +637,37 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
     def _wait(self, spin: bool = True) -> None:
         """One reply from every worker (all are read before an error is raised, to stay in step)."""
         errors = []
-        for w, c in enumerate(self._conns, start=1):
-            if spin:
-                _spin(self._v["ack"][w], self._sent, self.spin_s)
-            try:
-                msg = c.recv_bytes()
-            except EOFError:
-                msg = b"eworker process died"
-            if msg != b"k":
-                errors.append(msg[1:].decode(errors="replace"))
+        if not spin:  # the workers' start-up replies
+            for c in self._conns:
+                try:
+                    msg = c.recv_bytes()
+                except EOFError:
+                    msg = b"eworker process died"
+                if msg != b"k":
+                    errors.append(msg[1:].decode(errors="replace"))
+        else:
+            ack = self._v["ack"]
+            for w, (c, p) in enumerate(zip(self._conns, self._procs), start=1):
+                if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive, self._share.top_up):
+                    errors.append("worker process died")
+                elif ack[w, 1] or not _ORDERED:
+                    msg = c.recv_bytes()
+                    if msg != b"k":
+                        errors.append(msg[1:].decode(errors="replace"))
+            self._acked = self._sent
         if errors:
             raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
 
     def _run(self, cmd: bytes) -> None:
-        seq = self._v["seq"]
-        self._sent += 1
-        for w, c in enumerate(self._conns, start=1):
-            c.send_bytes(cmd)  # before the counter: a worker that sees the counter finds the byte
+        seq, futex = self._v["seq"], self._futex
+        self._sent = _next(self._sent)
+        code = _CMDS[cmd]
+        for w in range(1, self.workers):
+            seq[w, 1] = code  # before the counter: a worker that sees the counter finds the command
+            if not _ORDERED:
+                self._conns[w - 1].send_bytes(b"c")
             seq[w, 0] = self._sent
+            futex.wake(self._seq_addr[w])
         try:
             if cmd == b"r":
                 self._share.reset()
@@ -589,7 +725,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
             self._check_open()
             raise RuntimeError("ThesisVectorEnv.step called before reset()")
         v, n, mode = self._v, self.num_envs, self.autoreset_mode
-        act = v["actions"]
+        act = self._actions
         try:
             act[...] = actions  # cast to float64 (as BodyEnv.step does), no rounding
         except ValueError:
@@ -598,9 +734,16 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"step: actions have shape {np.shape(actions)}; expected {act.shape}") from None
             act[...] = a.reshape(act.shape)
         ended = self._ended
-        same = mode is AutoresetMode.SAME_STEP
-        if same or not ended.any():
-            stepped, cmd = n, b"A" if same else b"N"
+        if mode is AutoresetMode.SAME_STEP:
+            self._run(b"A")
+            if self.meter is not None:
+                self.meter.add(n)
+            term, trunc = v["term"].copy(), v["trunc"].copy()
+            # (count_nonzero: one C call; the ends are rare)
+            done = term | trunc if np.count_nonzero(term) or np.count_nonzero(trunc) else None
+            return v["obs"].copy(), v["reward"].copy(), term, trunc, self._infos(None, done)
+        if not np.count_nonzero(ended):
+            stepped, cmd = n, b"N"
         else:
             np.logical_not(ended, out=v["do_step"])
             v["do_reset"][:] = ended if mode is AutoresetMode.NEXT_STEP else False
@@ -612,10 +755,9 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         done = term | trunc
         if mode is AutoresetMode.NEXT_STEP:
             self._ended = done
-        elif mode is AutoresetMode.DISABLED:
+        else:
             self._ended = ended | done
-        any_done = bool(done.any())
-        infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), done if same and any_done else None)
+        infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), None)
         return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
 
     def _infos(self, stepped: np.ndarray | None, ended: np.ndarray | None) -> dict[str, Any]:
@@ -627,13 +769,14 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         if ended is not None:
             show = ~ended if stepped is None else stepped & ~ended
         if self.info_terms and (show is None or show.any()):
-            for row, key in zip(terms, self.term_names):
-                val = row.copy()
-                if show is None:
-                    infos[key], infos["_" + key] = val, np.ones(n, dtype=bool)
-                else:
-                    val[~show] = 0.0
-                    infos[key], infos["_" + key] = val, show.copy()
+            vals = terms.copy()  # one copy; each info array is a row of it
+            if show is None:
+                masks = self._all_true.copy()
+            else:
+                vals[:, ~show] = 0.0
+                masks = np.broadcast_to(show, vals.shape).copy()
+            for i, key in enumerate(self.term_names):
+                infos[key], infos["_" + key] = vals[i], masks[i]
         if ended is not None:
             final_obs = np.full(n, None, dtype=object)
             fo = self._v["final_obs"]
@@ -815,4 +958,4 @@ def to_sb3(venv: Any) -> Any:
 
 
 __all__ = ["BatchedBody", "ThesisVectorEnv", "additive_gaussian_noise_std", "body_of_env",
-           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "to_sb3"]
+           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "share_bounds", "to_sb3"]
