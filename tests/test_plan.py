@@ -55,6 +55,15 @@ def test_plan_errors_exit_2_without_traceback(tmp_path, capsys):
     assert cli(["plan", "smoke", "--profile", "smoke", "--jobs", "0"]) == 2
 
 
+def test_the_repository_rate_table_covers_the_thesis_matrix():
+    table = plan.load_rates()
+    assert table.machine.get("cores") and table.jobs >= 1
+    for prof in ("smoke", "quick", "thesis"):
+        p = plan.make_plan(runner.expand("thesis", prof), table)
+        assert p.missing == [], f"rates.json has no rate for {p.missing} ({prof})"
+        assert p.wall_s and p.wall_s > 0
+
+
 def test_estimate_within_a_factor_of_two_of_a_measured_run(tmp_path, capsys):
     """Rates measured on one profile's runs predict a run of twice the budget (seed 1) within 2x.
 
