@@ -57,13 +57,18 @@ def test_plugin_by_module_path():
     assert bare.train is hill_climb and bare.description.startswith("Random-search")
 
 
+def _installed_plugin(tmp_path, monkeypatch, dist_name: str, entry_point: str) -> None:
+    """A real distribution on sys.path whose entry_points.txt has ``entry_point`` (importlib.metadata)."""
+    dist = tmp_path / f"{dist_name.replace('-', '_')}-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist_name}\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINT_GROUP}]\n{entry_point}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+
 def test_plugin_by_entry_point(tmp_path, monkeypatch):
     """A real distribution on sys.path whose entry_points.txt names the plugin (importlib.metadata)."""
-    dist = tmp_path / "locobench_test_plugin-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: locobench-test-plugin\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINT_GROUP}]\nhill_climb_ep = {__name__}:PLUGIN\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
+    _installed_plugin(tmp_path, monkeypatch, "locobench-test-plugin", f"hill_climb_ep = {__name__}:PLUGIN")
     assert "hill_climb_ep" in registry._entry_points()
     m = registry.get_method("hill_climb_ep")
     assert m.name == "hill_climb_ep" and m.train is hill_climb
@@ -90,11 +95,7 @@ CHECKED = Method(name="hill_climb_checked", train=hill_climb, default_config=lam
 
 def test_plugin_keeps_its_check_under_any_name(tmp_path, monkeypatch):
     """By module path (named by the path) and under an entry-point alias, the Method is the same but its name."""
-    dist = tmp_path / "locobench_alias-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: locobench-alias\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(f"[{registry.ENTRY_POINT_GROUP}]\nsome_alias = {__name__}:CHECKED\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
+    _installed_plugin(tmp_path, monkeypatch, "locobench-alias", f"some_alias = {__name__}:CHECKED")
     for name in (f"{__name__}:CHECKED", "some_alias"):
         m = registry.get_method(name)
         assert m.name == name and m.check is _positive_step and m.check_budget is CHECKED.check_budget
