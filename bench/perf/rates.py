@@ -48,7 +48,7 @@ def main(args: argparse.Namespace) -> int:
             source += f" --measure --steps {args.steps}"
             with tempfile.TemporaryDirectory(prefix="locobench-rates-") as tmp:
                 specs = calibration_specs(specs, args.steps)
-                run_specs(specs, tmp, args.jobs)
+                runner.run_specs(specs, tmp, args.jobs, desc="perf rates")
                 table = plan.measure_rates(specs, tmp, args.jobs, source=source)
         else:
             table = plan.measure_rates(specs, args.results, args.jobs, source=source)
@@ -97,21 +97,3 @@ def _smallest_feasible(spec, n: int) -> int:
                 return full
             n = min(full, int(n * 1.25) + 1)
 
-
-def run_specs(specs: list, results: str, jobs: int) -> None:
-    """Execute ``specs`` with the local backend (one fresh process per run), progress on stderr."""
-    import os
-
-    from tqdm import tqdm
-
-    from bench.run import runner
-
-    for k, v in dict(runner.WORKER_ENV, LOCOBENCH_JOBS=str(jobs)).items():
-        os.environ.setdefault(k, v)
-    bar = tqdm(total=len(specs), desc="perf rates", unit="run", file=sys.stderr, dynamic_ncols=True)
-    drv = runner._Driver(results, bar, lambda m: tqdm.write(m, file=sys.stderr))
-    try:
-        runner._run_local(specs, min(jobs, len(specs)), drv)
-    finally:
-        drv.release_all()
-        bar.close()

@@ -458,8 +458,6 @@ def run_matrix(experiment: Experiment | str | Path, profile: str, results: str |
     process per run), ``ray`` (``address`` or a local instance with ``jobs``
     CPUs), or ``inline`` (this process, for debugging). Failed runs are redone.
     """
-    from tqdm import tqdm
-
     if backend not in BACKENDS:
         raise ValueError(f"backend={backend!r}; allowed: {list(BACKENDS)}")
     jobs = int(jobs or os.cpu_count() or 1)
@@ -467,12 +465,21 @@ def run_matrix(experiment: Experiment | str | Path, profile: str, results: str |
         raise ValueError(f"jobs={jobs} must be >= 1")
     exp = _experiment(experiment)
     specs = select(expand(exp, profile), only_task, only_method)
+    return run_specs(specs, results, jobs, backend, address, desc=f"{exp.name}/{profile}", progress=progress, log=log)
+
+
+def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str = "local",
+              address: str | None = None, desc: str = "runs", progress: bool = True,
+              log: Callable[[str], None] | None = None) -> MatrixResult:
+    """Compute every run of ``specs`` not yet done under ``results`` on ``backend`` (``run_matrix``'s engine)."""
+    from tqdm import tqdm
+
     before = states(specs, results)
     todo = [s for s in specs if before[s.run_id] != "done"]
     for k, v in dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs)).items():
         os.environ.setdefault(k, v)  # inherited by spawned workers before they import numpy
     os.environ["LOCOBENCH_JOBS"] = str(jobs)
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=f"{exp.name}/{profile}", unit="run",
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="run",
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     say = log or (lambda m: tqdm.write(m, file=sys.stderr))
     drv = _Driver(results, bar, say)
