@@ -97,6 +97,22 @@ BAD = [
                                   "methods": [{"method": "hybrid", "config": {"ea": {"popsize": 10}}}],
                                   "profiles": {"smoke": {"budget": {"env_steps": 1000}}}},
      ["methods[0].config", "popsize", "population"]),
+    ("cell of unknown task", mutate("profiles.smoke.cells", [{"task": "gym/Ant-v5", "methods": ["a"]}]),
+     ["profiles.smoke.cells[0].task", "gym/Ant-v5", "gym/Pendulum-v1"]),
+    ("cell of unknown label", mutate("profiles.smoke.cells", [{"task": "gym/Pendulum-v1", "methods": ["zz"]}]),
+     ["profiles.smoke.cells[0].methods", "'zz'", "'a'"]),
+    ("cell overridden twice", mutate("profiles.smoke.cells", [{"task": "gym/Pendulum-v1", "methods": ["a"]},
+                                                              {"task": "gym/Pendulum-v1", "methods": ["b", "a"]}]),
+     ["profiles.smoke.cells[1].methods", "'a'", "already overridden"]),
+    ("cell with more seeds than the experiment", mutate("profiles.smoke.cells",
+                                                        [{"task": "gym/Pendulum-v1", "methods": ["a"], "seeds": 4}]),
+     ["profiles.smoke.cells[0].seeds", "4", "3 seeds"]),
+    ("cell with zero env_steps", mutate("profiles.smoke.cells",
+                                        [{"task": "gym/Pendulum-v1", "methods": ["a"], "env_steps": 0}]),
+     ["env_steps", "greater than 0"]),
+    ("cell with an unknown key", mutate("profiles.smoke.cells", [{"task": "gym/Pendulum-v1", "methods": ["a"],
+                                                                   "steps": 5}]),
+     ["steps", "allowed keys", "env_steps"]),
     ("SB3 with an RNN", {**GOOD, "methods": [{"method": "sb3_ppo", "config": {"policy": "rnn"}}]},
      ["methods[0].config", "'policy'='rnn'", "ffnn"]),
 ]
@@ -147,6 +163,37 @@ def test_good_experiment_expands_with_budgets_scales_and_subsets():
     assert quick[0].budget == {"env_steps": 5000, "wall_s": 60.0, "eval_every": 10_000, "eval_episodes": 5}
     prof = exp.profile("smoke")
     assert budget_for(prof, "gym/Pendulum-v1", "b")["env_steps"] == 1000
+
+
+def test_cells_give_some_cells_their_own_seeds_and_budget():
+    """A profile's ``cells`` block: 3 seeds for one (task, label), absolute budget (no method_scale),
+    the other cells unchanged; seed-major order kept."""
+    doc = mutate("profiles.smoke.cells", [{"task": "gym/Pendulum-v1", "methods": ["b"], "seeds": 3,
+                                            "env_steps": 7000, "eval_every": 700, "why": "decide a claim"}])
+    specs = runner.expand(parse_experiment(doc), "smoke")
+    cells = {}
+    for s in specs:
+        cells.setdefault((s.task, s.label), []).append(s)
+    assert [s.seed for s in cells[("gym/Pendulum-v1", "b")]] == [0, 1, 2]
+    assert all(s.budget["env_steps"] == 7000 and s.budget["eval_every"] == 700 and s.budget["eval_episodes"] == 2
+               for s in cells[("gym/Pendulum-v1", "b")])     # not x0.5 (method_scale b) and not 2000
+    assert [s.seed for s in cells[("gym/Pendulum-v1", "a")]] == [0, 1]
+    assert cells[("gym/Pendulum-v1", "a")][0].budget["env_steps"] == 2000
+    assert [s.seed for s in specs] == sorted(s.seed for s in specs)
+    # the other cells' run ids are untouched by the block
+    before = _ids(GOOD)
+    after = _ids(doc)
+    assert {k: v for k, v in after.items() if k[1] != "b"} == {k: v for k, v in before.items() if k[1] != "b"}
+
+
+def test_shipped_quick_profile_spends_five_seeds_on_the_pendulum_claims():
+    specs = runner.expand(load_experiment(EXPERIMENTS_DIR / "thesis.yaml"), "quick")
+    by = {}
+    for s in specs:
+        by.setdefault((s.task, s.label), set()).add(s.seed)
+    dp = "thesis/double_pendulum"
+    assert by[(dp, "ea")] == by[(dp, "ppo")] == {0, 1, 2, 3, 4}
+    assert all(seeds == {0, 1, 2} for k, seeds in by.items() if k not in {(dp, "ea"), (dp, "ppo")})
 
 
 def _ids(doc, profile="smoke") -> dict:

@@ -128,7 +128,9 @@ def _evidence_gaps(c: Claim, sides: list[Side], need_fraction: float, thesis_bud
             gaps.append("no thesis budget known for this task")
         elif c.budget_fraction < need_fraction:
             gaps.append(f"budget {c.budget_env_steps:,.0f} env steps = {100 * c.budget_fraction:.3g}% of the "
-                        f"thesis's {thesis_budget:,.0f}; this claim needs >= {100 * need_fraction:.0f}%")
+                        f"thesis's {thesis_budget:,.0f}; this claim needs >= {100 * need_fraction:.0f}% "
+                        f"({need_fraction * thesis_budget:,.0f} env steps per run: the 'thesis' profile, "
+                        "`locobench plan thesis --profile thesis` for its cost)")
     return gaps
 
 

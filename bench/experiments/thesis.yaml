@@ -3,7 +3,7 @@
 # the SB3 baselines, 5 seeds (the thesis averages 5 runs).
 #
 #   locobench run thesis --profile smoke    # CI, a few minutes
-#   locobench run thesis --profile quick    # `make reproduce`, ~2 h on a 2-core machine
+#   locobench run thesis --profile quick    # `make reproduce`, < 2 h on a 2-core machine
 #   locobench run thesis --profile thesis   # appendix B budgets, a Ray cluster (--backend ray)
 #
 # Budgets count every environment step a method takes (EA individuals, the
@@ -51,46 +51,32 @@ profiles:
     method_scale: {sb3_sac: 0.003, hybrid: 12.5}
 
   # ---------------------------------------------------------------------------
-  # quick: the whole matrix within 2 hours on a 2-core machine (`make reproduce`).
-  # Measured here (2 cores; `locobench run ... --jobs 1`, one run using the whole
-  # machine; env_steps / wall_s from provenance.json, start-up and evaluation
-  # included), env steps/s:
-  #                  ea     ea_rnn  ppo    hybrid  sb3_ppo  sb3_sac (s/update)
-  #   double_pend    74k      -     7.0k   3.4k    0.84k    0.040
-  #   walker2d       19.8k  18.3k   9.0k   2.5k    0.59k    0.030
-  #   quadruped      22k      -     7.2k   1.5k*   0.66k    0.024
-  #   humanoid       9.1k     -     5.8k   1.7k    0.86k    0.034
-  #   (* the 60k-step probe was all EA phase; PPO's rate assumed)
-  # The ppo column is from `locobench perf ppo --task thesis/<task> --json --sb3-steps 4096`
-  # (steps_per_s: 200k env steps at appendix B settings, whole-trajectory batches on the batched
-  # vector env with 2 workers, learner included, evaluation and start-up excluded), ppo VERSION 2,
-  # measured while other sessions loaded the machine (load average 4.2-5.5 before each run), so a
-  # quiet machine is faster (one walker2d run at load 2.8 gave 22.3k). The hybrid column predates
-  # ppo VERSION 2 (its PPO phase now runs at the ppo rate); the other columns are unchanged.
-  # Base budget B per task (250k, 250k, 200k, 150k) x method_scale: EA rows 6x
-  # (it is ~10x cheaper per step, and one generation is up to 128 x horizon
-  # steps, so at 1x it would run only 1-2 generations), sb3_ppo 0.25x, sb3_sac
-  # 0.015x (one gradient update per step after learning_starts=1000).
-  # Seconds per run = steps / rate (SAC: (steps - 1000) x s/update):
-  #   double_pend  ea 20  ppo 36  hybrid 74  sb3_ppo 74  sb3_sac 110            = 314
-  #   walker2d     ea 76  ea_rnn 82  ppo 28  hybrid 100  sb3_ppo 106  sac 82    = 474
-  #   quadruped    ea 55  ppo 28  hybrid 133  sb3_ppo 76  sb3_sac 48            = 340
-  #   humanoid     ea 99  ppo 26  hybrid 88  sb3_ppo 44  sb3_sac 42             = 299
-  # per seed 1427 s; x 3 seeds = 4281 s (before ppo VERSION 2: 1711 s and 5133 s).
-  # Evaluation: 6 points x 5 episodes (3 on the 6000-step double pendulum), <= ~12 s per run x 63 runs <= 750 s; process
-  # start-up ~2 s x 63. Total ~6000 s < 7200 s (2 h), ~15% headroom. Runs are
-  # measured one at a time on the whole machine, so the sum holds with --jobs 1
-  # or 2 alike. Re-measure with `locobench perf` and adjust B or the scales here.
-  # The budgets below are 0.6x the B above (150k, 150k, 120k, 90k): ~860 s
-  # per seed by the same arithmetic (~1030 s before ppo VERSION 2), ~2600 s for
-  # 3 seeds plus evaluation, so
-  # `make reproduce` leaves room for the report and a busy machine. The wall
-  # time measured for `make reproduce` is in the README.
-  # Every thesis method (ea, ea_rnn, ppo, hybrid) gets the same env-step budget on
-  # a task, as in the thesis's figures; only the SB3 baselines (not in the
-  # thesis) are scaled down, and the report labels every row's budget. Measured
-  # run time at these budgets: 2440 s of runs with the EA rows at 6x (20 min with
-  # --jobs 2); with the EA at 1x the EA rows take ~60 s instead of ~370 s.
+  # quick: `make reproduce`, the whole matrix within 2 hours on a 2-core machine, spent where a
+  # claim can be decided. Of the 11 claims (bench/analysis/claims.py) only the two double-pendulum
+  # ones can be decided below the thesis budget: "both reach the maximum" is decided positively at
+  # any budget once every seed's final return is there, and "the EA needs fewer env steps" once the
+  # faster side reached. Every other claim speaks of the long run and needs >= 50% of appendix B's
+  # budget (480M-1.28G env steps per run, see `locobench plan thesis --profile thesis`), which no
+  # 2-hour profile has; those cells run 3 seeds at short budgets so that every figure and table of
+  # the report is drawn, and the report names what each of their claims needs.
+  #
+  # The two double-pendulum rows (cells below) get 5 seeds and budgets from measured learning
+  # curves (seed 0, appendix-B hyper-parameters, this machine):
+  #   EA  : 95% of max_return (6840 of 7200) at 3.2M env steps, 39 s (issue 15 probe)
+  #   PPO : 95% at 9.03M env steps, iteration 1453 of 5000, lr 1e-4 (tests/test_ppo.py, slow)
+  # Budgets ~2.2-2.5x those points (other seeds may need more): EA 8M, PPO 20M. Deviation from the
+  # thesis, named: the two rows get different budgets (the thesis gives every method the same
+  # budget on a task); neither claim compares final returns at equal budget (one compares
+  # steps-to-reach, where a run that never reaches counts as slower, the other each method against
+  # the maximum), and the leaderboard ranks only within equal-budget blocks.
+  # Hyper-parameters: appendix B throughout (the methods' defaults); the only change from them is
+  # sb3_sac's learning_starts (see the method list).
+  #
+  # The rest, base budget per task (150k, 150k, 120k, 90k env steps) x method_scale: the hybrid
+  # 12.5x (candidate_budget each: every candidate gets plain PPO's budget), sb3_ppo 0.25x, sb3_sac
+  # 0.015x (one gradient update per env step). Cost: `locobench plan thesis --profile quick`
+  # (rates measured by `locobench perf rates`, bench/experiments/rates.json); the measured
+  # wall time of `make reproduce` is in the README.
   quick:
     seeds: 3
     budget: {env_steps: 150_000, eval_every: 30_000, eval_episodes: 5}
@@ -98,12 +84,12 @@ profiles:
       thesis/double_pendulum: {eval_episodes: 3}
       thesis/quadruped: {env_steps: 120_000, eval_every: 24_000}
       thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
-    # hybrid 12.5x (candidate_budget each): EA 1-4 whole generations (worst case 128 x horizon
-    # steps each) then 5 PPO-length candidates: ~5x the PPO row's time, ~+45 min with --jobs 2
-    # by the rates above (an estimate; re-measure). Measured on this branch under load (load
-    # average 6-8, EA and PPO still soft-budgeted): the quadruped seed-0 cell took 919 s wall, EA 2
-    # generations (835k steps), 5 candidates.
     method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015, hybrid: 12.5}
+    cells:
+      - {task: thesis/double_pendulum, methods: [ea], seeds: 5, env_steps: 8_000_000, eval_every: 250_000,
+         eval_episodes: 3, why: "claims 5.1 (max) and fig 5.2 (EA faster): 5 seeds, ~2.5x the measured 3.2M steps to 95%"}
+      - {task: thesis/double_pendulum, methods: [ppo], seeds: 5, env_steps: 20_000_000, eval_every: 500_000,
+         eval_episodes: 3, why: "claims 5.1 (max) and fig 5.2 (EA faster): 5 seeds, ~2.2x the measured 9.03M steps to 95%"}
 
   # ---------------------------------------------------------------------------
   # smoke: CI, a few minutes: 2 tasks x 3 methods x 2 seeds = 12 runs at 20k steps

@@ -35,6 +35,7 @@ from bench.run import store
 from bench.run.spec import (
     Experiment,
     ExperimentError,
+    all_seeds,
     budget_for,
     load_experiment,
     profile_seeds,
@@ -112,10 +113,12 @@ def expand(experiment: Experiment | str | Path, profile: str) -> list[RunSpec]:
     task_specs = {t: get_task(t) for t in tasks}
     methods = {m.method: get_method(m.method) for m in rows}
     out = []
-    for seed in profile_seeds(exp, prof):
+    for seed in all_seeds(exp, prof):
         for t in tasks:
             for m in rows:
                 if m.tasks is not None and t not in m.tasks:
+                    continue
+                if seed not in profile_seeds(exp, prof, t, m.row):
                     continue
                 method = methods[m.method]
                 config = canonical(method.resolve_config(task_specs[t], m.config))

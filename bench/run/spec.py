@@ -83,6 +83,28 @@ class BudgetOverride(_Strict):
     eval_episodes: PosInt | None = None
 
 
+class CellOverride(_Strict):
+    """One block of cells (a task and some method labels) with its own budget and seed count.
+
+    Applied last: its fields replace the cell's resolved budget (``method_scale`` does not apply to
+    them), and ``seeds`` replaces the profile's seed count for these cells only. A profile spends
+    its time where a claim can be decided this way (e.g. 5 seeds and a learning-curve budget for the
+    two double-pendulum rows, fewer seeds and short budgets elsewhere).
+    """
+
+    task: Name
+    methods: Annotated[list[Name], Field(min_length=1)]
+    seeds: Annotated[list[Annotated[int, Field(strict=True)]], Field(min_length=1)] | PosInt | None = None
+    env_steps: PosInt | None = None
+    wall_s: PosFloat | None = None
+    eval_every: PosInt | None = None
+    eval_episodes: PosInt | None = None
+    #: why these cells differ from the profile (shown by ``locobench plan`` and the report)
+    why: str = ""
+
+    _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
+
+
 class ProfileModel(_Strict):
     """Budgets of one profile, and optionally a subset of the matrix it runs."""
 
@@ -95,8 +117,14 @@ class ProfileModel(_Strict):
     tasks: list[Name] | None = None
     methods: list[Name] | None = None
     seeds: list[Annotated[int, Field(strict=True)]] | PosInt | None = None
+    #: per-(task, labels) budgets and seed counts, applied after everything above
+    cells: list[CellOverride] = []
 
     _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
+
+    def cell(self, task: str, label: str) -> CellOverride | None:
+        """The override block covering (task, label), if any (validation forbids two)."""
+        return next((c for c in self.cells if c.task == task and label in c.methods), None)
 
 
 class MethodEntry(_Strict):
@@ -282,6 +310,24 @@ def check_experiment(exp: Experiment) -> list[str]:
         for lab in prof.method_scale:
             if lab not in labels:
                 problems.append(f"field '{pre}.method_scale'={lab!r}: not one of the method labels {labels}")
+        covered: set[tuple[str, str]] = set()
+        for j, c in enumerate(prof.cells):
+            cp = f"{pre}.cells[{j}]"
+            if c.task not in exp.tasks:
+                problems.append(f"field '{cp}.task'={c.task!r}: not one of the experiment's tasks {exp.tasks}")
+            for lab in c.methods:
+                if lab not in labels:
+                    problems.append(f"field '{cp}.methods'={lab!r}: not one of the method labels {labels}")
+                elif (c.task, lab) in covered:
+                    problems.append(f"field '{cp}.methods'={lab!r}: cell ({c.task!r}, {lab!r}) is already "
+                                    "overridden by an earlier entry of 'cells'")
+                covered.add((c.task, lab))
+            if isinstance(c.seeds, list):
+                bad = [x for x in c.seeds if x not in seeds]
+                if bad:
+                    problems.append(f"field '{cp}.seeds'={bad!r}: not among the experiment's seeds {seeds}")
+            elif isinstance(c.seeds, int) and c.seeds > len(seeds):
+                problems.append(f"field '{cp}.seeds'={c.seeds!r}: more than the experiment's {len(seeds)} seeds")
         for key, allowed in (("tasks", exp.tasks), ("methods", labels)):
             sub = getattr(prof, key)
             if sub is None:
@@ -334,16 +380,36 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
                 raise ValueError(f"method_scale {scale!r} makes {key} {b[key]}; must stay > 0")
         if b["wall_s"] is not None:
             b["wall_s"] = float(b["wall_s"]) * scale
+    cell = profile.cell(task, label)
+    if cell is not None:   # absolute values: the scale does not apply to them
+        b.update({k: v for k in ("env_steps", "wall_s", "eval_every", "eval_episodes")
+                  if (v := getattr(cell, k)) is not None})
     return BudgetModel(**b).model_dump()
 
 
-def profile_seeds(exp: Experiment, profile: ProfileModel) -> list[int]:
-    seeds = exp.seed_list
-    if profile.seeds is None:
+def _take(seeds: list[int], want: list[int] | int | None) -> list[int]:
+    if want is None:
         return seeds
-    if isinstance(profile.seeds, int):
-        return seeds[:profile.seeds]
-    return list(profile.seeds)
+    if isinstance(want, int):
+        return seeds[:want]
+    return list(want)
+
+
+def profile_seeds(exp: Experiment, profile: ProfileModel, task: str | None = None,
+                  label: str | None = None) -> list[int]:
+    """The profile's seeds; of one cell when ``task`` and ``label`` are given (``cells`` may change them)."""
+    seeds = _take(exp.seed_list, profile.seeds)
+    cell = profile.cell(task, label) if task is not None and label is not None else None
+    if cell is not None and cell.seeds is not None:
+        return _take(exp.seed_list, cell.seeds)
+    return seeds
+
+
+def all_seeds(exp: Experiment, profile: ProfileModel) -> list[int]:
+    """Every seed some cell of the profile runs, in the experiment's order."""
+    extra = {x for c in profile.cells for x in _take(exp.seed_list, c.seeds)} if profile.cells else set()
+    base = set(profile_seeds(exp, profile))
+    return [s for s in exp.seed_list if s in base | extra] + sorted((base | extra) - set(exp.seed_list))
 
 
 def safe_name(s: str) -> str:
