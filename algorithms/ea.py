@@ -403,6 +403,24 @@ def evaluate_within_budget(evaluator: PopulationEvaluator, flats: np.ndarray, se
                              obs, float(sum(r.cpu_s for r in parts)))
 
 
+def _one_evaluation_message(task: Any, env_steps: int, remaining: int, episodes: int) -> str | None:
+    worst = int(task.horizon) * int(episodes)  # an individual's most expensive evaluation
+    if remaining >= worst:
+        return None
+    return (f"ea: budget 'env_steps'={env_steps} leaves {remaining} steps, fewer than one individual's "
+            f"evaluation can take (horizon {task.horizon} x episodes_per_eval {episodes} = {worst})")
+
+
+def check_budget(task: Any, config: dict, budget: Any) -> None:
+    """``Method.check_budget``: refuse, before any compute, a budget below one individual's worst-case
+    evaluation (the same test ``run_ea`` makes)."""
+    cfg = resolve_config(task, config)
+    msg = _one_evaluation_message(task, int(budget["env_steps"]), int(budget["env_steps"]),
+                                  int(cfg["episodes_per_eval"]))
+    if msg is not None:
+        raise BudgetError(msg)
+
+
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
     """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
     cfg = resolve_config(task, config)  # refuses a task without a Body
@@ -410,11 +428,9 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     spec = policy_spec(task, cfg)
     rng = np.random.default_rng([int(seed), 0xEA])
     episodes = int(cfg["episodes_per_eval"])
-    worst = int(task.horizon) * episodes  # an individual's most expensive evaluation
-    if budget.remaining < worst:
-        raise BudgetError(f"ea: budget 'env_steps'={budget.env_steps} leaves {budget.remaining} steps, fewer than "
-                          f"one individual's evaluation can take (horizon {task.horizon} x episodes_per_eval "
-                          f"{episodes} = {worst})")
+    msg = _one_evaluation_message(task, budget.env_steps, budget.remaining, episodes)
+    if msg is not None:
+        raise BudgetError(msg)
     record = None
     if cfg["safe_mutation"]:
         record = (int(cfg["sm_samples"]), 1 if spec.recurrent else int(cfg["sm_stride"]))
@@ -501,6 +517,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
 
 
 METHOD = register(Method(name="ea", train=train, default_config=default_config, check=resolve_config,
+                         check_budget=check_budget,
                          description="thesis EA: dynamic niches, directional/multi-parent crossover, "
                                      "creep mutation with momentum (algorithm 1)",
                          version=VERSION))

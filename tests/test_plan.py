@@ -91,3 +91,17 @@ def test_estimate_within_a_factor_of_two_of_a_measured_run(tmp_path, capsys):
     assert cli(["plan", str(path), "--profile", "quick", "--rates", str(rates)]) == 0
     out = capsys.readouterr().out
     assert "thesis/double_pendulum" in out and "80,000" in out and "expected wall time" in out
+
+
+def test_calibration_gives_every_cell_a_budget_its_method_accepts():
+    """`perf rates --measure --steps N` below one EA evaluation (double pendulum: horizon 6000 x 1
+    episode) raises the EA cell's calibration budget to the smallest one its check_budget accepts
+    (it used to fail at train time and leave the cell without a rate)."""
+    from bench.perf.rates import calibration_specs
+    from bench.run import runner
+
+    specs = runner.expand("thesis", "smoke")
+    cal = {(s.task, s.label): s.budget["env_steps"] for s in calibration_specs(specs, 1500)}
+    assert 6000 <= cal[("thesis/double_pendulum", "ea")] <= 20_000   # one worst-case evaluation, <= the cell's
+    assert 2000 <= cal[("thesis/walker2d", "ea")] < 2500              # x1.25 steps from 1500
+    assert cal[("thesis/double_pendulum", "ppo")] == 1500            # PPO accepts any positive budget
