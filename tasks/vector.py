@@ -97,12 +97,27 @@ _MODES = {**{m.value: m for m in AutoresetMode}, **{m.name: m for m in Autoreset
 
 # --- shared with the EA's lockstep evaluation (algorithms/population_eval.py) ------------------------
 
-def default_workers() -> int:
+def available_cores() -> int:
     """The cores this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - non-Linux
         return os.cpu_count() or 1
+
+
+def default_workers() -> int:
+    """Worker processes for a vector env or a population evaluation: this process's cores divided by the
+    runs sharing the machine (``LOCOBENCH_JOBS``, set by the matrix runner for ``--jobs``), at least 1.
+
+    Only speed depends on it (results are identical for any worker count, tested). Two runs with two
+    workers each would put four busy processes in lockstep on two cores: measured under load, one
+    double-pendulum PPO run took 28.7 s for 400k env steps with 2 workers and 14.1 s with 1.
+    """
+    try:
+        jobs = max(1, int(os.environ.get("LOCOBENCH_JOBS", "1")))
+    except ValueError:
+        jobs = 1
+    return max(1, available_cores() // jobs)
 
 
 def additive_gaussian_noise_std(body: Body) -> float | None:
@@ -958,4 +973,4 @@ def to_sb3(venv: Any) -> Any:
 
 
 __all__ = ["BatchedBody", "ThesisVectorEnv", "additive_gaussian_noise_std", "body_of_env",
-           "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "share_bounds", "to_sb3"]
+           "available_cores", "default_workers", "fast_reset_is_exact", "make_vector_env", "reset_fast", "share_bounds", "to_sb3"]

@@ -412,3 +412,15 @@ def test_a_killed_worker_is_reported_not_waited_for():
         assert _time.perf_counter() - t0 < 5.0  # the blocked wait checks the worker every 0.5 s
     finally:
         env.close()
+
+
+def test_default_workers_share_the_cores_among_the_runs(monkeypatch):
+    """The runner's --jobs (LOCOBENCH_JOBS) divides the cores among the runs; at least one worker each."""
+    from tasks import vector
+
+    monkeypatch.setattr(vector, "available_cores", lambda: 8)
+    monkeypatch.delenv("LOCOBENCH_JOBS", raising=False)
+    assert vector.default_workers() == 8
+    for jobs, want in (("1", 8), ("2", 4), ("3", 2), ("8", 1), ("16", 1), ("0", 8), ("x", 8)):
+        monkeypatch.setenv("LOCOBENCH_JOBS", jobs)
+        assert vector.default_workers() == want, jobs

@@ -172,13 +172,13 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
 def _thesis_setup(args: Any, which: str) -> tuple[Any, Any, int, int]:
     """(task, a fresh Body, workers, rounds) of a ``perf ea`` / ``perf vec`` run; a task without a Body exits."""
     from tasks.registry import get_task
-    from tasks.vector import default_workers
+    from tasks.vector import available_cores
 
     task = get_task(args.task)
     body = task.body()
     if body is None:
         raise SystemExit(f"locobench perf {which}: --task {args.task!r} has no Body; use a thesis/* task")
-    return task, body, args.workers or default_workers(), max(1, int(args.rounds))
+    return task, body, args.workers or available_cores(), max(1, int(args.rounds))
 
 
 def run_ea_perf(args: Any) -> dict:

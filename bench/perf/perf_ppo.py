@@ -88,12 +88,12 @@ def run_thesis(args: Any) -> dict:
     from algorithms import ppo as our_ppo
     from algorithms.base import Budget
     from tasks.registry import get_task
-    from tasks.vector import default_workers
+    from tasks.vector import available_cores
 
     task = get_task(_opt(args, "task"))
     seed = int(_opt(args, "seed"))
     steps = int(getattr(args, "steps", None) or 200_000)
-    cores = default_workers()
+    cores = available_cores()
     workers = getattr(args, "workers", None) or cores
     sb3_envs = int(getattr(args, "sb3_envs", None) or cores)
     load = os.getloadavg()[0]
