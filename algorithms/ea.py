@@ -428,6 +428,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     spec = policy_spec(task, cfg)
     rng = np.random.default_rng([int(seed), 0xEA])
     episodes = int(cfg["episodes_per_eval"])
+    worst = int(task.horizon) * episodes  # an individual's most expensive evaluation
     msg = _one_evaluation_message(task, budget.env_steps, budget.remaining, episodes)
     if msg is not None:
         raise BudgetError(msg)
