@@ -349,11 +349,20 @@ def test_figure_5_5_draws_candidates_from_their_hand_off_on_the_ppo_axis():
 
 
 def test_thesis_matrix_gives_every_hybrid_candidate_a_ppo_length_run_after_whole_ea_generations():
-    """thesis.yaml: quick and thesis profiles, every task: G >= 1 EA generation, and P = the ppo row's budget."""
+    """thesis.yaml: quick and thesis profiles, every task: G >= 1 EA generation, and P = the ppo row's budget
+    (before the profile's ``cells``: quick gives the double pendulum's ppo row its own learning-curve budget,
+    which the hybrid row, not part of those claims, does not get)."""
     from bench.run import runner
+    from bench.run.spec import budget_for, load_experiment
 
+    exp = load_experiment("thesis")
     specs = [s for p in ("quick", "thesis") for s in runner.expand("thesis", p) if s.seed == 0]
-    ppo_budget = {(s.profile, s.task): s.budget["env_steps"] for s in specs if s.label == "ppo"}
+    ppo_row = {}
+    for p in ("quick", "thesis"):
+        plain = exp.profile(p).model_copy(update={"cells": []})
+        for t in exp.tasks:
+            ppo_row[(p, t)] = budget_for(plain, t, "ppo")
+    ppo_budget = {k: b["env_steps"] for k, b in ppo_row.items()}
     hyb = [s for s in specs if s.label == "hybrid"]
     assert len(hyb) == 8
     for s in hyb:
@@ -362,6 +371,4 @@ def test_thesis_matrix_gives_every_hybrid_candidate_a_ppo_length_run_after_whole
         assert p.generations >= 1, s.short()
         assert p.ppo_budget == ppo_budget[(s.profile, s.task)], s.short()
         # and the candidates are evaluated as often as plain PPO is
-        ppo_every = next(q.budget["eval_every"] for q in specs if q.label == "ppo" and q.task == s.task
-                         and q.profile == s.profile)
-        assert p.candidate_every == ppo_every, s.short()
+        assert p.candidate_every == ppo_row[(s.profile, s.task)]["eval_every"], s.short()
