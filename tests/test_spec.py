@@ -190,14 +190,17 @@ def test_cells_give_some_cells_their_own_seeds_and_budget():
     assert {k: v for k, v in after.items() if k[1] != "b"} == {k: v for k, v in before.items() if k[1] != "b"}
 
 
-def test_shipped_quick_profile_spends_five_seeds_on_the_pendulum_claims():
-    specs = runner.expand(load_experiment(EXPERIMENTS_DIR / "thesis.yaml"), "quick")
+def test_shipped_profiles_seeds():
+    """quick: the two double-pendulum rows on 10 seeds the 5-seed pilot did not use, the rest on 0-2;
+    thesis: every cell on 0-4 (the thesis's 5 runs)."""
+    exp = load_experiment(EXPERIMENTS_DIR / "thesis.yaml")
     by = {}
-    for s in specs:
+    for s in runner.expand(exp, "quick"):
         by.setdefault((s.task, s.label), set()).add(s.seed)
     dp = "thesis/double_pendulum"
-    assert by[(dp, "ea")] == by[(dp, "ppo")] == {0, 1, 2, 3, 4}
+    assert by[(dp, "ea")] == by[(dp, "ppo")] == set(range(5, 15))
     assert all(seeds == {0, 1, 2} for k, seeds in by.items() if k not in {(dp, "ea"), (dp, "ppo")})
+    assert {s.seed for s in runner.expand(exp, "thesis")} == set(range(5))
 
 
 def _ids(doc, profile="smoke") -> dict:

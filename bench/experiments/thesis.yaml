@@ -13,7 +13,8 @@
 name: thesis
 description: >-
   Thesis chapter 5 matrix: EA (FFNN, RNN), PPO, hybrid EA->PPO and SB3 PPO/SAC on the
-  double pendulum, walker2d, quadruped and humanoid, 5 seeds.
+  double pendulum, walker2d, quadruped and humanoid, 5 seeds (the quick profile's two
+  double-pendulum rows: 10 other seeds).
 tasks: [thesis/double_pendulum, thesis/walker2d, thesis/quadruped, thesis/humanoid]
 methods:
   - {method: ea, label: ea, config: {policy: ffnn}}
@@ -28,7 +29,9 @@ methods:
   - {method: sb3_ppo, label: sb3_ppo}
   # learning_starts 1000 (SB3 default 100, rl-zoo 10000) so short profiles still train.
   - {method: sb3_sac, label: sb3_sac, config: {learning_starts: 1000}}
-seeds: 5
+# The seeds a profile may draw from: the thesis profile runs 0-4 (the thesis averages 5 runs); the
+# quick profile's two double-pendulum rows run 5-14 (see there).
+seeds: 15
 
 profiles:
   # ---------------------------------------------------------------------------
@@ -44,6 +47,7 @@ profiles:
   # SAC (not in the thesis) at 1e9 steps would take years at ~50 steps/s; it gets
   # 0.3% of the budget (~2.9M steps on walker2d, the usual SAC scale).
   thesis:
+    seeds: 5
     budget: {env_steps: 960_000_000, eval_every: 4_800_000, eval_episodes: 10}
     task_budgets:
       thesis/double_pendulum: {env_steps: 480_000_000, eval_every: 2_400_000}
@@ -60,15 +64,21 @@ profiles:
   # 2-hour profile has; those cells run 3 seeds at short budgets so that every figure and table of
   # the report is drawn, and the report names what each of their claims needs.
   #
-  # The two double-pendulum rows (cells below) get 5 seeds and budgets from measured learning
-  # curves (seed 0, appendix-B hyper-parameters, this machine):
-  #   EA  : 95% of max_return (6840 of 7200) at 3.2M env steps, 39 s (issue 15 probe)
-  #   PPO : 95% at 9.03M env steps, iteration 1453 of 5000, lr 1e-4 (tests/test_ppo.py, slow)
-  # Budgets ~2.2-2.5x those points (other seeds may need more): EA 8M, PPO 20M. Deviation from the
-  # thesis, named: the two rows get different budgets (the thesis gives every method the same
-  # budget on a task); neither claim compares final returns at equal budget (one compares
-  # steps-to-reach, where a run that never reaches counts as slower, the other each method against
-  # the maximum), and the leaderboard ranks only within equal-budget blocks.
+  # The two double-pendulum rows (cells below) get 10 seeds and budgets from measured learning
+  # curves (appendix-B hyper-parameters, this machine):
+  #   EA  : 95% of max_return (6840 of 7200) at 3.2M env steps, 39 s (seed 0, issue 15 probe)
+  #   PPO : 95% at 9.03M env steps, iteration 1453 of 5000, lr 1e-4 (seed 0, tests/test_ppo.py, slow)
+  # Budgets ~2.2-2.5x those points: EA 8M, PPO 20M. Seed count from a pilot: `make reproduce` at
+  # ddf0fff ran these rows on seeds 0-4 (34 min 36 s from a fresh clone). Both reached the maximum
+  # (decided), but "the EA needs fewer env steps" stayed undecided: steps to 95% EA 3.3M/2.1M/1.0M/
+  # 5.6M/2.6M, PPO 9.0M/8.0M/8.0M/4.5M/3.0M, P(EA faster) 0.88 [0.60, 1.00], exact Mann-Whitney
+  # p = 0.056 (5 vs 5 cannot go lower than p = 0.008 and these overlap). At that effect size 10 vs 10
+  # gives p ~ 0.004 (normal approximation), so the confirmatory rows run 10 seeds, and new ones
+  # (5-14): the pilot's seeds, having been looked at, are not reused for the verdict.
+  # Deviation from the thesis, named: the two rows get different budgets (the thesis gives every
+  # method the same budget on a task); neither claim compares final returns at equal budget (one
+  # compares steps-to-reach, where a run that never reaches counts as slower, the other each method
+  # against the maximum), and the leaderboard ranks only within equal-budget blocks.
   # Hyper-parameters: appendix B throughout (the methods' defaults); the only change from them is
   # sb3_sac's learning_starts (see the method list).
   #
@@ -86,10 +96,12 @@ profiles:
       thesis/humanoid: {env_steps: 90_000, eval_every: 18_000}
     method_scale: {sb3_ppo: 0.25, sb3_sac: 0.015, hybrid: 12.5}
     cells:
-      - {task: thesis/double_pendulum, methods: [ea], seeds: 5, env_steps: 8_000_000, eval_every: 250_000,
-         eval_episodes: 3, why: "claims 5.1 (max) and fig 5.2 (EA faster): 5 seeds, ~2.5x the measured 3.2M steps to 95%"}
-      - {task: thesis/double_pendulum, methods: [ppo], seeds: 5, env_steps: 20_000_000, eval_every: 500_000,
-         eval_episodes: 3, why: "claims 5.1 (max) and fig 5.2 (EA faster): 5 seeds, ~2.2x the measured 9.03M steps to 95%"}
+      - {task: thesis/double_pendulum, methods: [ea], seeds: [5, 6, 7, 8, 9, 10, 11, 12, 13, 14], env_steps: 8_000_000,
+         eval_every: 250_000, eval_episodes: 3,
+         why: "claims 5.1 (max) and fig 5.2 (EA faster): 10 new seeds after a 5-seed pilot, ~2.5x the measured 3.2M steps to 95%"}
+      - {task: thesis/double_pendulum, methods: [ppo], seeds: [5, 6, 7, 8, 9, 10, 11, 12, 13, 14], env_steps: 20_000_000,
+         eval_every: 500_000, eval_episodes: 3,
+         why: "claims 5.1 (max) and fig 5.2 (EA faster): 10 new seeds after a 5-seed pilot, ~2.2x the measured 9.03M steps to 95%"}
 
   # ---------------------------------------------------------------------------
   # smoke: CI, a few minutes: 2 tasks x 3 methods x 2 seeds = 12 runs at 20k steps
