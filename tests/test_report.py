@@ -105,7 +105,8 @@ def test_report_cli_with_filmstrip(tmp_path):
                    "--reports", str(tmp_path / "reports"), "--reps", "50"])
     assert rc == 0
     pdf = tmp_path / "reports" / "fs-smoke.pdf"
-    strips = tmp_path / "reports" / "fs-smoke"
+    strips = tmp_path / "reports" / "fs-smoke-filmstrips"   # not in the reference folder reports/fs-smoke/
+    assert not list((tmp_path / "reports" / "fs-smoke").glob("*.gif"))
     assert (strips / "thesis_double_pendulum-ea.png").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-ea.gif").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-sb3_ppo.png").stat().st_size > 1000  # SB3 policies render too

@@ -40,7 +40,7 @@ def main(args: argparse.Namespace) -> int:
     board = leaderboard.leaderboard_table(tables, reps=args.reps)
     errors: list[str] = []
     write_report(tables, out, name, args.profile, reps=args.reps, filmstrips=not args.no_filmstrips,
-                 strip_dir=Path(args.reports) / f"{name}-{args.profile}", errors=errors, claims_df=claims_df,
+                 strip_dir=Path(args.reports) / f"{name}-{args.profile}-filmstrips", errors=errors, claims_df=claims_df,
                  board=board, figure_dir=None if ref is None else ref / "figures")
     print(f"written: {out}", file=sys.stderr)
     if ref is not None:

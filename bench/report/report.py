@@ -236,7 +236,7 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
     if filmstrips:
         try:
             from bench.report.filmstrip import render_best_policies
-            strips = render_best_policies(tables, strip_dir or out.with_suffix(""))
+            strips = render_best_policies(tables, strip_dir or out.with_name(out.stem + "-filmstrips"))
         except Exception as e:
             strips = [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]
     with PdfPages(out) as pdf:
