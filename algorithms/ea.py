@@ -403,22 +403,20 @@ def evaluate_within_budget(evaluator: PopulationEvaluator, flats: np.ndarray, se
                              obs, float(sum(r.cpu_s for r in parts)))
 
 
-def _one_evaluation_message(task: Any, env_steps: int, remaining: int, episodes: int) -> str | None:
-    worst = int(task.horizon) * int(episodes)  # an individual's most expensive evaluation
-    if remaining >= worst:
-        return None
-    return (f"ea: budget 'env_steps'={env_steps} leaves {remaining} steps, fewer than one individual's "
-            f"evaluation can take (horizon {task.horizon} x episodes_per_eval {episodes} = {worst})")
+def _refuse_below_one_evaluation(task: Any, env_steps: int, remaining: int, worst: int, episodes: int) -> None:
+    """``BudgetError`` if ``remaining`` steps cannot pay for one individual's worst-case evaluation."""
+    if remaining < worst:
+        raise BudgetError(f"ea: budget 'env_steps'={env_steps} leaves {remaining} steps, fewer than one "
+                          f"individual's evaluation can take (horizon {task.horizon} x episodes_per_eval "
+                          f"{episodes} = {worst})")
 
 
 def check_budget(task: Any, config: dict, budget: Any) -> None:
     """``Method.check_budget``: refuse, before any compute, a budget below one individual's worst-case
     evaluation (the same test ``run_ea`` makes)."""
-    cfg = resolve_config(task, config)
-    msg = _one_evaluation_message(task, int(budget["env_steps"]), int(budget["env_steps"]),
-                                  int(cfg["episodes_per_eval"]))
-    if msg is not None:
-        raise BudgetError(msg)
+    episodes = int(resolve_config(task, config)["episodes_per_eval"])
+    n = int(budget["env_steps"])
+    _refuse_below_one_evaluation(task, n, n, int(task.horizon) * episodes, episodes)
 
 
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
@@ -429,9 +427,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     rng = np.random.default_rng([int(seed), 0xEA])
     episodes = int(cfg["episodes_per_eval"])
     worst = int(task.horizon) * episodes  # an individual's most expensive evaluation
-    msg = _one_evaluation_message(task, budget.env_steps, budget.remaining, episodes)
-    if msg is not None:
-        raise BudgetError(msg)
+    _refuse_below_one_evaluation(task, budget.env_steps, budget.remaining, worst, episodes)
     record = None
     if cfg["safe_mutation"]:
         record = (int(cfg["sm_samples"]), 1 if spec.recurrent else int(cfg["sm_stride"]))

@@ -83,23 +83,19 @@ class BudgetOverride(_Strict):
     eval_episodes: PosInt | None = None
 
 
-class CellOverride(_Strict):
+class CellOverride(BudgetOverride):
     """One block of cells (a task and some method labels) with its own budget and seed count.
 
-    Applied last: its fields replace the cell's resolved budget (``method_scale`` does not apply to
-    them), and ``seeds`` replaces the profile's seed count for these cells only. A profile spends
-    its time where a claim can be decided this way (e.g. 5 seeds and a learning-curve budget for the
+    Applied last: its budget fields replace the cell's resolved budget (``method_scale`` does not apply
+    to them), and ``seeds`` replaces the profile's seed count for these cells only. A profile spends
+    its time where a claim can be decided this way (e.g. 10 seeds and a learning-curve budget for the
     two double-pendulum rows, fewer seeds and short budgets elsewhere).
     """
 
     task: Name
     methods: Annotated[list[Name], Field(min_length=1)]
     seeds: Annotated[list[Annotated[int, Field(strict=True)]], Field(min_length=1)] | PosInt | None = None
-    env_steps: PosInt | None = None
-    wall_s: PosFloat | None = None
-    eval_every: PosInt | None = None
-    eval_episodes: PosInt | None = None
-    #: why these cells differ from the profile (shown by ``locobench plan`` and the report)
+    #: why these cells differ from the profile (kept in the experiment file for its readers)
     why: str = ""
 
     _check_seeds = field_validator("seeds", mode="before")(_seeds_shape)
@@ -322,12 +318,7 @@ def check_experiment(exp: Experiment) -> list[str]:
                     problems.append(f"field '{cp}.methods'={lab!r}: cell ({c.task!r}, {lab!r}) is already "
                                     "overridden by an earlier entry of 'cells'")
                 covered.add((c.task, lab))
-            if isinstance(c.seeds, list):
-                bad = [x for x in c.seeds if x not in seeds]
-                if bad:
-                    problems.append(f"field '{cp}.seeds'={bad!r}: not among the experiment's seeds {seeds}")
-            elif isinstance(c.seeds, int) and c.seeds > len(seeds):
-                problems.append(f"field '{cp}.seeds'={c.seeds!r}: more than the experiment's {len(seeds)} seeds")
+            problems += _seed_subset_problems(f"{cp}.seeds", c.seeds, seeds)
         for key, allowed in (("tasks", exp.tasks), ("methods", labels)):
             sub = getattr(prof, key)
             if sub is None:
@@ -337,14 +328,7 @@ def check_experiment(exp: Experiment) -> list[str]:
             for x in sub:
                 if x not in allowed:
                     problems.append(f"field '{pre}.{key}'={x!r}: not allowed; allowed: {allowed}")
-        if isinstance(prof.seeds, list):
-            for d in _dupes(prof.seeds):
-                problems.append(f"field '{pre}.seeds': duplicate seed {d!r}")
-            for s in prof.seeds:
-                if s not in seeds:
-                    problems.append(f"field '{pre}.seeds'={s!r}: not one of the experiment's seeds {seeds}")
-        elif isinstance(prof.seeds, int) and prof.seeds > len(seeds):
-            problems.append(f"field '{pre}.seeds'={prof.seeds!r}: more than the experiment's {len(seeds)} seeds")
+        problems += _seed_subset_problems(f"{pre}.seeds", prof.seeds, seeds)
         for t in exp.tasks:
             for lab in labels:
                 try:
@@ -362,6 +346,22 @@ def check_experiment(exp: Experiment) -> list[str]:
     return problems
 
 
+def _seed_subset_problems(field: str, want: list[int] | int | None, seeds: list[int]) -> list[str]:
+    """A profile's or a cell's ``seeds`` (a count or a list) against the experiment's ``seeds``."""
+    if isinstance(want, list):
+        return ([f"field '{field}': duplicate seed {d!r}" for d in _dupes(want)]
+                + [f"field '{field}'={x!r}: not one of the experiment's seeds {seeds}" for x in want if x not in seeds])
+    if isinstance(want, int) and want > len(seeds):
+        return [f"field '{field}'={want!r}: more than the experiment's {len(seeds)} seeds"]
+    return []
+
+
+def _apply(budget: dict[str, Any], over: BudgetOverride | None) -> None:
+    """Set the budget fields that ``over`` gives (a task's or a cell's override)."""
+    if over is not None:
+        budget.update({k: v for k in BudgetOverride.model_fields if (v := getattr(over, k)) is not None})
+
+
 def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
     """The resolved budget of one cell: default, then task fields, then the label's scale.
 
@@ -369,9 +369,7 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
     number of evaluation points) and ``wall_s``.
     """
     b = profile.budget.model_dump()
-    over = profile.task_budgets.get(task)
-    if over is not None:
-        b.update({k: v for k, v in over.model_dump().items() if v is not None})
+    _apply(b, profile.task_budgets.get(task))
     scale = profile.method_scale.get(label)
     if scale is not None and scale != 1.0:
         for key in ("env_steps", "eval_every"):  # same number of evaluation points for every row
@@ -380,10 +378,7 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
                 raise ValueError(f"method_scale {scale!r} makes {key} {b[key]}; must stay > 0")
         if b["wall_s"] is not None:
             b["wall_s"] = float(b["wall_s"]) * scale
-    cell = profile.cell(task, label)
-    if cell is not None:   # absolute values: the scale does not apply to them
-        b.update({k: v for k in ("env_steps", "wall_s", "eval_every", "eval_episodes")
-                  if (v := getattr(cell, k)) is not None})
+    _apply(b, profile.cell(task, label))   # absolute values: the scale does not apply to them
     return BudgetModel(**b).model_dump()
 
 
@@ -406,10 +401,10 @@ def profile_seeds(exp: Experiment, profile: ProfileModel, task: str | None = Non
 
 
 def all_seeds(exp: Experiment, profile: ProfileModel) -> list[int]:
-    """Every seed some cell of the profile runs, in the experiment's order."""
-    extra = {x for c in profile.cells for x in _take(exp.seed_list, c.seeds)} if profile.cells else set()
-    base = set(profile_seeds(exp, profile))
-    return [s for s in exp.seed_list if s in base | extra] + sorted((base | extra) - set(exp.seed_list))
+    """Every seed some cell of the profile may run, in the experiment's order (validation keeps every
+    profile and cell seed among the experiment's)."""
+    wanted = set(profile_seeds(exp, profile)).union(*(_take(exp.seed_list, c.seeds) for c in profile.cells))
+    return [s for s in exp.seed_list if s in wanted]
 
 
 def safe_name(s: str) -> str:
