@@ -49,6 +49,17 @@ Choices this file makes (the thesis leaves them open):
   stay tensors until its end. Measured (``locobench perf ppo --learner-only``,
   walker2d, 65536 samples, under load): 19-23k samples per CPU second before,
   36-49k after.
+* Hand-written gradients (the default ``backward="manual"``, FFNN with one sigma
+  per batch: decay mode and burn-in): the minibatch step computes each gradient
+  in closed form with the float operations autograd uses, in its order, so the
+  numbers are autograd's bit for bit (tests compare every parameter and stat, and
+  whole runs; 18 quick-profile PPO and hybrid runs re-made with it equal the
+  shipped reference runs, curves and weights); no graph is recorded, the stats
+  come once per epoch from per-sample buffers, and the fused Adam kernel is called
+  without ``Optimizer.step``'s Python. Measured on an idle 2-core VM
+  (``locobench perf ppo --task thesis/walker2d --learner-only``): 78.6k samples/s
+  with autograd, 211k with it. ``param`` / ``network`` sigma and RNN policies use
+  autograd.
 * sigma modes (section 2.3.4): ``decay`` -- one sigma for all dimensions,
   exponential from ``sigma_start`` at iteration 0 to ``sigma_end`` at iteration
   ``max_iterations - 1`` (appendix B; with ``max_iterations`` null, over the step
@@ -269,12 +280,13 @@ class PPO:
     ``env_seed`` seeds the rollout episodes (default ``1000 * seed``); ``eval_tags`` are added
     to every curve point this learner logs (e.g. the hybrid's ``niche_id``). ``rollout_envs`` (thesis
     tasks): "vector" (the batched vector env) or "gym" (one single Gym env per slot, its reference;
-    the same numbers).
+    the same numbers). ``backward``: "manual" (FFNN with one sigma per batch: hand-written gradients,
+    :meth:`_update_ffnn_manual`) or "autograd" (its reference; the same numbers, bit for bit).
     """
 
     def __init__(self, task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog,
                  init_flat: np.ndarray | None = None, curve: str = "main", env_seed: int | None = None,
-                 eval_tags: dict | None = None, rollout_envs: str = "vector") -> None:
+                 eval_tags: dict | None = None, rollout_envs: str = "vector", backward: str = "manual") -> None:
         import torch
 
         self.torch = torch
@@ -310,6 +322,9 @@ class PPO:
         if rollout_envs not in ("vector", "gym"):
             raise ValueError(f"argument 'rollout_envs'={rollout_envs!r} is not allowed; allowed values: ['vector', 'gym']")
         self.rollout_envs = rollout_envs
+        if backward not in ("manual", "autograd"):
+            raise ValueError(f"argument 'backward'={backward!r} is not allowed; allowed values: ['manual', 'autograd']")
+        self.backward = backward
         self.n_envs = int(cfg["n_envs"] or cfg["traj_per_batch"])
         self.env_seed = 1000 * self.seed if env_seed is None else int(env_seed)
         self.eval_tags = dict(eval_tags or {})
@@ -332,6 +347,7 @@ class PPO:
         lr, vlr = float(cfg["lr"]), float(cfg["value_lr"] or cfg["lr"])
         groups = ([{"params": self._pol_params + self._val_params, "lr": lr}] if lr == vlr else
                   [{"params": self._pol_params, "lr": lr}, {"params": self._val_params, "lr": vlr}])
+        self._fused = None   # the fused kernel's argument lists (:meth:`_adam`), rebuilt with the optimizer
         try:
             self.opt = torch.optim.Adam(groups, fused=True, **kw)
         except (RuntimeError, TypeError, ValueError):  # a torch without fused CPU Adam
@@ -713,6 +729,8 @@ class PPO:
         tgt_t = torch.as_tensor(batch.targets, dtype=dt)
         if self.spec.recurrent:
             v_rows, p_rows = self._update_rnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
+        elif self.backward == "manual" and self._batch_sigma is not None:
+            v_rows, p_rows = self._update_ffnn_manual(batch, policy, obs_t, act_t, adv_t, tgt_t)
         else:
             v_rows, p_rows = self._update_ffnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
         out = {"value_loss": float(torch.stack(v_rows).double().mean())}
@@ -746,6 +764,137 @@ class PPO:
                 self._step(v_loss, pl)
                 v_rows.append(v_loss.detach())
         return v_rows, p_rows
+
+    def _update_ffnn_manual(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
+        """:meth:`_update_ffnn` with the gradients written by hand: the same numbers, bit for bit (tested).
+
+        For an FFNN with one constant sigma per batch (decay mode, or a burn-in's fixed sigma), the entropy
+        is a constant and every gradient has a short closed form. Each is computed with the same float
+        operations, in the same order, as torch's autograd computes it for :meth:`_update_ffnn`'s losses
+        (mean -> 1/B; square -> 2 r; minimum -> ties split in halves, clamp passes inside [1-eps, 1+eps];
+        exp -> times the ratio; z*z -> 2 z g; division by sigma; tanh_backward; addmm -> g^T x, sum_0 g,
+        g W), so one Adam step gets the same gradient vectors. Saved: the autograd graph (about 40
+        recorded nodes per minibatch), the per-minibatch stats (losses, KL and clip fraction are computed
+        once per epoch from buffers the minibatches write into) and ``Optimizer.step``'s Python (the fused
+        Adam kernel is called directly, :meth:`_adam`). Measured 1.65x samples/s before these last two.
+        """
+        torch, cfg = self.torch, self.cfg
+        mb, clip, n = int(cfg["minibatch"]), float(cfg["clip"]), batch.n
+        s = float(self._batch_sigma)
+        c = 0.5 * math.log(2 * math.pi)
+        const = self.act_dim * (math.log(s) + c)   # as _gauss_log_prob
+        lo, hi = 1.0 - clip, 1.0 + clip
+        tb = torch.ops.aten.tanh_backward
+        pw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._pw]
+        vw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._vw]
+        nv, dt = len(vw), self.dtype
+        # per-sample results the minibatches write into; the stats rows come from them once per epoch
+        res = torch.empty((n, 1), dtype=dt)
+        if policy:
+            log_ratio_b, ratio_b, surr_b = (torch.empty(n, dtype=dt) for _ in range(3))
+        v_rows, p_rows = [], []
+        with torch.no_grad():
+            old_all = self._gauss_log_prob(self._policy_forward(obs_t), act_t)[0] if policy else None
+            for _ in range(int(cfg["epochs"])):
+                perm = torch.as_tensor(self.rng.permutation(n))
+                o, tg = obs_t[perm], tgt_t[perm].unsqueeze(-1)
+                if policy:
+                    a, ad, old = act_t[perm], adv_t[perm], old_all[perm]
+                for st in range(0, n, mb):
+                    e = min(st + mb, n)
+                    x = o[st:e]
+                    two_over_b, minus_one_over_b = _mean_grads(e - st)
+                    # value net: forward, residual r = V - target, dL/dV = 2 r / B, back through the layers
+                    hs, h = [x], x
+                    for i, (_, b, Wt, _, _) in enumerate(vw):
+                        h = torch.addmm(b, h, Wt)
+                        if i < nv - 1:
+                            h = torch.tanh_(h)
+                        hs.append(h)
+                    g = torch.sub(h, tg[st:e], out=res[st:e]) * two_over_b
+                    for i in range(nv - 1, -1, -1):
+                        W, _, _, gW, gb = vw[i]
+                        if i < nv - 1:
+                            g = tb(g, hs[i + 1])
+                        torch.mm(g.t(), hs[i], out=gW)
+                        torch.sum(g, 0, out=gb)
+                        if i:
+                            g = torch.mm(g, W)
+                    if policy:   # clipped surrogate, sigma constant
+                        hs, h = [x], x
+                        for _, b, Wt, _, _ in pw:
+                            h = torch.tanh_(torch.addmm(b, h, Wt))
+                            hs.append(h)
+                        z = (a[st:e] - h) / s
+                        logp = -0.5 * (z * z).sum(-1) - const
+                        lr_ = torch.sub(logp, old[st:e], out=log_ratio_b[st:e])
+                        ratio = torch.exp(lr_, out=ratio_b[st:e])
+                        adv = ad[st:e]
+                        cl = torch.clamp(ratio, lo, hi)
+                        s1, s2 = ratio * adv, cl * adv
+                        torch.minimum(s1, s2, out=surr_b[st:e])
+                        # d min(s1, s2) / d ratio = adv * w: w = 1 inside the clip range, else 1 / 0.5 / 0
+                        # for s1 < / == / > s2 (a tie's halves; the clamp passes nothing outside)
+                        w = torch.where(cl == ratio, 1.0, torch.sign(s2 - s1).mul_(0.5).add_(0.5))
+                        g = (adv * minus_one_over_b).mul_(w).mul_(ratio)   # dL/dlog_ratio
+                        g = (g.unsqueeze(-1) * z).div_(s)                   # dL/dmu
+                        for i in range(len(pw) - 1, -1, -1):
+                            W, _, _, gW, gb = pw[i]
+                            g = tb(g, hs[i + 1])
+                            torch.mm(g.t(), hs[i], out=gW)
+                            torch.sum(g, 0, out=gb)
+                            if i:
+                                g = torch.mm(g, W)
+                    self._adam(policy)
+                v_rows.extend(_row_means(torch, res.squeeze(-1).square(), mb))
+                if policy:
+                    ent = torch.full((n,), self.act_dim * (math.log(s) + c + 0.5), dtype=dt)
+                    pl = -torch.stack(_row_means(torch, surr_b, mb))
+                    ent_coef = float(cfg["ent_coef"])
+                    ent_m = torch.stack(_row_means(torch, ent, mb))
+                    if ent_coef:
+                        pl = pl - ent_coef * ent_m
+                    kl = torch.stack(_row_means(torch, (ratio_b - 1) - log_ratio_b, mb))
+                    cf = torch.stack(_row_means(torch, ((ratio_b - 1).abs() > clip).to(dt), mb))
+                    p_rows.extend(torch.stack([pl, ent_m, kl, cf], 1).unbind(0))
+        return v_rows, p_rows
+
+    def _adam(self, policy: bool) -> None:
+        """:meth:`_step`'s Adam step on gradients already in the buffers (``policy`` False: the value net only).
+
+        Calls torch's fused Adam kernel as ``torch.optim.Adam.step`` does (steps + 1, then
+        ``torch._fused_adam_`` per group), without its per-call Python; falls back to ``step`` while a
+        parameter has no state yet, without the fused kernel, or with gradient clipping.
+        """
+        pol, val = self._pol_flat, self._val_flat
+        if self._fused is None:
+            self._fused = _fused_adam_groups(self.torch, self.opt)
+        fused = self._fused
+        if fused is False or self.cfg["max_grad_norm"] is not None or any(p not in self.opt.state for p in (pol, val)):
+            g = pol.grad
+            if not policy:
+                pol.grad = None
+            if self.cfg["max_grad_norm"] is not None:
+                gn = float(self.cfg["max_grad_norm"])
+                self.torch.nn.utils.clip_grad_norm_(self._val_params, gn)
+                if policy:
+                    self.torch.nn.utils.clip_grad_norm_(self._pol_params, gn)
+            self.opt.step()
+            pol.grad = g
+            self._fused = None   # state may have been created: rebuild the kernel's argument lists
+            return
+        for group, params in fused:
+            keep = [i for i, p in enumerate(params) if policy or p is not pol]
+            if not keep:
+                continue
+            st = [self.opt.state[params[i]] for i in keep]
+            steps = [x["step"] for x in st]
+            self.torch._foreach_add_(steps, 1)
+            self.torch._fused_adam_([params[i] for i in keep], [params[i].grad for i in keep],
+                                    [x["exp_avg"] for x in st], [x["exp_avg_sq"] for x in st], [], steps,
+                                    amsgrad=False, lr=group["lr"], beta1=group["betas"][0],
+                                    beta2=group["betas"][1], weight_decay=group["weight_decay"], eps=group["eps"],
+                                    maximize=False, grad_scale=None, found_inf=None)
 
     def _update_rnn(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
         """Truncated BPTT over chunks of one segment, each from its stored rollout hidden state."""
@@ -842,6 +991,38 @@ class PPO:
             if env is not None:
                 env.close()
                 setattr(self, name, None)
+
+
+def _mean_grads(b: int) -> tuple[float, float]:
+    """The gradients autograd gives a mean over ``b`` rows, per row: 2 / b for a squared residual (2 r times
+    1 / b), -1 / b for a negated mean. As Python floats, which torch rounds to float32 when multiplying:
+    the same numbers as float32's own 1 / b and 2 / b for every b up to 4096 (checked, tests)."""
+    return 2.0 / b, -1.0 / b
+
+
+def _row_means(torch: Any, x: Any, mb: int) -> list:
+    """Means of ``x``'s consecutive slices of ``mb`` rows (the last may be shorter), as 0-d tensors; the
+    same numbers as ``x[s:s + mb].mean()`` per slice (tested)."""
+    n = x.shape[0]
+    k = n // mb
+    out = list(x[: k * mb].view(k, mb).mean(1).unbind(0)) if k else []
+    if n > k * mb:
+        out.append(x[k * mb:].mean())
+    return out
+
+
+def _fused_adam_groups(torch: Any, opt: Any) -> Any:
+    """``[(group, params)]`` for calling ``torch._fused_adam_`` as ``opt.step`` would, or False when ``opt``
+    is not a plain fused Adam (no amsgrad, weight decay 0, not maximizing, float lr) of this torch."""
+    if not hasattr(torch, "_fused_adam_"):
+        return False
+    out = []
+    for g in opt.param_groups:
+        if (not g.get("fused") or g.get("amsgrad") or g.get("maximize") or g.get("weight_decay")
+                or g.get("capturable") or g.get("differentiable") or not isinstance(g["lr"], float)):
+            return False
+        out.append((g, list(g["params"])))
+    return out
 
 
 def ppo_clip_loss(ratio, adv, clip: float):

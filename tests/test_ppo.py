@@ -408,3 +408,68 @@ def test_perf_ppo_thesis_json_has_the_rates_ratio_and_shares(capsys):
     assert out["sb3_steps_per_s"] == max(out["sb3_dummy_steps_per_s"], out["sb3_subproc_steps_per_s"])
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["sb3_steps_per_s"], rel=1e-2)
     assert out["env_steps"] <= 3000 and out["rollout_share"] + out["learner_share"] <= 1.0
+
+
+def _random_batch(task, n, sigma, seed=0):
+    from algorithms.ppo import Batch
+    rng = np.random.default_rng(seed)
+    ends = np.zeros(n, dtype=bool)
+    ends[99::100] = ends[-1] = True
+    return Batch(rng.standard_normal((n, task.obs_dim)), rng.uniform(-1.2, 1.2, (n, task.act_dim)), None,
+                 rng.standard_normal(n), rng.standard_normal(n), ends, [], [], sigma)
+
+
+@pytest.mark.parametrize("cfg", [{}, {"epochs": 2, "ent_coef": 0.01}, {"max_grad_norm": 0.5},
+                                 {"value_lr": 1e-3, "lr": 3e-3}, {"dtype": "float64", "clip": 0.05}])
+def test_hand_written_gradients_equal_autograd_bit_for_bit(cfg):
+    """The learner's hand-written backward (the default) gives autograd's numbers exactly: every logged
+    stat and every parameter after value-only (burn-in) and full updates, a short last minibatch included,
+    with the clip active on a large share of the samples."""
+    task = get_task("thesis/walker2d")
+    b = Budget(env_steps=10**9).bind(lambda s: task.make_env(s))
+    ref = PPO(task, b, 3, {"minibatch": 64, "lr": 3e-3, **cfg}, RunLog(b), backward="autograd")
+    new = PPO(task, b, 3, {"minibatch": 64, "lr": 3e-3, **cfg}, RunLog(b))
+    clipped = []
+    for k, policy in enumerate((False, True, True, False, True)):
+        batch = _random_batch(task, 64 * 6 + 37, 0.4, seed=k)
+        s_ref, s_new = ref.update(batch, policy=policy), new.update(batch, policy=policy)
+        assert s_ref == s_new
+        clipped.append(s_new.get("clip_fraction", 0.0))
+        assert torch.equal(ref._pol_flat, new._pol_flat) and torch.equal(ref._val_flat, new._val_flat)
+    assert max(clipped) > 0.05   # the clipped branch of the surrogate is exercised
+    np.testing.assert_array_equal(ref.mean_flat(), new.mean_flat())
+
+
+def test_hand_written_gradients_train_the_same_run():
+    """Whole runs (rollouts, updates, evaluations) are identical with either backward."""
+    task = get_task("thesis/double_pendulum")
+    out = []
+    for backward in ("autograd", "manual"):
+        b = Budget(env_steps=6000, eval_every=3000, eval_episodes=1).bind(lambda s: task.make_env(s))
+        log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
+        ppo = PPO(task, b, 1, {**FAST, "lr": 1e-3}, log, backward=backward)
+        pol = ppo.learn()
+        ppo.close()
+        out.append((pol.flat, [{k: v for k, v in r.items() if k != "wall_s"} for r in log.scalar_rows]))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    assert out[0][1] == out[1][1] and len(out[0][1]) > 3
+
+
+def test_learner_helpers_round_as_torch():
+    """1/B and 2/B as Python floats round to float32 as float32 division does; row means equal slice means."""
+    from algorithms.ppo import _mean_grads, _row_means
+    for n in range(1, 4097):
+        two, minus_one = _mean_grads(n)
+        assert np.float32(two) == np.float32(2.0) / np.float32(n)
+        assert np.float32(minus_one) == np.float32(-1.0) / np.float32(n)
+    x = torch.randn(64 * 5 + 13, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(torch.stack(_row_means(torch, x, 64)),
+                       torch.stack([x[s:s + 64].mean() for s in range(0, len(x), 64)]))
+    assert len(_row_means(torch, x[:40], 64)) == 1
+
+
+def test_backward_argument_is_checked():
+    task = get_task("thesis/double_pendulum")
+    b = Budget(env_steps=1000).bind(lambda s: task.make_env(s))
+    with pytest.raises(ValueError, match="'backward'.*allowed values"):
+        PPO(task, b, 0, FAST, RunLog(b), backward="numpy")
