@@ -729,7 +729,8 @@ class PPO:
         tgt_t = torch.as_tensor(batch.targets, dtype=dt)
         if self.spec.recurrent:
             v_rows, p_rows = self._update_rnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
-        elif self.backward == "manual" and self._batch_sigma is not None:
+        elif self.backward == "manual" and self._batch_sigma is not None and (not policy or self.sigma_mode == "decay"):
+            # (a policy step in 'param' / 'network' mode also trains sigma parameters: autograd)
             v_rows, p_rows = self._update_ffnn_manual(batch, policy, obs_t, act_t, adv_t, tgt_t)
         else:
             v_rows, p_rows = self._update_ffnn(batch, policy, obs_t, act_t, adv_t, tgt_t)

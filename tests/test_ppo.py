@@ -440,6 +440,20 @@ def test_hand_written_gradients_equal_autograd_bit_for_bit(cfg):
     np.testing.assert_array_equal(ref.mean_flat(), new.mean_flat())
 
 
+@pytest.mark.parametrize("mode", ["param", "network"])
+def test_other_sigma_modes_with_a_fixed_batch_sigma_equal_autograd(mode):
+    """Burn-in batches (value only) take the hand-written path in every sigma mode; a policy step with a
+    fixed batch sigma in 'param' / 'network' mode stays on autograd. Both equal the autograd reference."""
+    task = get_task("thesis/walker2d")
+    b = Budget(env_steps=10**9).bind(lambda s: task.make_env(s))
+    ref = PPO(task, b, 5, {"minibatch": 64, "lr": 3e-3, "sigma_mode": mode}, RunLog(b), backward="autograd")
+    new = PPO(task, b, 5, {"minibatch": 64, "lr": 3e-3, "sigma_mode": mode}, RunLog(b))
+    for k, (policy, sigma) in enumerate(((True, None), (False, 0.6), (True, 0.6), (False, 0.3), (True, None))):
+        batch = _random_batch(task, 64 * 3 + 5, sigma, seed=k)
+        assert ref.update(batch, policy=policy) == new.update(batch, policy=policy)
+        assert torch.equal(ref._pol_flat, new._pol_flat) and torch.equal(ref._val_flat, new._val_flat)
+
+
 def test_hand_written_gradients_train_the_same_run():
     """Whole runs (rollouts, updates, evaluations) are identical with either backward."""
     task = get_task("thesis/double_pendulum")
