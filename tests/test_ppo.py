@@ -334,7 +334,8 @@ def test_ppo_balances_double_pendulum():
     Measured (seed 0, CPU, deterministic; evaluation return at env steps): 267 at 0, 303 at 0.75M, 259
     at 1.0M, 626 at 6.0M, 982 at 7.5M, 1578 at 8.25M, 7049 (>= 6840 = 95% of 7200) at 9.03M, iteration
     1453 of 5000. Wall time: 1661 s with one single Gym env per trajectory (``rollout_envs="gym"``, same
-    numbers) under load from other sessions; 695 s on the vector env (ppo VERSION 2 as committed; the same curve), also under load.
+    numbers) under load from other sessions; 695 s on the vector env (ppo VERSION 2 as committed; the same curve), also under load;
+    146 s with the hand-written gradients (the same curve, 7049 at 9,029,796 steps; idle machine, 2026-12-16).
     """
     task = get_task("thesis/double_pendulum")
     target = 0.95 * task.max_return
