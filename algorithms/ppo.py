@@ -785,10 +785,9 @@ class PPO:
         c = 0.5 * math.log(2 * math.pi)
         const = self.act_dim * (math.log(s) + c)   # as _gauss_log_prob
         lo, hi = 1.0 - clip, 1.0 + clip
-        tb = torch.ops.aten.tanh_backward
         pw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._pw]
         vw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._vw]
-        nv, dt = len(vw), self.dtype
+        dt = self.dtype
         # per-sample results the minibatches write into; the stats rows come from them once per epoch
         res = torch.empty((n, 1), dtype=dt)
         if policy:
@@ -806,27 +805,12 @@ class PPO:
                     x = o[st:e]
                     two_over_b, minus_one_over_b = _mean_grads(e - st)
                     # value net: forward, residual r = V - target, dL/dV = 2 r / B, back through the layers
-                    hs, h = [x], x
-                    for i, (_, b, Wt, _, _) in enumerate(vw):
-                        h = torch.addmm(b, h, Wt)
-                        if i < nv - 1:
-                            h = torch.tanh_(h)
-                        hs.append(h)
-                    g = torch.sub(h, tg[st:e], out=res[st:e]) * two_over_b
-                    for i in range(nv - 1, -1, -1):
-                        W, _, _, gW, gb = vw[i]
-                        if i < nv - 1:
-                            g = tb(g, hs[i + 1])
-                        torch.mm(g.t(), hs[i], out=gW)
-                        torch.sum(g, 0, out=gb)
-                        if i:
-                            g = torch.mm(g, W)
+                    hs = _mlp_forward(torch, vw, x, linear_out=True)
+                    g = torch.sub(hs[-1], tg[st:e], out=res[st:e]) * two_over_b
+                    _mlp_backward(torch, vw, hs, g, linear_out=True)
                     if policy:   # clipped surrogate, sigma constant
-                        hs, h = [x], x
-                        for _, b, Wt, _, _ in pw:
-                            h = torch.tanh_(torch.addmm(b, h, Wt))
-                            hs.append(h)
-                        z = (a[st:e] - h) / s
+                        hs = _mlp_forward(torch, pw, x, linear_out=False)
+                        z = (a[st:e] - hs[-1]) / s
                         logp = -0.5 * (z * z).sum(-1) - const
                         lr_ = torch.sub(logp, old[st:e], out=log_ratio_b[st:e])
                         ratio = torch.exp(lr_, out=ratio_b[st:e])
@@ -839,13 +823,7 @@ class PPO:
                         w = torch.where(cl == ratio, 1.0, torch.sign(s2 - s1).mul_(0.5).add_(0.5))
                         g = (adv * minus_one_over_b).mul_(w).mul_(ratio)   # dL/dlog_ratio
                         g = (g.unsqueeze(-1) * z).div_(s)                   # dL/dmu
-                        for i in range(len(pw) - 1, -1, -1):
-                            W, _, _, gW, gb = pw[i]
-                            g = tb(g, hs[i + 1])
-                            torch.mm(g.t(), hs[i], out=gW)
-                            torch.sum(g, 0, out=gb)
-                            if i:
-                                g = torch.mm(g, W)
+                        _mlp_backward(torch, pw, hs, g, linear_out=False)
                     self._adam(policy)
                 v_rows.extend(_row_means(torch, res.squeeze(-1).square(), mb))
                 if policy:
@@ -992,6 +970,31 @@ class PPO:
             if env is not None:
                 env.close()
                 setattr(self, name, None)
+
+
+def _mlp_forward(torch: Any, layers: list, x: Any, linear_out: bool) -> list:
+    """The activations ``[x, h1, ..., out]`` of tanh layers ``(W, b, W^T, W.grad, b.grad)`` (the last one
+    linear if ``linear_out``), as :meth:`PPO._value_forward` / :meth:`PPO._policy_forward` compute them."""
+    hs, last = [x], len(layers) - 1
+    for i, (_, b, Wt, _, _) in enumerate(layers):
+        h = torch.addmm(b, hs[-1], Wt)
+        hs.append(h if linear_out and i == last else torch.tanh_(h))
+    return hs
+
+
+def _mlp_backward(torch: Any, layers: list, hs: list, g: Any, linear_out: bool) -> None:
+    """Back from ``g`` = dL/d(output) through :func:`_mlp_forward`'s layers, writing each ``W.grad`` and
+    ``b.grad`` in place as autograd's addmm and tanh backward compute them (g^T x, sum_0 g, g W;
+    ``tanh_backward``)."""
+    tb, last = torch.ops.aten.tanh_backward, len(layers) - 1
+    for i in range(last, -1, -1):
+        W, _, _, gW, gb = layers[i]
+        if not (linear_out and i == last):
+            g = tb(g, hs[i + 1])
+        torch.mm(g.t(), hs[i], out=gW)
+        torch.sum(g, 0, out=gb)
+        if i:
+            g = torch.mm(g, W)
 
 
 def _mean_grads(b: int) -> tuple[float, float]:
