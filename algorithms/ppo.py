@@ -684,25 +684,29 @@ class PPO:
     def _step(self, v_loss, p_loss) -> None:
         """One backward of the summed losses (no shared parameters) and one Adam step on both nets.
 
-        Gradients accumulate into the contiguous buffers (:func:`_contiguous`); without a policy loss the
-        policy's vector has no gradient for the step, so Adam leaves it and its state untouched.
+        Gradients accumulate into the contiguous buffers (:func:`_contiguous`); then :meth:`_opt_step`.
         """
-        gn = self.cfg["max_grad_norm"]
-        pol, val = self._pol_flat, self._val_flat
-        val.grad.zero_()
+        self._val_flat.grad.zero_()
         if p_loss is None:
-            g, pol.grad = pol.grad, None
             v_loss.backward()
         else:
-            pol.grad.zero_()
+            self._pol_flat.grad.zero_()
             (v_loss + p_loss).backward()
+        self._opt_step(p_loss is not None)
+
+    def _opt_step(self, policy: bool) -> None:
+        """``max_grad_norm`` clipping and ``Optimizer.step`` on the gradients in the buffers. Without
+        ``policy`` the policy's vector has no gradient for the step, so Adam leaves it and its state untouched."""
+        gn, pol = self.cfg["max_grad_norm"], self._pol_flat
+        g = pol.grad
+        if not policy:
+            pol.grad = None
         if gn is not None:
             self.torch.nn.utils.clip_grad_norm_(self._val_params, float(gn))
-            if p_loss is not None:
+            if policy:
                 self.torch.nn.utils.clip_grad_norm_(self._pol_params, float(gn))
         self.opt.step()
-        if p_loss is None:
-            pol.grad = g
+        pol.grad = g
 
     def _policy_loss(self, logp, ent, old_logp, adv):
         """Clipped surrogate minus the entropy bonus, and the stats row (policy loss, entropy, KL, clip frac)."""
@@ -839,10 +843,10 @@ class PPO:
         return v_rows, p_rows
 
     def _adam(self, policy: bool) -> None:
-        """:meth:`_step`'s Adam step on gradients already in the buffers (``policy`` False: the value net only).
+        """:meth:`_opt_step` on gradients already in the buffers (``policy`` False: the value net only).
 
         Calls torch's fused Adam kernel as ``torch.optim.Adam.step`` does (steps + 1, then
-        ``torch._fused_adam_`` per group), without its per-call Python; falls back to ``step`` while a
+        ``torch._fused_adam_`` per group), without its per-call Python; :meth:`_opt_step` itself while a
         parameter has no state yet, without the fused kernel, or with gradient clipping.
         """
         pol, val = self._pol_flat, self._val_flat
@@ -850,17 +854,7 @@ class PPO:
             self._fused = _fused_adam_groups(self.torch, self.opt)
         fused = self._fused
         if fused is False or self.cfg["max_grad_norm"] is not None or any(p not in self.opt.state for p in (pol, val)):
-            g = pol.grad
-            if not policy:
-                pol.grad = None
-            if self.cfg["max_grad_norm"] is not None:
-                gn = float(self.cfg["max_grad_norm"])
-                self.torch.nn.utils.clip_grad_norm_(self._val_params, gn)
-                if policy:
-                    self.torch.nn.utils.clip_grad_norm_(self._pol_params, gn)
-            self.opt.step()
-            pol.grad = g
-            self._fused = None   # state may have been created: rebuild the kernel's argument lists
+            self._opt_step(policy)
             return
         for group, params in fused:
             keep = [i for i, p in enumerate(params) if policy or p is not pol]
