@@ -321,13 +321,23 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
     parser = argparse.ArgumentParser()
     perf.add_arguments(parser)
     out = perf.run_vec_perf(parser.parse_args(["vec", "--task", "thesis/double_pendulum", "--envs", "6",
-                                               "--seconds", "0.4", "--rounds", "2", "--workers", "2", "--json"]))
+                                               "--seconds", "0.4", "--rounds", "2", "--workers", "2", "--breakdown",
+                                               "--json"]))
     assert out["task"] == "thesis/double_pendulum" and out["envs"] == 6 and out["workers"] == 2
     assert out["env_steps"] > 0 and out["env_steps"] % 6 == 0 and out["steps_per_s"] > 0
     assert out["limit_steps_per_s"] > 0 and len(out["ratio_per_round"]) == out["rounds"] == 2
     # (the ratio is rounded to 3 decimals: abs 1e-3 covers a small ratio on a loaded machine)
     assert out["ratio"] == pytest.approx(out["steps_per_s"] / out["limit_steps_per_s"], rel=1e-2, abs=1e-3)
     assert out["steps_per_cpu_s"] > 0 and out["cpu_ratio"] > 0 and out["info_terms"] is True
+    # --breakdown: the parts of a step in one process (medians of 2 rounds) and the no-waiting ceiling
+    b = out["us_per_step_one_process"]
+    parts = ("mujoco_step", "body_functions", "resets", "share_rest", "api")
+    assert set(b) == {*parts, "total", "limit", "bound_ratio", "bound_ratio_per_round"}
+    assert all(b[k] > 0 for k in (*parts, "limit")) and len(b["bound_ratio_per_round"]) == 2
+    # (medians of 2 rounds are means: the parts sum to the total, up to rounding to 0.01 us)
+    assert sum(b[k] for k in parts) == pytest.approx(b["total"], abs=0.06)
+    assert b["bound_ratio"] == pytest.approx(float(np.median(b["bound_ratio_per_round"])), abs=2e-3)
+    assert b["mujoco_step"] < b["total"] and 0 < b["bound_ratio"] < 2
     # the CLI prints the same keys as JSON
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "perf", "vec", "--task", "thesis/walker2d", "--envs", "3",
                            "--seconds", "0.2", "--rounds", "1", "--workers", "1", "--no-info-terms", "--json"],
@@ -335,7 +345,7 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
                           env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
     assert proc.returncode == 0, proc.stderr
     cli = json.loads(proc.stdout)
-    assert set(cli) == set(out) and cli["info_terms"] is False and cli["workers"] == 1
+    assert set(cli) == set(out) - {"us_per_step_one_process"} and cli["info_terms"] is False and cli["workers"] == 1
     with pytest.raises(SystemExit, match="has no Body"):
         perf.run_vec_perf(parser.parse_args(["vec", "--task", "gym/Pendulum-v1", "--json"]))
 

@@ -20,7 +20,9 @@ quick-profile runs it reaches 2000-3300 individuals by generation 8-10).
 stepping random actions (uniform in [-1, 1], drawn before the timed loop), autoresets included, vs (a)
 the same raw MuJoCo limit as ``ea``, replaying random-action episodes of the same body recorded from the
 single Gym env (reset states and applied controls). Alternating ``--rounds`` as ``ea``; prints both rates,
-``ratio``, per round, and the same per CPU-second (workers' CPU read from ``/proc``).
+``ratio``, per round, and the same per CPU-second (workers' CPU read from ``/proc``). ``--breakdown``
+adds :func:`vec_breakdown`: each part of a step timed in one process against the limit in that process,
+and ``bound_ratio``, the ratio no lockstep design around the same per-step code can pass.
 
 ``ppo``: dispatched to :func:`bench.perf.perf_ppo.run` (ours vs Stable-Baselines3).
 """
@@ -62,6 +64,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     v.add_argument("--no-info-terms", action="store_true", help="leave the reward terms out of the infos")
     v.add_argument("--spin-s", type=float, default=None,
                    help="seconds a process busy-waits before it blocks (default: the vector env's)")
+    v.add_argument("--breakdown", action="store_true",
+                   help="also time each part of a step in one process against the one-process limit (us per "
+                        "env step) and the ratio a wait-free spread over the cores would give")
     v.add_argument("--json", action="store_true", help="print only the JSON object")
     q = sub.add_parser("ppo", help="this PPO vs Stable-Baselines3 PPO, same settings")
     try:
@@ -280,6 +285,95 @@ def random_episodes(task: Any, n_episodes: int, seed: int = 0) -> list[tuple[int
     return out
 
 
+class _Box:
+    """A one-slot stand-in for a queue (``_limit_worker`` run in this process)."""
+
+    def put(self, item: Any) -> None:
+        self.item = item
+
+
+def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]], seconds: float, rounds: int,
+                  info_terms: bool = True) -> dict[str, float]:
+    """Microseconds per env step of each part of :class:`tasks.vector.ThesisVectorEnv`'s step, all ``n``
+    envs in this one process (``workers=1``: no waiting), alternating ``rounds`` times with the limit's
+    replay (``mujoco.rollout``) in this process, medians over the rounds.
+
+    Parts: ``mujoco_step`` (the batch's C step call), ``body_functions`` (the body's ``lockstep_plan``:
+    observation, reward, termination; and ``reward_terms`` for the infos), ``resets`` (autoresets, starts
+    made ahead included), ``share_rest`` (the action clip, copies, truncation checks), ``api`` (``step``
+    outside the share: the action cast, the returned copies, the infos). ``total`` is their sum, ``limit``
+    the replay's us per step, and ``bound_ratio`` = limit / total: the ratio a spread over the cores with
+    no waiting and each process as fast as this one would reach -- the ceiling of any barrier design
+    around this per-step code.
+    """
+    import numpy as np
+
+    from tasks.vector import ThesisVectorEnv
+
+    parts = ("mujoco_step", "body_functions", "resets", "share_rest", "api")
+    pool = np.random.default_rng(2).uniform(-1.0, 1.0, size=(1024, n, task.act_dim))
+    per_round: dict[str, list[float]] = {k: [] for k in (*parts, "total", "limit")}
+    spent: dict[str, float] = {}
+
+    def timed(fn: Any, key: str) -> Any:
+        def wrapper(*a: Any, **k: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
+        return wrapper
+
+    with ThesisVectorEnv(body, n, 0, horizon=task.horizon, workers=1, info_terms=info_terms,
+                         name=task.name) as env:
+        share = env._share  # instance attributes shadow the methods: this env's calls only
+        share.raw_step = timed(share.raw_step, "mujoco_step")
+        share.plan = timed(share.plan, "body_functions")
+        share._resets = timed(share._resets, "resets")
+        share.step = timed(share.step, "share")
+        own = "reward_terms" in vars(body)  # (a method, normally: the patch is then an instance attribute)
+        terms = body.reward_terms
+        body.reward_terms = timed(terms, "body_functions")
+        try:
+            env.reset()
+            k = 0
+            for _ in range(8):  # warm-up
+                env.step(pool[k])
+                k += 1
+            for _ in range(rounds):
+                spent.clear()
+                steps, t0 = 0, time.perf_counter()
+                while True:
+                    for _ in range(16):
+                        env.step(pool[k % len(pool)])
+                        k += 1
+                    steps += 16 * n
+                    total = time.perf_counter() - t0
+                    if total >= seconds / rounds:
+                        break
+                us = {key: v / steps * 1e6 for key, v in spent.items()}
+                inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
+                per_round["mujoco_step"].append(us["mujoco_step"])
+                per_round["body_functions"].append(us["body_functions"])
+                per_round["resets"].append(us["resets"])
+                per_round["share_rest"].append(us["share"] - inner)
+                per_round["api"].append(total / steps * 1e6 - us["share"])
+                per_round["total"].append(total / steps * 1e6)
+                box = _Box()
+                _limit_worker(body, episodes, seconds / rounds, box)
+                per_round["limit"].append(box.item[1] / box.item[0] * 1e6)
+        finally:
+            if own:
+                body.reward_terms = terms
+            else:
+                del body.reward_terms
+    out = {k: round(float(np.median(v)), 2) for k, v in per_round.items()}
+    ratios = np.array(per_round["limit"]) / np.array(per_round["total"])
+    out["bound_ratio"] = round(float(np.median(ratios)), 3)
+    out["bound_ratio_per_round"] = [round(float(r), 3) for r in ratios]
+    return out
+
+
 def run_vec_perf(args: Any) -> dict:
     import os
 
@@ -335,7 +429,9 @@ def run_vec_perf(args: Any) -> dict:
             "ratio_per_round": per_round,
             "steps_per_cpu_s": round(steps / cpu, 1) if cpu > 0 else None,
             "limit_steps_per_cpu_s": round(lim_steps / lim_cpu, 1),
-            "cpu_ratio": round((steps / cpu) / (lim_steps / lim_cpu), 3) if cpu > 0 else None}
+            "cpu_ratio": round((steps / cpu) / (lim_steps / lim_cpu), 3) if cpu > 0 else None,
+            **({"us_per_step_one_process": vec_breakdown(task, task.body(), args.envs, episodes, args.seconds, rounds,
+                                                         not args.no_info_terms)} if args.breakdown else {})}
 
 
 def main(args: Any) -> int:
@@ -357,6 +453,12 @@ def main(args: Any) -> int:
             print(f"  raw MuJoCo mj_step limit, same body's random-action episodes: {out['limit_steps_per_s']:,.0f} steps/s")
             print(f"  ratio: {out['ratio']:.2f}, per round {out['ratio_per_round']}   (per CPU-second: "
                   f"{out['steps_per_cpu_s']} vs {out['limit_steps_per_cpu_s']:,.0f}, ratio {out['cpu_ratio']})")
+            if "us_per_step_one_process" in out:
+                b = out["us_per_step_one_process"]
+                print("  one process, us per env step: " + ", ".join(
+                    f"{k} {b[k]}" for k in ("mujoco_step", "body_functions", "resets", "share_rest", "api", "total")))
+                print(f"  one-process limit {b['limit']} us per step: bound_ratio {b['bound_ratio']} (the ratio with "
+                      f"no waiting at all), per round {b['bound_ratio_per_round']}")
         return 0
     out = run_ea_perf(args)
     if args.json:
