@@ -338,6 +338,9 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
     assert sum(b[k] for k in parts) == pytest.approx(b["total"], abs=0.06)
     assert b["bound_ratio"] == pytest.approx(float(np.median(b["bound_ratio_per_round"])), abs=2e-3)
     assert b["mujoco_step"] < b["total"] and 0 < b["bound_ratio"] < 2
+    nb = out["without_barrier"]
+    assert nb["envs_per_process"] == 3 and len(nb["ratio_per_round"]) == 2 and nb["steps_per_s"] > 0
+    assert nb["ratio"] == pytest.approx(nb["steps_per_s"] / nb["limit_steps_per_s"], rel=1e-2, abs=1e-3)
     # the CLI prints the same keys as JSON
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "perf", "vec", "--task", "thesis/walker2d", "--envs", "3",
                            "--seconds", "0.2", "--rounds", "1", "--workers", "1", "--no-info-terms", "--json"],
@@ -345,7 +348,7 @@ def test_perf_vec_reports_both_rates_and_the_ratio():
                           env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
     assert proc.returncode == 0, proc.stderr
     cli = json.loads(proc.stdout)
-    assert set(cli) == set(out) - {"us_per_step_one_process"} and cli["info_terms"] is False and cli["workers"] == 1
+    assert set(cli) == set(out) - {"us_per_step_one_process", "without_barrier"} and cli["info_terms"] is False and cli["workers"] == 1
     with pytest.raises(SystemExit, match="has no Body"):
         perf.run_vec_perf(parser.parse_args(["vec", "--task", "gym/Pendulum-v1", "--json"]))
 

@@ -22,7 +22,8 @@ the same raw MuJoCo limit as ``ea``, replaying random-action episodes of the sam
 single Gym env (reset states and applied controls). Alternating ``--rounds`` as ``ea``; prints both rates,
 ``ratio``, per round, and the same per CPU-second (workers' CPU read from ``/proc``). ``--breakdown``
 adds :func:`vec_breakdown`: each part of a step timed in one process against the limit in that process,
-and ``bound_ratio``, the ratio no lockstep design around the same per-step code can pass.
+and ``bound_ratio``, the ratio no lockstep design around the same per-step code can pass; and
+:func:`vec_without_barrier`: one independent one-process vector env per core, every core busy, no barrier.
 
 ``ppo``: dispatched to :func:`bench.perf.perf_ppo.run` (ours vs Stable-Baselines3).
 """
@@ -374,6 +375,53 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
     return out
 
 
+def _halves_worker(task_name: str, n: int, seconds: float, queue: Any) -> None:
+    """A one-process vector env of ``n`` envs stepping random actions for ``seconds``: put (steps, s)."""
+    import numpy as np
+
+    from tasks.registry import get_task
+    from tasks.vector import ThesisVectorEnv
+
+    task = get_task(task_name)
+    pool = np.random.default_rng(3).uniform(-1.0, 1.0, size=(1024, n, task.act_dim))
+    with ThesisVectorEnv(task.body(), n, 0, horizon=task.horizon, workers=1, name=task.name) as env:
+        env.reset()
+        for k in range(8):  # warm-up
+            env.step(pool[k])
+        steps, k, t0 = 0, 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            for _ in range(16):
+                env.step(pool[k % len(pool)])
+                k += 1
+            steps += 16 * n
+        queue.put((steps, time.perf_counter() - t0))
+
+
+def vec_without_barrier(task: Any, body: Any, n: int, workers: int, episodes: list[tuple[int, Any]],
+                        seconds: float, rounds: int) -> dict[str, Any]:
+    """``workers`` processes at once, each with its own one-process vector env of ``n / workers`` envs
+    (its own API calls, nothing shared, no waiting for one another), alternating ``rounds`` times with
+    the limit on as many processes: the rate of the per-step code with every core busy and no barrier."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    k = max(1, n // workers)
+    rates, limits = [], []
+    for _ in range(rounds):
+        queue = ctx.Queue()
+        procs = [ctx.Process(target=_halves_worker, args=(task.name, k, seconds / rounds, queue))
+                 for _ in range(workers)]
+        for p in procs:
+            p.start()
+        rates.append(sum(s / dt for s, dt in (queue.get() for _ in procs)))
+        for p in procs:
+            p.join()
+        l_steps, l_s, _ = measure_limit(body, episodes, seconds / rounds, workers)
+        limits.append(l_steps / l_s)
+    per_round = [round(r / lim, 3) for r, lim in zip(rates, limits)]
+    return {"envs_per_process": k, "steps_per_s": round(sum(rates) / rounds, 1),
+            "limit_steps_per_s": round(sum(limits) / rounds, 1), "ratio": round(sum(rates) / sum(limits), 3),
+            "ratio_per_round": per_round}
+
+
 def run_vec_perf(args: Any) -> dict:
     import os
 
@@ -431,7 +479,9 @@ def run_vec_perf(args: Any) -> dict:
             "limit_steps_per_cpu_s": round(lim_steps / lim_cpu, 1),
             "cpu_ratio": round((steps / cpu) / (lim_steps / lim_cpu), 3) if cpu > 0 else None,
             **({"us_per_step_one_process": vec_breakdown(task, task.body(), args.envs, episodes, args.seconds, rounds,
-                                                         not args.no_info_terms)} if args.breakdown else {})}
+                                                         not args.no_info_terms),
+                "without_barrier": vec_without_barrier(task, body, args.envs, workers, episodes, args.seconds,
+                                                       rounds)} if args.breakdown else {})}
 
 
 def main(args: Any) -> int:
@@ -459,6 +509,10 @@ def main(args: Any) -> int:
                     f"{k} {b[k]}" for k in ("mujoco_step", "body_functions", "resets", "share_rest", "api", "total")))
                 print(f"  one-process limit {b['limit']} us per step: bound_ratio {b['bound_ratio']} (the ratio with "
                       f"no waiting at all), per round {b['bound_ratio_per_round']}")
+                nb = out["without_barrier"]
+                print(f"  {out['workers']} processes with their own one-process vector env of {nb['envs_per_process']} "
+                      f"envs (no barrier): {nb['steps_per_s']:,.0f} vs limit {nb['limit_steps_per_s']:,.0f} steps/s, "
+                      f"ratio {nb['ratio']}, per round {nb['ratio_per_round']}")
         return 0
     out = run_ea_perf(args)
     if args.json:
