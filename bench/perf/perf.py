@@ -127,6 +127,17 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
     return steps, steps / rate, cpu
 
 
+def _timed(fn: Any, key: str, spent: dict[str, float]) -> Any:
+    """``fn`` that adds the seconds of each call to ``spent[key]``."""
+    def wrapper(*a: Any, **k: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fn(*a, **k)
+        finally:
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
+    return wrapper
+
+
 def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> dict[str, float]:
     """Microseconds per individual-step of each part of one in-process lockstep evaluation of a Xavier
     population: MuJoCo stepping, forward pass, resets and refills, the body's functions, the rest."""
@@ -141,13 +152,7 @@ def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> 
     spent: dict[str, float] = {}
 
     def timed(fn, key):
-        def wrapper(*a, **k):
-            t0 = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
-        return wrapper
+        return _timed(fn, key, spent)
 
     def timed_plan(key):  # the lockstep loop runs the forward pass and body functions through plans it makes
         def patch(make_plan):
@@ -317,13 +322,7 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
     spent: dict[str, float] = {}
 
     def timed(fn: Any, key: str) -> Any:
-        def wrapper(*a: Any, **k: Any) -> Any:
-            t0 = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
-        return wrapper
+        return _timed(fn, key, spent)
 
     with ThesisVectorEnv(body, n, 0, horizon=task.horizon, workers=1, info_terms=info_terms,
                          name=task.name) as env:
