@@ -291,6 +291,24 @@ def random_episodes(task: Any, n_episodes: int, seed: int = 0) -> list[tuple[int
     return out
 
 
+def _step_random(env: Any, pool: Any, k: int, seconds: float) -> tuple[int, float, int, int]:
+    """Step ``env`` with the rows of ``pool`` from ``k`` on (cycled), 16 calls at a time, until ``seconds``
+    have passed: (env steps, seconds, episodes ended, the next ``k``). The one timed loop of ``perf vec``."""
+    import numpy as np
+
+    steps = ended = 0
+    t0 = time.perf_counter()
+    while True:
+        for _ in range(16):
+            _, _, term, trunc, _ = env.step(pool[k % len(pool)])
+            ended += int(np.count_nonzero(term | trunc))
+            k += 1
+        steps += 16 * env.num_envs
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return steps, elapsed, ended, k
+
+
 class _Box:
     """A one-slot stand-in for a queue (``_limit_worker`` run in this process)."""
 
@@ -307,7 +325,8 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
     Parts: ``mujoco_step`` (the batch's C step call), ``body_functions`` (the body's ``lockstep_plan``:
     observation, reward, termination; and ``reward_terms`` for the infos), ``resets`` (autoresets, starts
     made ahead included), ``share_rest`` (the action clip, copies, truncation checks), ``api`` (``step``
-    outside the share: the action cast, the returned copies, the infos). ``total`` is their sum, ``limit``
+    outside the share: the action cast, the returned copies, the infos; and the timed loop's own count of
+ended episodes, as in the main measurement). ``total`` is their sum, ``limit``
     the replay's us per step, and ``bound_ratio`` = limit / total: the ratio a spread over the cores with
     no waiting and each process as fast as this one would reach -- the ceiling of any barrier design
     around this per-step code.
@@ -342,15 +361,7 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
                 k += 1
             for _ in range(rounds):
                 spent.clear()
-                steps, t0 = 0, time.perf_counter()
-                while True:
-                    for _ in range(16):
-                        env.step(pool[k % len(pool)])
-                        k += 1
-                    steps += 16 * n
-                    total = time.perf_counter() - t0
-                    if total >= seconds / rounds:
-                        break
+                steps, total, _, k = _step_random(env, pool, k, seconds / rounds)
                 us = {key: v / steps * 1e6 for key, v in spent.items()}
                 inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
                 per_round["mujoco_step"].append(us["mujoco_step"])
@@ -387,13 +398,8 @@ def _halves_worker(task_name: str, n: int, seconds: float, queue: Any) -> None:
         env.reset()
         for k in range(8):  # warm-up
             env.step(pool[k])
-        steps, k, t0 = 0, 0, time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            for _ in range(16):
-                env.step(pool[k % len(pool)])
-                k += 1
-            steps += 16 * n
-        queue.put((steps, time.perf_counter() - t0))
+        steps, elapsed, _, _ = _step_random(env, pool, 0, seconds)
+        queue.put((steps, elapsed))
 
 
 def vec_without_barrier(task: Any, body: Any, n: int, workers: int, episodes: list[tuple[int, Any]],
@@ -449,17 +455,9 @@ def run_vec_perf(args: Any) -> dict:
             env.step(pool[k])
         pids = [p.pid for p in env._procs]
         for _ in range(rounds):
-            r_steps, k = 0, 0
             c0, p0 = time.process_time(), [_proc_cpu_s(p) for p in pids]
-            t0 = time.perf_counter()
-            while True:
-                _, _, term, trunc, _ = env.step(pool[k % len(pool)])
-                ended += int(np.count_nonzero(term | trunc))
-                r_steps += args.envs
-                k += 1
-                if k % 16 == 0 and time.perf_counter() - t0 >= args.seconds / rounds:
-                    break
-            r_s = time.perf_counter() - t0
+            r_steps, r_s, r_ended, _ = _step_random(env, pool, 0, args.seconds / rounds)
+            ended += r_ended
             cpu += time.process_time() - c0 + sum(_proc_cpu_s(p) - c for p, c in zip(pids, p0))
             steps, elapsed = steps + r_steps, elapsed + r_s
             l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
