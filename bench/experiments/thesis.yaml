@@ -79,6 +79,8 @@ profiles:
   # method the same budget on a task); neither claim compares final returns at equal budget (one
   # compares steps-to-reach, where a run that never reaches counts as slower, the other each method
   # against the maximum), and the leaderboard ranks only within equal-budget blocks.
+  # Both rows are evaluated every 250k env steps, so steps-to-reach is read at the same resolution on
+  # either side (the claim also interpolates between evaluations and reports the read-out bound).
   # Hyper-parameters: appendix B throughout (the methods' defaults); the only change from them is
   # sb3_sac's learning_starts (see the method list).
   #
@@ -100,7 +102,7 @@ profiles:
          eval_every: 250_000, eval_episodes: 3,
          why: "claims 5.1 (max) and fig 5.2 (EA faster): 10 new seeds after a 5-seed pilot, ~2.5x the measured 3.2M steps to 95%"}
       - {task: thesis/double_pendulum, methods: [ppo], seeds: [5, 6, 7, 8, 9, 10, 11, 12, 13, 14], env_steps: 20_000_000,
-         eval_every: 500_000, eval_episodes: 3,
+         eval_every: 250_000, eval_episodes: 3,
          why: "claims 5.1 (max) and fig 5.2 (EA faster): 10 new seeds after a 5-seed pilot, ~2.2x the measured 9.03M steps to 95%"}
 
   # ---------------------------------------------------------------------------
