@@ -86,7 +86,8 @@ from typing import Any
 import numpy as np
 
 from algorithms.advantages import estimate
-from algorithms.base import Budget, Method, RunLog, TrainingDiverged, merge_config
+from algorithms.base import BUDGET_TRUNCATED, Budget, Method, RunLog, TrainingDiverged, merge_config
+from algorithms.metering import own_ends
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
 from algorithms.population_eval import episode_seed
 from algorithms.registry import register
@@ -95,9 +96,21 @@ VERSION = "2"
 
 _NOISE_BLOCK = 256  # exploration-noise draws per block (any block size gives the same numbers)
 
-#: appendix B's PPO_max_iterations per thesis task (tables B.1-B.4)
-MAX_ITERATIONS: dict[str, int] = {"thesis/double_pendulum": 5000, "thesis/walker2d": 15000,
-                                  "thesis/quadruped": 12000, "thesis/humanoid": 40000}
+#: Appendix B, tables B.1-B.4, per thesis task: (PPO_max_iterations, PPO_traj_per_batch, simulated steps
+#: per trajectory). Table B.4 lists 2000 steps for the humanoid, whose 10 s horizon is 2500.
+APPENDIX_B: dict[str, tuple[int, int, int]] = {
+    "thesis/double_pendulum": (5000, 16, 6000), "thesis/walker2d": (15000, 32, 2000),
+    "thesis/quadruped": (12000, 32, 2500), "thesis/humanoid": (40000, 32, 2000)}
+MAX_ITERATIONS: dict[str, int] = {t: it for t, (it, _, _) in APPENDIX_B.items()}
+
+
+def appendix_b_budget(task: str) -> int:
+    """The thesis's env-step budget of ``task``: iterations x trajectories per batch x steps per trajectory
+    (an upper bound: trajectories that end early are shorter). The one source of these numbers."""
+    if task not in APPENDIX_B:
+        raise KeyError(f"no appendix B budget for task {task!r}; thesis tasks: {sorted(APPENDIX_B)}")
+    iterations, trajectories, steps = APPENDIX_B[task]
+    return iterations * trajectories * steps
 
 #: One line per config key (the CLI's --help and the docs read this).
 CONFIG_DOC: dict[str, str] = {
@@ -149,7 +162,7 @@ def default_config(task: Any) -> dict:
         "lr": 1e-4 if pendulum else (5e-5 if thesis else 3e-4), "value_lr": None,
         "adam_eps": 1e-6, "adam_betas": [0.9, 0.999],
         "max_iterations": MAX_ITERATIONS.get(str(getattr(task, "name", ""))),
-        "traj_per_batch": 16 if pendulum else 32,
+        "traj_per_batch": APPENDIX_B[str(task.name)][1] if str(getattr(task, "name", "")) in APPENDIX_B else 32,
         # Reference tasks: cap a batch at 4096 steps (32 x 1000-step episodes would be 32k).
         "max_steps_per_batch": None if thesis else 4096,
         "minibatch": 64, "epochs": 1, "clip": 0.2, "gamma": 0.995,
@@ -232,7 +245,8 @@ class _EnvPool:
         obs = np.zeros((self.n,) + self.envs[0].observation_space.shape)
         r, term, trunc = np.zeros(self.n), np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
         for s in np.flatnonzero(live).tolist():
-            obs[s], r[s], term[s], trunc[s], _ = self.envs[s].step(actions[s])
+            obs[s], r[s], term[s], trunc[s], info = self.envs[s].step(actions[s])
+            trunc[s] &= not info.get(BUDGET_TRUNCATED, False)   # the budget's end is this batch's own cut
         return obs, r, term, trunc
 
     def close(self) -> None:
@@ -265,7 +279,9 @@ class _VectorPool:
     def step(self, live: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The envs that did not end step (``live`` is exactly them); the others' rows are their final
         observation, reward 0 and False flags (DISABLED autoreset), their actions ignored."""
-        obs, r, term, trunc, _ = self.venv.step(actions)
+        obs, r, term, trunc, info = self.venv.step(actions)
+        if BUDGET_TRUNCATED in info:   # the budget's end is this batch's own cut (the step cap)
+            trunc = trunc & ~info[BUDGET_TRUNCATED]
         return obs, np.asarray(r, dtype=np.float64), term, trunc
 
     def close(self) -> None:
@@ -589,6 +605,7 @@ class PPO:
             sig = fixed if fixed is not None else np.exp(log_sig)
             a = mu + sig * self.rng.standard_normal(mu.shape)
             nobs, r, dones, infos = venv.step(np.clip(a, -1.0, 1.0).astype(np.float32))
+            dones = own_ends(dones, infos)   # the budget's end is this batch's own cut (the step cap)
             nobs = np.asarray(nobs, dtype=np.float64)
             next_obs, term = nobs, np.zeros(n, dtype=bool)
             if dones.any():

@@ -51,6 +51,19 @@ class SynthRun:
     over_budget: int = 0
     #: spec.json overrides (e.g. another run_id for a stale record)
     run_id: str | None = None
+    #: env steps the run trained (the curve ends there; status.json env_steps_used); None: the budget
+    steps_used: int | None = None
+    #: status.json stopped_by ("env_steps", "wall_s", "method"); None: not written
+    stopped_by: str | None = None
+    #: the budget's wall_s limit in spec.json (None: no limit)
+    wall_limit: float | None = None
+    #: a record from before status.json had env_steps_used/stopped_by: steps_used goes to
+    #: provenance.json env_steps instead
+    legacy: bool = False
+    #: write validation returns (status.json final_validation_mean; candidates' final_validation): the
+    #: evaluation return plus validation_noise x |final| x N(0, 1) (seeded), as another set of episodes gives
+    validation: bool = True
+    validation_noise: float = 0.01
 
 
 def run_id_of(r: SynthRun, experiment: str, profile: str) -> str:
@@ -60,7 +73,10 @@ def run_id_of(r: SynthRun, experiment: str, profile: str) -> str:
 
 
 def _curve(r: SynthRun, rng: np.random.Generator, final: float, start: int = 0, tag: str = "main") -> pd.DataFrame:
-    steps = np.arange(start, r.budget + 1, r.eval_every, dtype=np.int64)
+    hi = r.budget if r.steps_used is None else r.steps_used
+    steps = np.arange(start, hi + 1, r.eval_every, dtype=np.int64)
+    if r.steps_used is not None and steps[-1] != hi:
+        steps = np.append(steps, np.int64(hi))
     if r.over_budget:
         steps[-1] = r.budget + r.over_budget
     if r.step_jitter:
@@ -88,12 +104,13 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
     d = Path(root) / experiment / profile / "runs" / rid
     (d / "extras").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(int(hashlib.sha1(rid.encode()).hexdigest()[:8], 16))
+    vrng = np.random.default_rng([int(hashlib.sha1(rid.encode()).hexdigest()[:8], 16), 1])  # validation draws
     label = r.label or r.method
     spec = {
         "run_id": rid, "experiment": experiment, "profile": profile, "task": r.task, "method": r.method,
         "label": label, "variant": r.variant, "seed": r.seed,
         "config": {"policy": r.variant},
-        "budget": {"env_steps": r.budget, "wall_s": None, "eval_every": r.eval_every, "eval_episodes": 5},
+        "budget": {"env_steps": r.budget, "wall_s": r.wall_limit, "eval_every": r.eval_every, "eval_episodes": 5},
         "versions": {"locobench": "0.1.0", "synthetic": "1"},
     }
     files: dict[str, bytes] = {"spec.json": store.json_bytes(spec)}
@@ -101,7 +118,8 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
         "versions": {"locobench": "0.1.0", "python": "3.11", "mujoco": "synthetic", "numpy": np.__version__},
         "git_commit": "0" * 40, "git_dirty": False, "host": "synthetic-host", "cpu": "synthetic cpu",
         "start": "2024-01-01T00:00:00", "end": "2024-01-01T00:01:00", "wall_s": r.wall_s,
-        "cpu_s": r.wall_s, "steps_per_s": r.budget / r.wall_s})
+        "cpu_s": r.wall_s, "steps_per_s": r.budget / r.wall_s,
+        **({"env_steps": r.steps_used} if r.legacy and r.steps_used is not None else {})})
     curve = _curve(r, rng, r.final)
     cand_rows = []
     if r.candidates:
@@ -114,6 +132,9 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
                               "ea_fitness": float(0.3 * fin + 100 * k), "handoff_return": float(0.3 * fin),
                               "final_return": float(c["return_mean"].iloc[-1]), "curve": f"candidate-{k}",
                               "ea_steps": handoff})
+            if r.validation:
+                cand_rows[-1]["final_validation"] = float(
+                    c["return_mean"].iloc[-1] + r.validation_noise * abs(fin) * vrng.standard_normal())
         files["extras/candidates.parquet"] = _pq(pd.DataFrame(cand_rows))
     if r.niches:
         rows = []
@@ -141,6 +162,13 @@ def write_run(root: Path, r: SynthRun, experiment: str = "synthetic", profile: s
         return d
     status = {"state": r.state, "error": None if r.state == "done" else "synthetic failure",
               "traceback": None, "final_return_mean": final_mean if r.state == "done" else None}
+    if r.validation and r.state == "done":
+        status["final_validation_mean"] = final_mean + r.validation_noise * abs(r.final) * float(vrng.standard_normal())
+    if not r.legacy:
+        if r.steps_used is not None:
+            status["env_steps_used"] = int(r.steps_used)
+        if r.stopped_by is not None:
+            status["stopped_by"] = r.stopped_by
     if r.corrupt == "bad-curve":  # status lists a file that does not parse, as a torn write would leave
         store.write_record(d, files, status)
         return d
@@ -195,9 +223,13 @@ def thesis_like_runs(seeds: int = 3, budget: int = 100_000, corrupt: bool = True
     return out
 
 
-def make_thesis_results(root: Path, experiment: str = "thesis", profile: str = "smoke", seeds: int = 3,
+def make_thesis_results(root: Path, experiment: str = "thesis-synthetic", profile: str = "smoke", seeds: int = 3,
                         corrupt: bool = True, budget: int = 100_000) -> Path:
-    """Write :func:`thesis_like_runs` under ``root``; return ``root/<experiment>/<profile>``."""
+    """Write :func:`thesis_like_runs` under ``root``; return ``root/<experiment>/<profile>``.
+
+    The default experiment name is not a real experiment: under ``thesis/smoke`` the readers bind to
+    the real thesis expansion (:func:`bench.analysis.aggregate.load_tables`), whose run ids these
+    synthetic records do not have, so every folder would be stale."""
     return write_runs(root, thesis_like_runs(seeds, budget, corrupt), experiment, profile)
 
 

@@ -45,8 +45,8 @@ def test_the_bootstrap_ci_alone_would_decide_3_vs_3():
     # the reason the exact test is required: the CI collapses to [1, 1] without overlap at any n
     p, lo, hi = claims.stats.probability_of_improvement([1.0, 1.1, 1.2], [0.0, 0.1, 0.2], reps=REPS)
     assert (p, lo, hi) == (1.0, 1.0, 1.0)
-    assert claims.mann_whitney([1.0, 1.1, 1.2], [0.0, 0.1, 0.2]) == pytest.approx(0.1)  # 2 / C(6, 3)
-    assert claims.mann_whitney(*SEP5) == pytest.approx(2 / 252)
+    assert claims.mann_whitney([1.0, 1.1, 1.2], [0.0, 0.1, 0.2]).p_value == pytest.approx(0.1)  # 2 / C(6, 3)
+    assert claims.mann_whitney(*SEP5).p_value == pytest.approx(2 / 252)
 
 
 def test_tost_hand_computed():
@@ -75,8 +75,9 @@ EXPECTED = {  # thesis-like data (tests/synthetic.py) at the full budget, 5 seed
     "EA and PPO both reach the double pendulum's theoretical maximum": claims.REPRODUCED,
     "EA needs fewer env steps than PPO to solve the double pendulum": claims.REPRODUCED,
     "PPO beats EA on walker2d in the long run": claims.REPRODUCED,
-    "The best hybrid candidate beats PPO on walker2d": claims.REPRODUCED,
-    "One walker2d niche ends far worse than plain PPO": claims.REPRODUCED,
+    # best (worst) of 5 candidates against the best (worst) of 5 PPO runs: 5 PPO seeds are one group
+    "The best hybrid candidate beats PPO on walker2d": claims.INCONCLUSIVE,
+    "One walker2d niche ends far worse than plain PPO": claims.INCONCLUSIVE,
     "EA, PPO and the hybrid are alike on the quadruped": claims.REPRODUCED,
     "EA and PPO are even on the humanoid": claims.REPRODUCED,
     "The hybrid adds nothing over PPO on the humanoid": claims.REPRODUCED,
@@ -95,6 +96,7 @@ def test_thesis_like_data_verdicts(thesis_like):
     assert thesis_like.loc["PPO beats EA on walker2d in the long run", "p_value"] == pytest.approx(2 / 252)
     hb = thesis_like.loc["The best hybrid candidate beats PPO on walker2d"]
     assert "equal PPO steps" in hb.reason and "EA phase cost a median 30,000 env steps" in hb.reason
+    assert "has 1 finished in-budget seed(s)" in hb.reason and "1 group(s) from 5 PPO runs" in hb.reason
     for name in ("The hybrid adds nothing over PPO on the humanoid", "The hybrid achieves the best results on the humanoid"):
         assert "fig 5.10" in thesis_like.loc[name, "reason"] and "6.1" in thesis_like.loc[name, "reason"]
     assert (thesis_like.budget_fraction.dropna() == 1.0).all()
@@ -130,12 +132,11 @@ def test_reach_is_positive_at_any_budget_negative_only_at_full(tmp_path):
 
 
 def test_a_claim_that_raises_is_an_error_and_the_others_still_run(tmp_path, monkeypatch):
-    def boom(*a, **k):
-        raise RuntimeError("synthetic bug")
-    monkeypatch.setattr(claims, "CLAIMS", [boom, claims.claim_rnn_beats_ffnn])
+    broken = claims.ClaimSpec("a broken claim", "x", "quote", "no_such_kind", DP, (claims.EA,))
+    monkeypatch.setattr(claims, "CLAIMS", [broken, claims.CLAIMS[-1]])
     df = claims.check_claims(aggregate.load_tables(tmp_path / "none"), reps=REPS)
     assert list(df.verdict) == [claims.ERROR, claims.INCONCLUSIVE]
-    assert "RuntimeError: synthetic bug" in df.reason.iloc[0]
+    assert "KeyError" in df.reason.iloc[0] and "no_such_kind" in df.reason.iloc[0]
 
 
 def test_candidates_fall_back_to_the_env_step_meter_and_say_so(tmp_path):
@@ -148,38 +149,168 @@ def test_candidates_fall_back_to_the_env_step_meter_and_say_so(tmp_path):
     assert np.allclose(np.sort(x.values), np.sort(t.candidates.groupby("run_id").final_return.max().to_numpy()))
 
 
-def test_hybrid_candidate_is_chosen_on_validation_not_on_the_evaluation_returns():
-    """The 'best' candidate compared with PPO is the one best on validation episodes (extras
-    candidates.final_validation), even when another candidate scores higher on the evaluation seeds."""
-    from bench.analysis.aggregate import Tables
-    from bench.analysis.claims import candidate_scores
+def test_hybrid_candidate_is_chosen_on_validation_not_on_the_evaluation_returns(tmp_path):
+    """The best (worst) candidate is the one best (worst) on validation episodes, even when another
+    scores higher on the evaluation seeds; PPO's runs, K at a time, are chosen the same way."""
+    # candidate 0 is best on evaluation (9000) but worst on validation; candidate 1 wins validation
+    hy = [SynthRun(W, "hybrid", s, 8000.0, candidates=[(0, 9000.0), (1, 7000.0)], validation=False) for s in range(2)]
+    ppo = [SynthRun(W, "ppo", s, 6000.0 + 100 * s) for s in range(4)]
+    t = aggregate.load_tables(write_runs(tmp_path, hy + ppo))
+    ca = t.candidates.copy()
+    ca["final_validation"] = np.where(ca.candidate == 0, 10.0, 20.0)
+    t.candidates = ca
+    best, ppo_best, how = claims.candidate_scores(t, W, "best")
+    assert best.values.size == 2 and np.all(np.abs(best.values - 7000.0) < 500)  # candidate 1, not 0
+    worst, ppo_worst, _ = claims.candidate_scores(t, W, "worst")
+    assert np.all(np.abs(worst.values - 9000.0) < 500)
+    # PPO: seeds (0, 1) and (2, 3) form the groups of K = 2; the validation returns follow the finals
+    assert ppo_best.values.size == 2 and ppo_best.values[0] > ppo_worst.values[0]
+    assert "best of 2 candidates chosen on validation episodes" in how and "2 group(s) from 4 PPO runs" in how
+    # without candidate validation numbers the side is empty, and the claim says why
+    t.candidates = ca.drop(columns="final_validation")
+    b2, _, how2 = claims.candidate_scores(t, W, "best")
+    assert b2.values.size == 0 and "no candidate validation numbers" in how2
 
-    w = "thesis/walker2d"
-    runs = pd.DataFrame({"run_id": ["h0", "p0"], "task": [w, w], "label": ["hybrid", "ppo"],
-                         "method": ["hybrid", "ppo"], "variant": ["ffnn", "ffnn"], "seed": [0, 0],
-                         "budget_env_steps": [5000, 1000], "final_return_mean": [0.0, 50.0]})
-    rows = []
-    for k, final in enumerate([300.0, 100.0]):   # candidate-0 is best on the evaluation seeds
-        for ps, r in [(0, 10.0), (1000, final)]:
-            rows.append({"run_id": "h0", "curve": f"candidate-{k}", "env_steps": 1000 + k * 2000 + ps,
-                         "ppo_steps": ps, "return_mean": r})
-    rows += [{"run_id": "p0", "curve": "main", "env_steps": s, "ppo_steps": np.nan, "return_mean": r}
-             for s, r in [(0, 0.0), (1000, 50.0)]]
-    curves = pd.DataFrame(rows)
-    curves_ps = curves.copy()
-    cand = pd.DataFrame({"run_id": ["h0", "h0"], "candidate": [0, 1], "curve": ["candidate-0", "candidate-1"],
-                         "final_validation": [20.0, 80.0], "ea_steps": [1000, 1000]})  # candidate-1 wins validation
-    empty = pd.DataFrame()
-    # ppo_steps on candidate curves only (PPO's main curve has none): the reader checks the candidates'
-    curves_ps.loc[curves_ps.curve == "main", "ppo_steps"] = np.nan
-    t = Tables(runs=runs, curves=curves_ps, excluded=empty, niches=empty, candidates=cand, provenance=[])
-    best, ppo, how = candidate_scores(t, w, "best")
-    assert best.values.tolist() == [100.0] and ppo.values.tolist() == [50.0]
-    assert "chosen on validation episodes" in how
-    worst, _, _ = candidate_scores(t, w, "worst")
-    assert worst.values.tolist() == [300.0]          # worst on validation is candidate-0
-    # without validation numbers it falls back to the evaluation returns, and says so
-    t2 = Tables(runs=runs, curves=curves_ps, excluded=empty, niches=empty, candidates=cand.drop(columns="final_validation"),
-                provenance=[])
-    best2, _, how2 = candidate_scores(t2, w, "best")
-    assert best2.values.tolist() == [300.0] and "no validation numbers" in how2
+
+def test_exact_test_is_exact_with_ties():
+    # 5 vs 5 small integers with ties: the asymptotic p is < 0.05, the exact permutation p = 20/252 is not
+    from scipy.stats import mannwhitneyu
+    x, y = np.array([1.0, 1, 1, 2, 2]), np.array([0.0, 0, 0, 1, 1])
+    assert mannwhitneyu(x, y, method="asymptotic").pvalue < 0.05
+    mw = claims.mann_whitney(x, y)
+    assert mw.p_value == pytest.approx(20 / 252) and "exact permutation" in mw.method and "mid-ranks" in mw.method
+    c = claims.decide_difference(claims.Claim("x beats y", "", ""), claims.Side("x", x, 1000.0),
+                                 claims.Side("y", y, 1000.0), claims.LONG_RUN_FRACTION, 1000.0, REPS, 0)
+    assert c.ci_low > 0.5  # the CI alone would decide
+    assert c.verdict == claims.INCONCLUSIVE and "exact permutation (252 splits)" in c.test
+
+
+def _dp(method, seeds, final, tau, budget, every, **kw):
+    return [SynthRun(DP, method, s, final, tau=tau, budget=budget, eval_every=every, noise=0.002, **kw) for s in seeds]
+
+
+def test_steps_to_reach_censors_a_run_at_its_own_budget(tmp_path):
+    # PPO given 100k steps never reaches; the EA, given 8M, reaches after ~3M: no evidence that the EA is faster
+    runs = _dp("ea", range(5), 7200.0, 1e6, 8_000_000, 250_000) + _dp("ppo", range(5), 3000.0, 1e6, 100_000, 25_000)
+    r = _check(tmp_path, runs, budgets={DP: 1e9}).loc["EA needs fewer env steps than PPO to solve the double pendulum"]
+    assert r.verdict == claims.INCONCLUSIVE, r.reason
+    assert "never (censored at 100,000)" in r.reason and "25 of 25 pairs undecided" in r.reason
+    assert "Gehan" in r.test and r.p_value == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("fine,coarse", [("ea", "ppo"), ("ppo", "ea")])
+def test_steps_to_reach_does_not_depend_on_how_often_each_side_is_evaluated(tmp_path, fine, coarse):
+    # the same learning curves, one side evaluated every 10k env steps, the other every 500k
+    runs = (_dp(fine, range(10), 7200.0, 1e6, 8_000_000, 10_000)
+            + _dp(coarse, range(10), 7200.0, 1e6, 8_000_000, 500_000))
+    r = _check(tmp_path, runs, budgets={DP: 1e9}).loc["EA needs fewer env steps than PPO to solve the double pendulum"]
+    assert r.verdict == claims.INCONCLUSIVE, r.reason
+    assert "read-out error <= 500,000 env steps" in r.reason
+
+
+def test_steps_to_reach_decides_a_real_difference(tmp_path):
+    runs = _dp("ea", range(10), 7200.0, 3e5, 8_000_000, 250_000) + _dp("ppo", range(10), 7200.0, 3e6, 20_000_000,
+                                                                       250_000)
+    df = _check(tmp_path, runs, budgets={DP: 1e9})
+    r = df.loc["EA needs fewer env steps than PPO to solve the double pendulum"]
+    assert r.verdict == claims.REPRODUCED and r.ci_low > 0.5 and r.p_value < 1e-4, r.reason
+    # the crossing of 95% of 7200 by 7200 (1 - exp(-t / 3e5)) is at t = 3e5 ln 20 = 898,720 (+- the read-out)
+    assert "exact permutation (184,756 splits)" in r.test
+    back = _check(tmp_path / "b", [dataclasses_replace(x, method="ppo" if x.method == "ea" else "ea") for x in runs],
+                  budgets={DP: 1e9}).loc["EA needs fewer env steps than PPO to solve the double pendulum"]
+    assert back.verdict == claims.NOT_REPRODUCED, back.reason
+
+
+def test_crossing_interpolates_between_evaluations():
+    g = pd.DataFrame({"env_steps": [0, 100, 200, 300], "return_mean": [0.0, 40.0, 80.0, 100.0]})
+    c = claims.crossing(g, 60.0)
+    assert (c.lo, c.hi, c.estimate) == (100.0, 200.0, 150.0)
+    never = claims.crossing(g, 200.0)
+    assert (never.lo, never.hi) == (300.0, float("inf"))
+    first = claims.crossing(g, -1.0)
+    assert (first.lo, first.hi) == (0.0, 0.0)
+
+
+def dataclasses_replace(r, **kw):
+    import dataclasses
+    return dataclasses.replace(r, **kw)
+
+
+def test_best_of_k_with_no_hybrid_effect_is_not_decided(tmp_path):
+    # every candidate and every PPO run from one distribution: 8 hybrid seeds x 5 candidates, 40 PPO runs
+    rng = np.random.default_rng(3)
+    hy = [SynthRun(W, "hybrid", s, 5000.0, candidates=[(k, float(v)) for k, v in enumerate(rng.normal(5000, 500, 5))],
+                   validation_noise=0.02, tau=1e3) for s in range(8)]
+    ppo = [SynthRun(W, "ppo", s, float(v), validation_noise=0.02, tau=1e3) for s, v in enumerate(rng.normal(5000, 500, 40))]
+    df = _check(tmp_path, hy + ppo)
+    r = df.loc["The best hybrid candidate beats PPO on walker2d"]
+    assert r.verdict != claims.REPRODUCED, r.reason
+    assert r.seeds == "hybrid best candidate 8, PPO best of 5 runs 8"
+    assert df.loc["One walker2d niche ends far worse than plain PPO", "verdict"] != claims.REPRODUCED
+
+
+def test_best_of_k_decides_a_real_hybrid_effect_and_needs_validation(tmp_path):
+    rng = np.random.default_rng(4)
+    hy = [SynthRun(W, "hybrid", s, 8000.0, candidates=[(k, float(v)) for k, v in enumerate(rng.normal(8000, 300, 5))])
+          for s in range(5)]
+    ppo = [SynthRun(W, "ppo", s, float(v)) for s, v in enumerate(rng.normal(5000, 300, 25))]
+    r = _check(tmp_path / "a", hy + ppo).loc["The best hybrid candidate beats PPO on walker2d"]
+    assert r.verdict == claims.REPRODUCED, r.reason
+    # the same runs without PPO validation returns: inconclusive, naming why
+    ppo_nv = [dataclasses_replace(p, validation=False) for p in ppo]
+    r = _check(tmp_path / "b", hy + ppo_nv).loc["The best hybrid candidate beats PPO on walker2d"]
+    assert r.verdict == claims.INCONCLUSIVE and "25 of 25 PPO runs have no final validation return" in r.reason
+
+
+def test_alike_needs_a_performance_floor():
+    # both near the random score (normalised ~0.004): TOST alone would call them equivalent
+    x = claims.Side("ea", np.array([0.004, 0.0041, 0.0039, 0.004, 0.0042]), 1000.0)
+    y = claims.Side("ppo", np.array([0.0041, 0.004, 0.0038, 0.0041, 0.004]), 1000.0)
+    assert claims.tost(x.values, y.values, claims.EQUIV_MARGIN) < 1e-6
+    c = claims.decide_alike(claims.Claim("alike", "", ""), [x, y], claims.LONG_RUN_FRACTION, 1000.0, REPS, 0)
+    assert c.verdict == claims.INCONCLUSIVE and "below the floor 0.1" in c.reason
+    # and "beats" is not refuted by an equivalence below the floor either
+    d = claims.decide_difference(claims.Claim("x beats y", "", ""), x, y, claims.LONG_RUN_FRACTION, 1000.0, REPS, 0,
+                                 margin=claims.EQUIV_MARGIN)
+    assert d.verdict == claims.INCONCLUSIVE and "below the floor" in d.reason
+
+
+def test_alike_is_refuted_only_by_a_difference_outside_the_margin():
+    # a negligible but significant gap (0.02 < margin 0.1): equivalent, not refuted
+    x = claims.Side("a", 0.50 + 0.001 * np.arange(10), 1000.0)
+    y = claims.Side("b", 0.52 + 0.001 * np.arange(10), 1000.0)
+    assert claims.mann_whitney(x.values, y.values).p_value < 1e-4
+    c = claims.decide_alike(claims.Claim("alike", "", ""), [x, y], claims.LONG_RUN_FRACTION, 1000.0, REPS, 0)
+    assert c.verdict == claims.REPRODUCED, c.reason
+    lo, hi = claims.difference_ci(x.values, y.values)
+    assert lo == pytest.approx(-0.02 - 2.1009 * np.sqrt(2 * x.values.var(ddof=1) / 10), rel=1e-3) and hi < 0
+    # a gap whose CI lies outside the margin refutes it
+    z = claims.Side("c", 0.80 + 0.001 * np.arange(10), 1000.0)
+    c = claims.decide_alike(claims.Claim("alike", "", ""), [x, z], claims.LONG_RUN_FRACTION, 1000.0, REPS, 0)
+    assert c.verdict == claims.NOT_REPRODUCED and "outside +-0.1" in c.reason
+
+
+def test_budget_fraction_reads_the_steps_trained_not_the_declared_budget(tmp_path):
+    # declared 960M env steps, stopped by a 3 s wall-clock limit after 3,384
+    runs = []
+    for s in range(5):
+        kw = dict(budget=960_000_000, eval_every=1_000, steps_used=3_384, stopped_by="wall_s", wall_limit=3.0)
+        runs += [SynthRun(W, "ppo", s, 7000.0 + s, **kw), SynthRun(W, "ea", s, 3000.0 + s, **kw)]
+    r = _check(tmp_path, runs, budgets=None).loc["PPO beats EA on walker2d in the long run"]
+    assert r.verdict == claims.INCONCLUSIVE
+    assert r.budget_env_steps == 3_384 and r.budget_fraction == pytest.approx(3_384 / 960_000_000)
+    assert "trained 3,384 env steps" in r.reason and "5 PPO run(s) stopped by their wall-clock limit" in r.reason
+
+
+def test_claims_are_declarations():
+    # one declaration per claim gives its rule, its summary and its decision; budgets from appendix B
+    assert len(claims.CLAIMS) == 11 and len({c.claim for c in claims.CLAIMS}) == 11
+    for spec in claims.CLAIMS:
+        assert spec.kind in claims.KINDS and spec.rule() and spec.quote in spec.summary()
+    from algorithms.ppo import appendix_b_budget
+    assert claims.THESIS_BUDGETS == {DP: 5000 * 16 * 6000, W: 15000 * 32 * 2000, Q: 12000 * 32 * 2500,
+                                     H: 40000 * 32 * 2000}
+    assert appendix_b_budget(W) == 960_000_000
+    import bench.analysis.claims as mod
+    import inspect
+    assert "bench.report" not in inspect.getsource(mod)

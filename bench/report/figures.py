@@ -9,7 +9,6 @@ missing says what is missing instead of failing.
 """
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 from typing import Callable
@@ -24,7 +23,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from bench.analysis.aggregate import Tables, mean_std_curve, pick_label  # noqa: E402
 
-DP, WALKER, QUAD, HUMANOID = ("thesis/double_pendulum", "thesis/walker2d", "thesis/quadruped", "thesis/humanoid")
+from bench.analysis.thesis import DP, HUMANOID, QUAD, WALKER, max_return_of  # noqa: E402,F401
 COLORS = {"ea": "tab:green", "ppo": "tab:blue", "hybrid": "tab:red", "rnn": "tab:purple", "ffnn": "tab:green"}
 GRID_POINTS = 200
 
@@ -112,26 +111,6 @@ def mean_std_panel(ax, tables: Tables, task: str, label: str | None, name: str, 
     if secondary:
         _secondary_axis(ax, tables, runs.run_id, secondary)
     return n
-
-
-def max_return_of(tables: Tables, task: str) -> float | None:
-    """The task's theoretical maximum: tasks.registry's ``max_return``, else the runs' spec.json."""
-    try:
-        from tasks.registry import get_task
-        mr = get_task(task).max_return
-        if mr is not None:
-            return float(mr)
-    except Exception:
-        pass
-    for d in tables.runs[tables.runs.task == task]["run_dir"]:
-        try:
-            spec = json.loads((Path(d) / "spec.json").read_text())
-        except (OSError, ValueError):
-            continue
-        for src in (spec, spec.get("config") or {}, spec.get("task_spec") or {}):
-            if src.get("max_return") is not None:
-                return float(src["max_return"])
-    return None
 
 
 def _new(ncols: int = 1, title: str = "", width: float = 5.2) -> tuple[Figure, list]:
@@ -346,7 +325,12 @@ def draw_niches(tables: Tables, task: str | None = None) -> Figure:
 
 # -- rliable plots ------------------------------------------------------------
 def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
-    """IQM/mean/median with 95% CIs across thesis tasks, performance profiles, sample efficiency."""
+    """IQM with 95% CIs across thesis tasks, performance profiles, sample efficiency.
+
+    Every panel weighs tasks equally (:data:`bench.analysis.stats.AGGREGATE_RULE`): the IQM is the
+    weighted IQM of :func:`bench.analysis.stats.stratified_aggregate` (each task's seeds share weight
+    1/n_tasks), the profile the mean over tasks of each task's fraction above tau, the sample-efficiency
+    curve rliable's IQM on equal seeds per task (:func:`bench.analysis.stats.normalized_curve_matrix`)."""
     from bench.analysis import stats
 
     fig, (a, b, c) = _new(3, "Aggregate statistics over tasks with normalisation (rliable, 95% stratified-bootstrap CIs)",
@@ -362,22 +346,22 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             placeholder(ax, "no finished runs on tasks with a normalisation entry"
                         + (f" ({'; '.join(notes)})" if notes else ""))
         return _finish(fig, (a, b, c))
-    # the IQM and profile panels pool every seed of every task (stratified bootstrap); the sample-
-    # efficiency panel needs rliable's equal seed counts per task (final_score_matrix notes any left out)
+    # the IQM and profile panels use every seed of every task with the tasks weighted equally (stratified
+    # bootstrap); the sample-efficiency panel needs rliable's equal seed counts per task (noted when cut)
     est, pooled = [], {}
     for lab in scores:
         per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
                for t in tasks]
         pooled[lab] = per
         v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
-        est.append((f"{lab} (n={n}{', mean' if n < 4 else ''})", v, lo, hi))
+        est.append((f"{lab} (n={n}, {len(per)} tasks)", v, lo, hi))
     y = np.arange(len(est))
     vals = np.array([e[1] for e in est])
     lows, highs = np.array([e[2] for e in est]), np.array([e[3] for e in est])
     a.errorbar(vals, y, xerr=[np.nan_to_num(vals - lows), np.nan_to_num(highs - vals)], fmt="o", capsize=3)
     a.set_yticks(y, [e[0] for e in est])
-    a.set_xlabel("IQM of normalised final return (every seed)")
-    a.set_title(f"{len(tasks)} tasks: IQM", fontsize=9)
+    a.set_xlabel("IQM of normalised final return (every seed, tasks weighted equally)")
+    a.set_title(f"{len(tasks)} tasks, each weighing 1/{len(tasks)}: weighted IQM", fontsize=9)
     allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
     taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
     for lab, per in pooled.items():
@@ -385,8 +369,8 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
         b.plot(taus, prof, label=lab)
         b.fill_between(taus, band[0], band[1], alpha=0.2, lw=0)
     b.set_xlabel(r"normalised score $\tau$")
-    b.set_ylabel(r"fraction of runs with score > $\tau$")
-    b.set_title("performance profiles", fontsize=9)
+    b.set_ylabel(r"fraction of runs with score > $\tau$ (mean over tasks)")
+    b.set_title("performance profiles (tasks weighted equally)", fontsize=9)
     frac, curves = stats.normalized_curve_matrix(tables, list(scores), tasks, 25, norm)
     if curves:
         iqm, ci = stats.sample_efficiency(curves, reps=max(50, reps // 10), seed=seed)
