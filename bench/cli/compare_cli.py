@@ -1,7 +1,7 @@
 """``locobench compare RESULTS_DIR --reference DIR [--json]``: does a new run agree with a reference
 folder (``locobench report ... --reference-out DIR``)? Claim by claim (same verdict) and cell by cell
-(each statistic inside the other's 95% CI); exit 0 when everything comparable agrees, 1 when a claim
-or a cell differs (or no cell could be compared), 2 for a bad reference, experiment or profile."""
+(identical, consistent, inconsistent after Holm, too few seeds to tell, cannot compare); the exit
+codes are :data:`EPILOG`'s."""
 from __future__ import annotations
 
 import argparse
@@ -10,8 +10,30 @@ from pathlib import Path
 
 from bench.cli import UsageError
 
+EPILOG = """\
+claims: "agree" when the verdict is the same on both sides, else "differs".
+cells (task x label, the final return per seed):
+  identical              the same seeds with the same final returns, bit for bit
+  consistent             Welch's t-test of the two samples, Holm-adjusted over all
+                         cells tested at once, p > 0.05: chance can explain the gap
+  inconsistent           the same test, Holm-adjusted p <= 0.05
+  too few seeds to tell  under 3 seeds on a side: not tested
+  cannot compare         on one side only, another budget, or a reference without
+                         per-seed returns (seeds.json) whose aggregates differ
+On another CPU, float rounding makes runs drift apart: expect some cells
+consistent rather than identical; that is not a failure.
+
+exit status:
+  exit 0  the claims agree (same verdicts) and no cell is inconsistent
+  1       a claim's verdict differs, or a cell is inconsistent after Holm's
+          adjustment, or nothing at all could be compared
+  2       a missing or unreadable reference, or an unknown experiment or profile
+"""
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("results_root", metavar="RESULTS_DIR", help="results root of the new run (e.g. ./results)")
     p.add_argument("--reference", required=True, metavar="DIR",
                    help="reference folder, e.g. reports/reference/thesis-quick")
@@ -30,6 +52,7 @@ def main(args: argparse.Namespace) -> int:
 
     try:
         meta, _, _ = reference.load_reference(args.reference)
+        reference.load_seeds(args.reference)  # a malformed seeds.json is a bad reference (exit 2)
     except reference.ReferenceError as e:
         raise UsageError(str(e)) from None
     exp_arg = args.experiment or meta.get("experiment_file") or meta["experiment"]

@@ -3,14 +3,23 @@ and ``locobench compare``'s judgement of a new run against them.
 
 A reference folder (CONTRACTS.md, "Reference results") holds ``report.pdf``,
 ``leaderboard.md``, ``leaderboard.csv`` (one row per task x label cell),
-``claims.json`` (exactly ``locobench claims --json``), ``figures/<name>.png`` and
-``meta.json`` (experiment, profile, commit, date, machine, packages, lock drift, run
-counts, bootstrap settings). Raw runs are never copied.
+``claims.json`` (exactly ``locobench claims --json``), ``seeds.json`` (each cell's
+per-seed final returns, from format 2 on), ``figures/<name>.png`` and ``meta.json``
+(experiment, profile, commit, date, machine, packages, lock drift, run counts,
+bootstrap settings). Raw runs are never copied.
 
 :func:`compare` recomputes claims and cells from a results root for the reference's
-spec: a claim agrees when its verdict is the same; a cell agrees when each side's
-statistic lies inside the other's 95% CI. A cell on one side only, with fewer than 2
-seeds on either side (no CI) or at another budget cannot be compared, and says why.
+spec. A claim agrees when its verdict is the same. A cell is *identical* when both
+sides hold the same seeds with the same final returns bit for bit; otherwise Welch's
+t-test compares the two samples of final returns and Holm's step-down adjusts the
+p-values over all cells tested at once: *inconsistent* when the adjusted p-value is at
+most :data:`ALPHA`, else *consistent*. With 3 seeds a side a bootstrap CI is about the
+sample's range, so "outside each other's CI" happens by chance alone in some of 21
+cells; the test with Holm's adjustment does not cry wolf there. A side under
+:data:`MIN_SEEDS` seeds is "too few seeds to tell"; a cell on one side only, at another
+budget, or (format-1 reference, no per-seed returns) not bit-equal in its aggregates
+"cannot compare". The overall answer rests on the claims first: it differs when a
+claim's verdict differs or a cell is inconsistent after Holm.
 """
 from __future__ import annotations
 
@@ -23,16 +32,27 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats as sps
 
 from bench.analysis import claims, leaderboard, stats
 from bench.analysis.aggregate import Tables
 
-#: meta.json's layout version (bumped when a field changes meaning).
-FORMAT = 1
+#: meta.json's layout version (bumped when a field changes meaning): 2 added seeds.json.
+FORMAT = 2
 CELL_COLUMNS = ["task", "label", "method", "block", "rank", "budget_env_steps", "env_steps_used", "n",
                 "statistic", "value", "ci_low", "ci_high"]
+#: claim statuses
 AGREE, DIFFERS, CANNOT = "agree", "differs", "cannot compare"
-FILES = ("report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json", "meta.json", "figures/")
+#: cell statuses (and CANNOT)
+IDENTICAL, CONSISTENT, INCONSISTENT, TOO_FEW = "identical", "consistent", "inconsistent", "too few seeds to tell"
+CELL_STATUSES = (IDENTICAL, CONSISTENT, INCONSISTENT, TOO_FEW, CANNOT)
+#: family-wise error rate of the cell tests (Holm over every cell tested)
+ALPHA = 0.05
+#: seeds a side below which a cell is not tested: 2 points give a variance on 1 degree of freedom, and
+#: Welch's p-value on ~1-2 degrees of freedom says nothing about RL returns, which are not normal
+MIN_SEEDS = 3
+SEEDS_FILE = "seeds.json"
+FILES = ("report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json", SEEDS_FILE, "meta.json", "figures/")
 
 
 class ReferenceError(ValueError):
@@ -56,6 +76,25 @@ def cells(board: pd.DataFrame) -> pd.DataFrame:
                          "value": r[f"{t} IQM"], "ci_low": r[f"{t} lo"], "ci_high": r[f"{t} hi"]})
     df = pd.DataFrame(rows, columns=CELL_COLUMNS)
     return df.sort_values(["task", "label"]).reset_index(drop=True) if not df.empty else df
+
+
+def per_seed(tables: Tables) -> dict[tuple[str, str], dict[str, list]]:
+    """(task, label) -> {"seeds", "run_ids", "final_returns"} of the scored runs, in seed order: the
+    samples behind each leaderboard cell."""
+    out: dict[tuple[str, str], dict[str, list]] = {}
+    if tables.runs.empty:
+        return out
+    for (t, lab), g in tables.runs.sort_values("seed").groupby(["task", "label"], sort=True):
+        out[(t, lab)] = {"seeds": [int(x) for x in g.seed], "run_ids": [str(x) for x in g.run_id],
+                         "final_returns": [float(x) for x in g.final_return_mean]}
+    return out
+
+
+def seeds_json(tables: Tables) -> str:
+    """seeds.json: each cell's per-seed final returns (JSON floats round-trip bit for bit)."""
+    rows = [{"task": t, "label": lab, **v} for (t, lab), v in per_seed(tables).items()]
+    return json.dumps({"format": FORMAT, "what": "final return (mean over the final evaluation's episodes) per "
+                       "seed, per task x label cell", "cells": rows}, indent=1) + "\n"
 
 
 def _unique(vals) -> Any:
@@ -125,10 +164,11 @@ def write_reference(out_dir: str | Path, tables: Tables, experiment: str, profil
     out.mkdir(parents=True, exist_ok=True)
     df, notes = board
     paths = {"leaderboard.md": out / "leaderboard.md", "leaderboard.csv": out / "leaderboard.csv",
-             "claims.json": out / "claims.json", "meta.json": out / "meta.json"}
+             "claims.json": out / "claims.json", SEEDS_FILE: out / SEEDS_FILE, "meta.json": out / "meta.json"}
     paths["leaderboard.md"].write_text(leaderboard.render(df, "md", leaderboard.all_notes(tables, notes)))
     cells(df).to_csv(paths["leaderboard.csv"], index=False)
     paths["claims.json"].write_text(claims.claims_json(tables, profile, claims_df) + "\n")
+    paths[SEEDS_FILE].write_text(seeds_json(tables))
     if pdf is not None:
         paths["report.pdf"] = out / "report.pdf"
         if Path(pdf).resolve() != paths["report.pdf"].resolve():
@@ -182,6 +222,25 @@ def load_reference(ref_dir: str | Path) -> tuple[dict, pd.DataFrame, pd.DataFram
     return m, cl, cel
 
 
+def load_seeds(ref_dir: str | Path) -> dict[tuple[str, str], dict[str, list]] | None:
+    """The reference's per-seed final returns by (task, label), or None for a reference without
+    seeds.json (format 1, written before it existed); raises ReferenceError for a bad file."""
+    path = Path(ref_dir) / SEEDS_FILE
+    if not path.exists():
+        return None
+    obj = _read_json(path, "the reference's per-seed final returns")
+    out = {}
+    try:
+        for c in obj["cells"]:
+            seeds, rets = [int(x) for x in c["seeds"]], [float(x) for x in c["final_returns"]]
+            if len(seeds) != len(rets):
+                raise ValueError(f"{c['task']} {c['label']}: {len(seeds)} seeds but {len(rets)} returns")
+            out[(str(c["task"]), str(c["label"]))] = {"seeds": seeds, "final_returns": rets}
+    except (KeyError, TypeError, ValueError) as e:
+        raise ReferenceError(f"{path}: malformed cells ({type(e).__name__}: {e})") from None
+    return out
+
+
 # -- comparing ---------------------------------------------------------------------------------
 def _num(v: Any) -> float:
     try:
@@ -190,37 +249,80 @@ def _num(v: Any) -> float:
         return float("nan")
 
 
-def _side(c: dict | None) -> dict | None:
+def _side(c: dict | None, samples: dict | None = None) -> dict | None:
+    """One side of a cell: the leaderboard's numbers and, when known, the per-seed final returns."""
     if c is None:
         return None
     return {"statistic": c["statistic"], "value": _num(c["value"]), "ci_low": _num(c["ci_low"]),
             "ci_high": _num(c["ci_high"]), "n": int(c["n"]), "budget_env_steps": _num(c["budget_env_steps"]),
-            "env_steps_used": _num(c["env_steps_used"])}
+            "env_steps_used": _num(c["env_steps_used"]),
+            "seeds": None if samples is None else list(samples["seeds"]),
+            "final_returns": None if samples is None else list(samples["final_returns"])}
 
 
-def _inside(v: float, lo: float, hi: float) -> bool:
-    return lo <= v <= hi
+def _same_bits(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
 
 
-def compare_cell(ref: dict | None, new: dict | None) -> tuple[str, str]:
-    """(status, reason) of one cell: agree when each statistic lies inside the other's CI."""
+def welch_p(x: Any, y: Any) -> float:
+    """Two-sided p-value of Welch's t-test (unequal variances) of samples ``x`` and ``y``; with no
+    spread on either side it is 1 for equal means and 0 for different ones."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if np.var(x) == 0 and np.var(y) == 0:
+        return 1.0 if x.mean() == y.mean() else 0.0
+    return float(sps.ttest_ind(x, y, equal_var=False).pvalue)
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the input's order: the i-th smallest p times (m - i + 1),
+    made non-decreasing in that order and capped at 1. Reject where the adjusted value <= alpha."""
+    m = len(pvalues)
+    order = sorted(range(m), key=lambda i: pvalues[i])
+    out, run = [0.0] * m, 0.0
+    for rank, i in enumerate(order):
+        run = max(run, min(1.0, (m - rank) * pvalues[i]))
+        out[i] = run
+    return out
+
+
+def judge_cell(ref: dict | None, new: dict | None) -> tuple[str, str, float | None]:
+    """(status, reason, raw p-value) of one cell before Holm's adjustment: identical, too few seeds to
+    tell or cannot compare are final; "tested" cells carry Welch's p-value (:func:`compare_cells`)."""
     if ref is None or new is None:
-        return CANNOT, "only in the " + ("new results" if ref is None else "reference")
-    if ref["n"] < 2 or new["n"] < 2:
-        return CANNOT, f"no CI under 2 seeds (reference n={ref['n']}, new n={new['n']})"
+        return CANNOT, "only in the " + ("new results" if ref is None else "reference"), None
     if ref["budget_env_steps"] != new["budget_env_steps"]:
         return CANNOT, (f"different budgets (reference {ref['budget_env_steps']:,.0f}, new "
-                        f"{new['budget_env_steps']:,.0f} env steps)")
-    a = _inside(new["value"], ref["ci_low"], ref["ci_high"])
-    b = _inside(ref["value"], new["ci_low"], new["ci_high"])
-    if a and b:
-        return AGREE, "each statistic inside the other's 95% CI"
-    why = []
-    if not a:
-        why.append(f"new {new['value']:.4g} outside the reference CI [{ref['ci_low']:.4g}, {ref['ci_high']:.4g}]")
-    if not b:
-        why.append(f"reference {ref['value']:.4g} outside the new CI [{new['ci_low']:.4g}, {new['ci_high']:.4g}]")
-    return DIFFERS, "; ".join(why)
+                        f"{new['budget_env_steps']:,.0f} env steps)"), None
+    if ref["final_returns"] is None or new["final_returns"] is None:  # a format-1 reference: aggregates only
+        if ref["n"] == new["n"] and all(_same_bits(ref[k], new[k]) for k in ("value", "ci_low", "ci_high")):
+            return IDENTICAL, (f"{ref['statistic']} and 95% CI equal bit for bit (the reference stores no "
+                               "per-seed returns)"), None
+        return CANNOT, ("the reference stores no per-seed returns (written before seeds.json; rewrite it with "
+                        "`locobench report ... --reference-out DIR`), and its aggregates differ"), None
+    r = dict(zip(ref["seeds"], ref["final_returns"]))
+    n = dict(zip(new["seeds"], new["final_returns"]))
+    if r.keys() == n.keys() and all(_same_bits(r[k], n[k]) for k in r):
+        return IDENTICAL, f"the same final returns bit for bit on all {len(r)} seeds", None
+    if min(len(r), len(n)) < MIN_SEEDS:
+        return TOO_FEW, f"under {MIN_SEEDS} seeds on a side (reference n={len(r)}, new n={len(n)})", None
+    return "tested", "", welch_p(ref["final_returns"], new["final_returns"])
+
+
+def compare_cells(pairs: list[tuple[dict | None, dict | None]], alpha: float = ALPHA) -> list[dict[str, Any]]:
+    """Per (reference, new) pair: status, reason, p (Welch, raw) and p_holm (adjusted over every tested
+    pair); a tested pair is inconsistent when p_holm <= alpha, else consistent."""
+    out = []
+    for ref, new in pairs:
+        st, why, p = judge_cell(ref, new)
+        out.append({"status": st, "reason": why, "p": p, "p_holm": None})
+    tested = [x for x in out if x["status"] == "tested"]
+    for x, adj in zip(tested, holm([x["p"] for x in tested])):
+        x["p_holm"] = adj
+        x["status"] = INCONSISTENT if adj <= alpha else CONSISTENT
+        x["reason"] = (f"Welch p = {x['p']:.3g}, Holm-adjusted over {len(tested)} cell"
+                       f"{'s' if len(tested) != 1 else ''} {adj:.3g} "
+                       + ("<=" if adj <= alpha else ">") + f" {alpha:g}")
+    return out
 
 
 def _package_notes(ref_meta: dict, new_meta: dict) -> list[str]:
@@ -246,6 +348,7 @@ def compare(ref_dir: str | Path, tables: Tables, reps: int, experiment: str, pro
     ``ref_dir``: per claim and per cell a status (agree / differs / cannot compare) and reason,
     notes, a summary and the exit code (0 all comparable agree, 1 otherwise)."""
     ref_meta, ref_claims, ref_cells = load_reference(ref_dir)
+    ref_seeds, new_seeds = load_seeds(ref_dir), per_seed(tables)
     new_claims = claims.check_claims(tables, reps=reps)
     new_cells = cells(leaderboard.leaderboard_table(tables, reps=reps)[0])
     claim_rows = []
@@ -264,30 +367,43 @@ def compare(ref_dir: str | Path, tables: Tables, reps: int, experiment: str, pro
                            "new_verdict": None if n is None else n["verdict"],
                            "new_reason": None if n is None else n["reason"]})
     rcel, ncel = ({(x["task"], x["label"]): x for x in df.to_dict(orient="records")} for df in (ref_cells, new_cells))
-    cell_rows = []
-    for k in sorted(set(rcel) | set(ncel)):
-        r, n = _side(rcel.get(k)), _side(ncel.get(k))
-        status, why = compare_cell(r, n)
-        cell_rows.append({"task": k[0], "label": k[1], "status": status, "reason": why, "reference": r, "new": n})
-
-    def count(rows: list[dict]) -> dict[str, int]:
-        return {s: sum(x["status"] == s for x in rows) for s in (AGREE, DIFFERS, CANNOT)}
-
-    cc, ce = count(claim_rows), count(cell_rows)
-    nothing = ce[AGREE] + ce[DIFFERS] == 0 and len(cell_rows) > 0
-    agree = cc[DIFFERS] == 0 and ce[DIFFERS] == 0 and not nothing
-    verdict = ("AGREES with the reference" if agree else
-               "NOTHING COMPARABLE: no cell could be compared" if nothing and cc[DIFFERS] + ce[DIFFERS] == 0
-               else "DIFFERS from the reference")
-    summary = (f"claims: {cc[AGREE]} same verdict, {cc[DIFFERS]} differ, {cc[CANNOT]} cannot compare; "
-               f"cells: {ce[AGREE]} agree, {ce[DIFFERS]} differ, {ce[CANNOT]} cannot compare -> {verdict}")
+    keys = sorted(set(rcel) | set(ncel))
+    sides = [(_side(rcel.get(k), None if ref_seeds is None else ref_seeds.get(k)),
+              _side(ncel.get(k), new_seeds.get(k))) for k in keys]
+    cell_rows = [{"task": k[0], "label": k[1], **x, "reference": r, "new": n}
+                 for k, (r, n), x in zip(keys, sides, compare_cells(sides))]
+    cc = {s: sum(x["status"] == s for x in claim_rows) for s in (AGREE, DIFFERS, CANNOT)}
+    ce = {s: sum(x["status"] == s for x in cell_rows) for s in CELL_STATUSES}
+    summary, exit_code = _verdict(cc, ce, ref_seeds is not None)
+    agree = exit_code == 0
     new_meta = meta(tables, experiment, profile, reps, experiment_arg)
     return {"reference": str(ref_dir), "results": str(tables.results_dir), "experiment": experiment,
             "profile": profile, "reps": reps,
             "reference_meta": {k: ref_meta.get(k) for k in ("date", "git", "machine", "runs")},
             "new_runs": new_meta["runs"], "notes": _package_notes(ref_meta, new_meta),
             "claims": claim_rows, "cells": cell_rows, "summary": summary, "agree": agree,
-            "exit_code": 0 if agree else 1}
+            "per_seed_reference": ref_seeds is not None, "alpha": ALPHA, "exit_code": exit_code}
+
+
+def _verdict(cc: dict[str, int], ce: dict[str, int], per_seed_ref: bool) -> tuple[str, int]:
+    """(summary line, exit code) from the claim and cell counts: the claims first (a different verdict
+    differs), then cells inconsistent after Holm; 1 also when nothing at all could be compared."""
+    tested = ce[CONSISTENT] + ce[INCONSISTENT]
+    cells_txt = (f"cells: {ce[IDENTICAL]} identical, {ce[CONSISTENT]} consistent, {ce[INCONSISTENT]} inconsistent "
+                 f"(Welch, Holm over {tested} tested), {ce[TOO_FEW]} too few seeds to tell, {ce[CANNOT]} cannot compare")
+    claims_txt = f"claims: {cc[AGREE]} same verdict, {cc[DIFFERS]} differ, {cc[CANNOT]} cannot compare"
+    if cc[DIFFERS]:
+        why, rc = f"DIFFERS from the reference: {cc[DIFFERS]} claim verdict(s) differ", 1
+    elif ce[INCONSISTENT]:
+        why, rc = (f"DIFFERS from the reference: the claims agree, but {ce[INCONSISTENT]} cell(s) are inconsistent "
+                   "after Holm's adjustment"), 1
+    elif cc[AGREE] == 0 and ce[IDENTICAL] + tested + ce[TOO_FEW] == 0:
+        why, rc = "NOTHING COMPARABLE: no claim or cell could be compared", 1
+    else:
+        why, rc = "AGREES with the reference: the claims agree and no cell is inconsistent", 0
+        if not per_seed_ref and ce[CANNOT]:
+            why += " (the reference has no per-seed returns, so cells that are not bit-identical were not tested)"
+    return f"{claims_txt}; {cells_txt} -> {why}", rc
 
 
 def _fmt_side(s: dict | None) -> str:
@@ -308,10 +424,13 @@ def comparison_lines(c: dict[str, Any]) -> list[str]:
     w = max([len(CANNOT)] + [len(x["status"]) for x in c["claims"]])
     for x in c["claims"]:
         lines.append(f"  {x['status'].upper():<{w}}  {x['claim']}: {x['reason']}")
-    lines += ["", "Cells, task x label (agree: each side's statistic inside the other's 95% CI):"]
+    lines += ["", ("Cells, task x label (identical: the same per-seed final returns bit for bit; otherwise "
+                   f"Welch's t-test per cell, Holm-adjusted over the cells tested: inconsistent at <= {c['alpha']:g}, "
+                   f"else consistent; under {MIN_SEEDS} seeds a side: too few seeds to tell):")]
+    w = max([w] + [len(x["status"]) for x in c["cells"]])
     for x in c["cells"]:
         lines.append(f"  {x['status'].upper():<{w}}  {x['task']} {x['label']}: new {_fmt_side(x['new'])}; "
-                     f"reference {_fmt_side(x['reference'])}" + ("" if x["status"] == AGREE else f" ({x['reason']})"))
+                     f"reference {_fmt_side(x['reference'])} ({x['reason']})")
     if c["notes"]:
         lines += [""] + [f"note: {n}" for n in c["notes"]]
     return lines + ["", c["summary"]]
