@@ -144,7 +144,7 @@ def test_candidates_fall_back_to_the_env_step_meter_and_say_so(tmp_path):
     runs += [SynthRun(W, "hybrid", s, 8000.0, candidates=[(0, 8000.0 + s), (1, 7500.0)]) for s in range(5)]
     t = aggregate.load_tables(write_runs(tmp_path, runs))
     t.curves = t.curves.drop(columns=["ppo_steps"])
-    x, y, how = claims.candidate_scores(t, W, "best")
+    x, _, how = claims.candidate_scores(t, W, "best")
     assert "no ppo_steps column" in how and x.values.size == 5
     assert np.allclose(np.sort(x.values), np.sort(t.candidates.groupby("run_id").final_return.max().to_numpy()))
 
@@ -294,7 +294,7 @@ def test_budget_fraction_reads_the_steps_trained_not_the_declared_budget(tmp_pat
     # declared 960M env steps, stopped by a 3 s wall-clock limit after 3,384
     runs = []
     for s in range(5):
-        kw = dict(budget=960_000_000, eval_every=1_000, steps_used=3_384, stopped_by="wall_s", wall_limit=3.0)
+        kw = {"budget": 960_000_000, "eval_every": 1_000, "steps_used": 3_384, "stopped_by": "wall_s", "wall_limit": 3.0}
         runs += [SynthRun(W, "ppo", s, 7000.0 + s, **kw), SynthRun(W, "ea", s, 3000.0 + s, **kw)]
     r = _check(tmp_path, runs, budgets=None).loc["PPO beats EA on walker2d in the long run"]
     assert r.verdict == claims.INCONCLUSIVE
@@ -311,6 +311,7 @@ def test_claims_are_declarations():
     assert claims.THESIS_BUDGETS == {DP: 5000 * 16 * 6000, W: 15000 * 32 * 2000, Q: 12000 * 32 * 2500,
                                      H: 40000 * 32 * 2000}
     assert appendix_b_budget(W) == 960_000_000
-    import bench.analysis.claims as mod
     import inspect
+
+    import bench.analysis.claims as mod
     assert "bench.report" not in inspect.getsource(mod)

@@ -255,3 +255,23 @@ def test_every_help_prints_and_exits_zero(argv, capsys):
     assert e.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: locobench") and "%%" not in out
+
+
+def test_appendix_b_budgets_resolve_per_task_from_one_table():
+    from algorithms.ppo import APPENDIX_B, appendix_b_budget
+
+    exp = load_experiment("thesis")
+    prof = exp.profiles["thesis"]
+    assert prof.budget.env_steps == "appendix_b" and prof.budget.eval_points == 200
+    for task, (iterations, trajectories, steps) in APPENDIX_B.items():
+        b = budget_for(prof, task, "ppo")
+        assert b["env_steps"] == iterations * trajectories * steps == appendix_b_budget(task)
+        assert b["eval_every"] == b["env_steps"] // 200 and "eval_points" not in b
+    assert budget_for(prof, "thesis/walker2d", "ppo")["env_steps"] == 960_000_000
+    # method_scale applies to the resolved numbers: sb3_sac gets 0.3% of walker2d's 960M
+    assert budget_for(prof, "thesis/walker2d", "sb3_sac") == {"env_steps": 2_880_000, "wall_s": None,
+                                                               "eval_every": 14_400, "eval_episodes": 10}
+    # a reference task has no appendix B budget: refused before any compute, naming the thesis tasks
+    doc = mutate("profiles.smoke.budget", {"env_steps": "appendix_b"})
+    with pytest.raises(ExperimentError, match=r"appendix_b.*thesis/double_pendulum"):
+        runner.expand(parse_experiment(doc), "smoke")

@@ -35,15 +35,23 @@ from __future__ import annotations
 import dataclasses
 import json
 import textwrap
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Callable, Mapping
 
 import numpy as np
 import pandas as pd
 
 from bench.analysis import exact, stats
 from bench.analysis.aggregate import Tables, final_returns, pick_label
-from bench.analysis.thesis import DP, HUMANOID, QUAD, THESIS_TASKS, WALKER, max_return_of, thesis_budgets
+from bench.analysis.thesis import (
+    DP,
+    HUMANOID,
+    QUAD,
+    THESIS_TASKS,
+    WALKER,
+    max_return_of,
+    thesis_budgets,
+)
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, ERROR = "reproduced", "not reproduced", "inconclusive", "error"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, ERROR)
@@ -555,7 +563,7 @@ def _no_gain(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Map
     c = _alike(spec, tables, reps, seed, budgets)
     if c.verdict == NOT_REPRODUCED:
         x, y = (_side(tables, spec.task, s, normalized=True) for s in spec.sides)
-        d_lo, d_hi = difference_ci(x.values, y.values)
+        _, d_hi = difference_ci(x.values, y.values)
         if d_hi < -spec.margin:
             c.verdict = REPRODUCED
             c.reason = f"{x.name} is decided worse than {y.name}: it adds nothing; " + c.reason
@@ -810,7 +818,7 @@ def check_claims(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = sta
     for spec in CLAIMS:
         try:
             c = evaluate(spec, tables, reps, seed, thesis_budgets)
-        except Exception as e:  # shown as an error on the claims page; report exits non-zero
+        except Exception as e:  # noqa: BLE001 -- shown as an error on the claims page; report exits non-zero
             c = Claim(spec.claim, spec.source, spec.kind, quote=spec.quote, verdict=ERROR,
                       reason=f"error: {type(e).__name__}: {e}")
         rows.append(dataclasses.asdict(c))

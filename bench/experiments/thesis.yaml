@@ -35,23 +35,16 @@ seeds: 15
 
 profiles:
   # ---------------------------------------------------------------------------
-  # thesis: appendix B. Budget = PPO_max_iterations x PPO_traj_per_batch x
-  # max timesteps per trajectory (an upper bound: trajectories that end early are
-  # shorter), the same for every thesis method on a task:
-  #   double pendulum (B.1):  5000 x 16 x 6000 =   480,000,000
-  #   walker2d        (B.2): 15000 x 32 x 2000 =   960,000,000
-  #   quadruped       (B.3): 12000 x 32 x 2500 =   960,000,000
-  #   humanoid        (B.4): 40000 x 32 x 2000 = 2,560,000,000
-  #     (table B.4 lists 2000 simulated steps; the task's 10 s horizon is 2500)
+  # thesis: appendix B. `env_steps: appendix_b` is each task's PPO_max_iterations x
+  # PPO_traj_per_batch x max timesteps per trajectory (an upper bound: trajectories that end
+  # early are shorter), the same for every thesis method on a task; the numbers live in one
+  # place, algorithms/ppo.py APPENDIX_B (`locobench plan thesis --profile thesis` prints them).
   # 200 evaluation points per run (eval_every = budget / 200), 10 episodes each.
   # SAC (not in the thesis) at 1e9 steps would take years at ~50 steps/s; it gets
   # 0.3% of the budget (~2.9M steps on walker2d, the usual SAC scale).
   thesis:
     seeds: 5
-    budget: {env_steps: 960_000_000, eval_every: 4_800_000, eval_episodes: 10}
-    task_budgets:
-      thesis/double_pendulum: {env_steps: 480_000_000, eval_every: 2_400_000}
-      thesis/humanoid: {env_steps: 2_560_000_000, eval_every: 12_800_000}
+    budget: {env_steps: appendix_b, eval_points: 200, eval_episodes: 10}
     method_scale: {sb3_sac: 0.003, hybrid: 12.5}
 
   # ---------------------------------------------------------------------------

@@ -74,13 +74,33 @@ class BudgetModel(_Strict):
     eval_episodes: PosInt = 5
 
 
-class BudgetOverride(_Strict):
-    """Per-task fields merged onto the profile's default budget."""
+#: ``env_steps: appendix_b`` in a profile: each thesis task's budget from appendix B
+#: (:func:`algorithms.ppo.appendix_b_budget`, the one place that holds those numbers).
+APPENDIX_B = "appendix_b"
 
-    env_steps: PosInt | None = None
+
+class BudgetOverride(_Strict):
+    """Per-task fields merged onto the profile's default budget.
+
+    ``env_steps`` may be ``appendix_b`` (the task's thesis budget); ``eval_points`` sets
+    ``eval_every`` to ``env_steps // eval_points`` once ``env_steps`` is known.
+    """
+
+    env_steps: PosInt | Literal["appendix_b"] | None = None
     wall_s: PosFloat | None = None
     eval_every: PosInt | None = None
+    eval_points: PosInt | None = None
     eval_episodes: PosInt | None = None
+
+
+class ProfileBudget(_Strict):
+    """A profile's default budget: :class:`BudgetModel` plus ``appendix_b`` and ``eval_points``."""
+
+    env_steps: PosInt | Literal["appendix_b"]
+    wall_s: PosFloat | None = None
+    eval_every: PosInt = 10_000
+    eval_points: PosInt | None = None
+    eval_episodes: PosInt = 5
 
 
 class CellOverride(BudgetOverride):
@@ -104,7 +124,7 @@ class CellOverride(BudgetOverride):
 class ProfileModel(_Strict):
     """Budgets of one profile, and optionally a subset of the matrix it runs."""
 
-    budget: BudgetModel
+    budget: ProfileBudget
     #: task -> fields overriding ``budget`` for that task
     task_budgets: dict[str, BudgetOverride] = {}
     #: label -> factor on ``env_steps``, ``eval_every`` and ``wall_s`` for that method row
@@ -362,6 +382,19 @@ def _apply(budget: dict[str, Any], over: BudgetOverride | None) -> None:
         budget.update({k: v for k in BudgetOverride.model_fields if (v := getattr(over, k)) is not None})
 
 
+def _resolve(budget: dict[str, Any], task: str) -> None:
+    """Replace ``env_steps: appendix_b`` by the task's thesis budget and ``eval_points`` by ``eval_every``."""
+    if budget.get("env_steps") == APPENDIX_B:
+        from algorithms.ppo import APPENDIX_B as TABLE, appendix_b_budget
+
+        if task not in TABLE:
+            raise ValueError(f"env_steps: {APPENDIX_B} is defined for the thesis tasks {sorted(TABLE)}, not {task!r}")
+        budget["env_steps"] = appendix_b_budget(task)
+    points = budget.pop("eval_points", None)
+    if points is not None:
+        budget["eval_every"] = max(1, int(budget["env_steps"]) // int(points))
+
+
 def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
     """The resolved budget of one cell: default, then task fields, then the label's scale.
 
@@ -370,6 +403,7 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
     """
     b = profile.budget.model_dump()
     _apply(b, profile.task_budgets.get(task))
+    _resolve(b, task)
     scale = profile.method_scale.get(label)
     if scale is not None and scale != 1.0:
         for key in ("env_steps", "eval_every"):  # same number of evaluation points for every row
@@ -379,6 +413,7 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
         if b["wall_s"] is not None:
             b["wall_s"] = float(b["wall_s"]) * scale
     _apply(b, profile.cell(task, label))   # absolute values: the scale does not apply to them
+    _resolve(b, task)
     return BudgetModel(**b).model_dump()
 
 
