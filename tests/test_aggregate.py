@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from synthetic import SynthRun, make_thesis_results, write_runs
+from synthetic import SynthRun, make_thesis_results, write_run, write_runs, write_spec_runs
 
 from bench.analysis import aggregate
 
@@ -69,3 +69,102 @@ def test_empty_results_dir_gives_empty_tables(tmp_path):
     t = aggregate.load_tables(tmp_path / "nothing")
     assert t.empty and t.curves.empty and t.excluded.empty
     assert aggregate.completeness(t).empty
+
+
+# -- issue 21: budgets read from the steps used; one (task, label, seed) never pooled twice ----------
+HUGE = 960_000_000
+
+
+def test_steps_used_and_stopped_by_come_from_the_record_not_the_declared_budget(tmp_path):
+    # the attack: a profile with env_steps 960M and wall_s 3 gave a "done" run after 3,384 env steps
+    runs = [SynthRun("t", "ea", 0, 10.0, budget=HUGE, steps_used=3384, stopped_by="wall_s", wall_limit=3.0,
+                     wall_s=3.0),
+            # an older record (no env_steps_used/stopped_by in status.json): provenance env_steps, and
+            # wall_s inferred from the spec's limit and the wall time
+            SynthRun("t", "ea", 1, 10.0, budget=HUGE, steps_used=3384, wall_limit=3.0, wall_s=3.2, legacy=True),
+            # an older record without a wall limit: steps from provenance, stopped by unknown
+            SynthRun("t", "ea", 2, 10.0, budget=20_000, eval_every=5_000, steps_used=17_000, legacy=True),
+            # nothing recorded at all: the final evaluation's step, unknown
+            SynthRun("t", "ppo", 0, 10.0, budget=20_000, eval_every=5_000),
+            SynthRun("t", "ppo", 1, 10.0, budget=20_000, eval_every=5_000, steps_used=20_000, stopped_by="env_steps")]
+    t = aggregate.load_tables(write_runs(tmp_path, runs))
+    assert {"steps_used", "stopped_by"} <= set(aggregate.RUN_COLUMNS)
+    r = t.runs.set_index(["label", "seed"])
+    assert r.loc[("ea", 0), "steps_used"] == 3384 and r.loc[("ea", 0), "stopped_by"] == "wall_s"
+    assert r.loc[("ea", 1), "steps_used"] == 3384 and r.loc[("ea", 1), "stopped_by"] == "wall_s"
+    assert r.loc[("ea", 2), "steps_used"] == 17_000 and r.loc[("ea", 2), "stopped_by"] == "unknown"
+    assert r.loc[("ppo", 0), "steps_used"] == 20_000 and r.loc[("ppo", 0), "stopped_by"] == "unknown"
+    assert r.loc[("ppo", 1), "stopped_by"] == "env_steps"
+    ea = t.runs[t.runs.label == "ea"]
+    assert aggregate.budget_used(ea) == 3384  # not 960,000,000: the fewest steps any compared run trained
+    assert aggregate.budget_used(t.runs[t.runs.label == "ppo"]) == 20_000
+    assert np.isnan(aggregate.budget_used(t.runs.iloc[0:0]))
+    assert sorted(aggregate.short_stops(t.runs).seed) == [0, 1] and set(aggregate.short_stops(t.runs).label) == {"ea"}
+    assert aggregate.short_stops(t.runs[t.runs.label == "ppo"]).empty
+    assert "3,384 of 960,000,000 env steps" in aggregate.short_stop_text(ea)
+
+
+def test_metered_steps_past_the_budget_are_not_scored(tmp_path):
+    t = aggregate.load_tables(write_runs(tmp_path, [SynthRun("t", "ea", 0, 10.0, budget=20_000, eval_every=5_000),
+                                                    SynthRun("t", "ea", 1, 10.0, budget=20_000, eval_every=5_000)]))
+    assert len(t.runs) == 2
+    # the meter says 25,000 while the curve's last evaluation is within the budget
+    d = next(p for p in (tmp_path / "synthetic" / "smoke" / "runs").iterdir() if p.is_dir()
+             and t.runs.set_index("run_id").loc[p.name, "seed"] == 1)
+    import json
+    st = json.loads((d / "status.json").read_text())
+    st["env_steps_used"] = 25_000
+    (d / "status.json").write_text(json.dumps(st))
+    t = aggregate.load_tables(tmp_path / "synthetic" / "smoke")
+    assert list(t.runs.seed) == [0]
+    assert t.excluded.reason.iloc[0].startswith(aggregate.OVER_BUDGET) and "25,000" in t.excluded.reason.iloc[0]
+
+
+def test_one_seed_written_twice_counts_for_neither_without_a_spec(tmp_path):
+    # the attack: seed 0 written twice (another run id), the second one better
+    runs = [SynthRun("t", "ea", 0, 100.0), SynthRun("t", "ea", 0, 900.0, run_id="copyofseed00"),
+            SynthRun("t", "ea", 1, 100.0)]
+    t = aggregate.load_tables(write_runs(tmp_path, runs))
+    assert list(t.runs.seed) == [1]  # before: three rows for two seeds
+    dup = t.excluded[t.excluded.reason.str.startswith(aggregate.DUPLICATE)]
+    assert len(dup) == 2 and set(dup.seed) == {0}
+    a, b = sorted(dup.run_id)
+    assert b in dup.set_index("run_id").loc[a, "reason"] and a in dup.set_index("run_id").loc[b, "reason"]
+    assert t.expected is None and "every folder read" in t.binding
+    comp = aggregate.completeness(t).set_index("label")
+    assert comp.loc["ea", "done"] == 1 and comp.loc["ea", "missing_seeds"] == [0]
+
+
+def test_load_tables_binds_to_the_spec_read_from_the_path(tmp_path):
+    # real run ids of the "smoke" experiment at profile smoke, under results/smoke/smoke
+    path, specs = write_spec_runs(tmp_path, "smoke", "smoke", {("thesis/double_pendulum", "ea"): 100.0})
+    # a stale folder (another config/budget) for seed 0, far better: through load_tables it counted
+    write_run(tmp_path, SynthRun("thesis/double_pendulum", "ea", 0, 7000.0, budget=10_000, eval_every=5_000),
+              "smoke", "smoke")
+    t = aggregate.load_tables(path)  # no experiment/profile given: read from the path
+    assert t.expected is not None and "current expansion of 'smoke' at 'smoke'" in t.binding
+    ea = t.runs[t.runs.label == "ea"]
+    assert sorted(ea.seed) == [0, 1] and ea.final_return_mean.max() < 200  # the stale 7000 is not pooled
+    assert len(t.stale) == 1 and t.stale.seed.iloc[0] == 0
+    assert set(ea.run_id) == {s.run_id for s in specs if s.label == "ea"}
+    # the same through explicit names
+    assert list(aggregate.load_tables(path, "smoke", "smoke").runs.run_id) == list(t.runs.run_id)
+    # the explicit way to read every folder: bind=False; seed 0 is then claimed twice and neither counts
+    every = aggregate.load_tables(path, bind=False)
+    assert every.expected is None and "bind=False" in every.binding
+    assert sorted(every.runs.seed) == [1] and (every.excluded.reason.str.startswith(aggregate.DUPLICATE)).sum() == 2
+
+
+def test_a_folder_under_a_current_id_claiming_another_seed_is_not_pooled(tmp_path):
+    path, specs = write_spec_runs(tmp_path, "smoke", "smoke", {("thesis/double_pendulum", "ea"): 100.0})
+    ids = {s.seed: s.run_id for s in specs if s.label == "ea"}
+    import shutil
+    shutil.rmtree(path / "runs" / ids[1])  # seed 1 missing; its id filled with a second copy of seed 0
+    write_run(tmp_path, SynthRun("thesis/double_pendulum", "ea", 0, 7000.0, budget=10_000, eval_every=5_000,
+                                 run_id=ids[1]), "smoke", "smoke")
+    t = aggregate.load_for_spec(tmp_path, "smoke", "smoke")
+    ea = t.runs[t.runs.label == "ea"]
+    assert list(ea.seed) == [0] and list(ea.run_id) == [ids[0]]
+    why = t.excluded.set_index("run_id").loc[ids[1], "reason"]
+    assert why.startswith(aggregate.DUPLICATE) and ids[0] in why
+    assert aggregate.completeness(t, t.expected).set_index("label").loc["ea", "missing_seeds"] == [1]

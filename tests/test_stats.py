@@ -76,18 +76,60 @@ def test_normalization_refuses_constants_of_another_task_version():
     assert stats.check_normalization("thesis/walker2d", stats.load_normalization()) is None
 
 
-def test_stratified_aggregate_uses_every_seed_and_labels_small_iqms():
+def test_stratified_aggregate_uses_every_seed_weighs_tasks_equally_and_labels_small_iqms():
     a, b = np.array([0.0, 1.0, 2.0, 3.0, 4.0]), np.array([10.0, 11.0])  # uneven seeds: nothing dropped
     v, lo, hi, n = stats.stratified_aggregate([a, b], "mean", reps=REPS, seed=0)
-    assert n == 7 and v == pytest.approx(31.0 / 7) and lo < v < hi
+    # equal task weight: the mean of the task means (2 + 10.5) / 2, not the pooled 31 / 7
+    assert n == 7 and v == pytest.approx(6.25) and lo < v < hi
+    # weights a: 0.1 each, b: 0.25 each; the middle half of the mass [0.25, 0.75] holds
+    # 0.05 of 2, 0.1 of 3, 0.1 of 4 and 0.25 of 10: (0.1 + 0.3 + 0.4 + 2.5) / 0.5 = 6.6
     iqm = stats.stratified_aggregate([a, b], "iqm", reps=REPS, seed=0)[0]
-    from scipy.stats import trim_mean
-    assert iqm == pytest.approx(trim_mean(np.concatenate([a, b]), 0.25))
+    assert iqm == pytest.approx(6.6)
     one = stats.stratified_aggregate([np.array([5.0])], "iqm", reps=REPS)
     assert one[0] == 5.0 and np.isnan(one[1]) and np.isnan(one[2])  # no CI from one score
     assert stats.metric_name(3) == "mean" and stats.metric_name(4) == "iqm"
     e = stats.interval_estimates({"x": np.array([[1.0]])}, ("iqm",), reps=REPS).iloc[0]
     assert np.isnan(e.ci_low) and e.shown_as == "mean"
+
+
+def test_weighted_iqm_by_hand():
+    # tasks A = {0, 1}, B = {0.5}, C = {0.2, 0.4, 0.9}: weights 1/6, 1/3, 1/9 per score
+    # sorted with cumulative mass: 0 (1/6), 0.2 (5/18), 0.4 (7/18), 0.5 (13/18), 0.9 (15/18), 1 (1)
+    # inside [1/4, 3/4]: 1/36 of 0.2, 4/36 of 0.4, 12/36 of 0.5, 1/36 of 0.9 -> (8.7 / 36) / 0.5 = 8.7 / 18
+    per = [np.array([0.0, 1.0]), np.array([0.5]), np.array([0.2, 0.4, 0.9])]
+    x, w = stats.task_weights(per)
+    np.testing.assert_allclose(w, [1 / 6, 1 / 6, 1 / 3, 1 / 9, 1 / 9, 1 / 9])
+    assert stats.weighted_trimmed_mean(x, w) == pytest.approx(8.7 / 18)
+    assert stats.stratified_aggregate(per, "iqm", reps=REPS)[0] == pytest.approx(8.7 / 18)
+    assert stats.stratified_aggregate(per, "median", reps=REPS)[0] == 0.5  # 0.5 spans mass 7/18..13/18
+    # equal seeds, 4 per task: the weighted IQM is rliable's IQM of the (runs x tasks) matrix
+    m = np.random.default_rng(2).normal(size=(4, 3))
+    from rliable import metrics
+    assert stats.stratified_aggregate([m[:, j] for j in range(3)], "iqm", reps=REPS)[0] == \
+        pytest.approx(metrics.aggregate_iqm(m))
+
+
+def test_a_task_with_more_seeds_does_not_outweigh_the_others():
+    # the attack: the quick profile's 10-seed double pendulum next to 3-seed tasks. Pooled, the same
+    # per-task values gave an IQM of 0.545 with 10 seeds and 0.0 with 3
+    from scipy.stats import trim_mean
+    ten, three, zeros = np.ones(10), np.ones(3), np.zeros(3)
+    assert trim_mean(np.concatenate([ten, zeros, zeros, zeros]), 0.25) == pytest.approx(6 / 11)  # the defect
+    # equal weight: 1.0 holds the top quarter of the mass, the middle half is all 0.0
+    assert stats.stratified_aggregate([ten, zeros, zeros, zeros], "iqm", reps=REPS)[0] == pytest.approx(0.0)
+    assert stats.stratified_aggregate([three, zeros, zeros, zeros], "iqm", reps=REPS)[0] == pytest.approx(0.0)
+    # a non-zero case by hand: tasks {1 x k}, {0.2, 0.4, 0.6}, {0, 0.5, 1}; 1.0 holds mass 1/3 + 1/9
+    # from 5/9; inside [1/4, 3/4]: 0.75/9 of 0.4, 1/9 of 0.5, 1/9 of 0.6, 1.75/9 of 1.0 -> 3.15/9 / 0.5 = 0.7
+    b, c = np.array([0.2, 0.4, 0.6]), np.array([0.0, 0.5, 1.0])
+    for k in (10, 3):
+        assert stats.stratified_aggregate([np.ones(k), b, c], "iqm", reps=REPS)[0] == pytest.approx(0.7)
+        assert stats.stratified_aggregate([np.ones(k), b, c], "mean", reps=REPS)[0] == pytest.approx(1.9 / 3)
+    assert trim_mean(np.concatenate([np.ones(10), b, c]), 0.25) == pytest.approx(0.95)  # pooled: 0.95 vs 0.7
+    # a task's scores repeated 3 times (9 seeds with the 3-seed distribution): the same aggregate
+    a3 = np.array([0.1, 0.5, 0.9])
+    assert stats.stratified_aggregate([np.repeat(a3, 3), b, c], "iqm", reps=REPS)[0] == \
+        pytest.approx(stats.stratified_aggregate([a3, b, c], "iqm", reps=REPS)[0])
+    assert "weighted equally" in stats.AGGREGATE_RULE
 
 
 def test_stratified_profile_equals_rliable_on_equal_seeds_and_keeps_uneven_ones():

@@ -1,12 +1,19 @@
 """Tidy tables from run records: one row per run, one row per evaluation point.
 
 Reads only ``results/<experiment>/<profile>/runs/*/`` (CONTRACTS.md), and of those
-only the runs in the experiment's current expansion (:func:`load_for_spec`): a
-folder whose id the spec no longer produces (an older config, budget or version)
-is listed in :attr:`Tables.stale` and never pooled. A run enters the tables only
-when :func:`bench.run.store.unfinished_reason` says it is finished (the runner's
-own test) and its final evaluation lies within its env-step budget; every other
-run of the spec is in :attr:`Tables.excluded` with the reason.
+only the runs in the experiment's current expansion (:func:`load_for_spec`, and
+:func:`load_tables` whenever the experiment can be expanded): a folder whose id the
+spec no longer produces (an older config, budget or version) is listed in
+:attr:`Tables.stale` and never pooled. A run enters the tables only when
+:func:`bench.run.store.unfinished_reason` says it is finished (the runner's own
+test), its final evaluation and its metered env steps lie within its env-step
+budget, and no other finished folder claims its (task, label, seed); every other
+run is in :attr:`Tables.excluded` with the reason.
+
+Budgets are read from what a run trained, not what it declared: ``steps_used``
+(the harness meter) and ``stopped_by`` (env_steps / wall_s / method / unknown) are
+columns of :attr:`Tables.runs`; :func:`budget_used` and :func:`short_stops` are what
+claims and the leaderboard use to state the budget a comparison rests on.
 """
 from __future__ import annotations
 
@@ -22,8 +29,14 @@ from bench.run import store
 
 #: Columns of :attr:`Tables.runs`; these identify a run in every other table.
 RUN_KEYS = ["run_id", "task", "label", "method", "variant", "seed"]
-RUN_COLUMNS = RUN_KEYS + ["state", "env_steps", "budget_env_steps", "eval_every", "wall_s",
-                          "final_return_mean", "final_return_std", "n_eval_points", "run_dir"]
+#: ``env_steps`` is the final evaluation's step; ``steps_used`` the env steps the run actually trained
+#: (status.json ``env_steps_used``, the harness meter; older records: provenance.json ``env_steps``, else
+#: the final evaluation's step); ``stopped_by`` what ended training (:data:`STOPPED_BY`, or "unknown").
+RUN_COLUMNS = RUN_KEYS + ["state", "env_steps", "steps_used", "stopped_by", "budget_env_steps", "budget_wall_s",
+                          "eval_every", "wall_s", "final_return_mean", "final_return_std", "n_eval_points", "run_dir"]
+#: What may end a run's training (status.json ``stopped_by``): its env-step budget, its wall-clock
+#: limit, or the method itself (e.g. too few steps left for another EA generation).
+STOPPED_BY = ("env_steps", "wall_s", "method")
 EXCLUDED_COLUMNS = ["run_id", "task", "method", "label", "seed", "reason", "run_dir"]
 #: Reason prefix of a run whose final evaluation was taken past its budget (never scored).
 OVER_BUDGET = "over budget"
@@ -47,6 +60,8 @@ class Tables:
     #: the expansion the tables were read against (run_id, task, label, method, seed, budget_env_steps);
     #: None when every folder on disk was read (tests, ad-hoc inspection)
     expected: pd.DataFrame | None = None
+    #: how the tables were bound to the spec (the expansion used, or why every folder was read)
+    binding: str = ""
 
     @property
     def empty(self) -> bool:
@@ -132,12 +147,17 @@ def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dic
         raise ValueError(f"{OVER_BUDGET}: final evaluation at {int(last['env_steps']):,} env steps, budget "
                          f"{int(cap):,}; a policy trained past its budget is not scored")
     wall = prov.get("wall_s")
+    used, stopped = _steps_used(store.read_status(d) or {}, prov, budget, int(main["env_steps"].max()))
+    if cap is not None and used > int(cap):
+        raise ValueError(f"{OVER_BUDGET}: {used:,} env steps trained, budget {int(cap):,}; a policy trained past "
+                         "its budget is not scored")
     row = {
         "run_id": spec.get("run_id", d.name), "task": spec["task"], "method": spec["method"],
         "label": spec.get("label") or spec["method"],
         "variant": spec.get("variant") or (spec.get("config") or {}).get("policy") or "",
         "seed": int(spec["seed"]), "state": "done",
-        "env_steps": int(last["env_steps"]), "budget_env_steps": budget.get("env_steps"),
+        "env_steps": int(last["env_steps"]), "steps_used": used, "stopped_by": stopped,
+        "budget_env_steps": budget.get("env_steps"), "budget_wall_s": budget.get("wall_s"),
         "eval_every": budget.get("eval_every"),
         "wall_s": float(wall) if wall is not None else float(last.get("wall_s", np.nan)),
         "final_return_mean": float(last["return_mean"]),
@@ -145,6 +165,69 @@ def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dic
         "n_eval_points": int(len(main)), "run_dir": str(d),
     }
     return row, curve, extras, prov
+
+
+def _int_or_none(v: Any) -> int | None:
+    if isinstance(v, bool) or v is None:
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return int(f) if np.isfinite(f) and f >= 0 else None
+
+
+def _steps_used(status: dict, prov: dict, budget: dict, last_eval: int) -> tuple[int, str]:
+    """(env steps the run trained, what stopped it) from its record.
+
+    Steps: status.json ``env_steps_used`` (the harness meter, written by the runner), else
+    provenance.json ``env_steps`` (the same meter in older records), else the final evaluation's
+    env step. Stopped by: status.json ``stopped_by``, else (older records) ``"wall_s"`` when the
+    budget has a wall-clock limit, the run's wall time reached it and it trained fewer steps than its
+    env-step budget; else ``"unknown"``.
+    """
+    used = _int_or_none(status.get("env_steps_used"))
+    if used is None:
+        used = _int_or_none(prov.get("env_steps"))
+    if used is None:
+        used = int(last_eval)
+    stopped = status.get("stopped_by")
+    if stopped in STOPPED_BY:
+        return used, str(stopped)
+    cap, limit, wall = budget.get("env_steps"), budget.get("wall_s"), prov.get("wall_s")
+    try:
+        if (limit is not None and wall is not None and float(wall) >= float(limit)
+                and (cap is None or used < int(cap))):
+            return used, "wall_s"
+    except (TypeError, ValueError):
+        pass
+    return used, "unknown"
+
+
+def budget_used(runs: pd.DataFrame) -> float:
+    """The env-step budget a comparison of ``runs`` (rows of :attr:`Tables.runs`) may claim: the
+    smallest ``steps_used`` over them, i.e. what every compared run actually trained (not the
+    declared ``budget_env_steps``). NaN for no runs."""
+    if runs is None or len(runs) == 0:
+        return float("nan")
+    col = runs["steps_used"] if "steps_used" in runs.columns else runs["env_steps"]
+    v = pd.to_numeric(col, errors="coerce")
+    return float(v.min()) if v.notna().any() else float("nan")
+
+
+def short_stops(runs: pd.DataFrame) -> pd.DataFrame:
+    """The rows of ``runs`` whose training was ended by the wall-clock limit (``stopped_by ==
+    "wall_s"``): they never count as having trained their declared env-step budget."""
+    if runs is None or len(runs) == 0 or "stopped_by" not in runs.columns:
+        return (runs.iloc[0:0] if runs is not None else pd.DataFrame(columns=RUN_COLUMNS))
+    return runs[runs["stopped_by"] == "wall_s"]
+
+
+def short_stop_text(runs: pd.DataFrame) -> str:
+    """``"run <id> (<task> <label> seed <s>: <used> of <budget> env steps)"`` for every short stop, or ``""``."""
+    return "; ".join(f"{r.run_id} ({r.task} {r.label} seed {r.seed}: {int(r.steps_used):,} of "
+                     + (f"{int(r.budget_env_steps):,}" if pd.notna(r.budget_env_steps) else "?")
+                     + " env steps, stopped by its wall_s limit)" for r in short_stops(runs).itertuples())
 
 
 def score_problem(d: str | Path) -> str | None:
@@ -173,17 +256,87 @@ def _spec_info(d: Path) -> dict[str, Any]:
     return info
 
 
+#: Reason prefix of a finished run left out because another finished folder claims its (task, label, seed).
+DUPLICATE = "duplicate seed"
+
+
+def _bind(path: Path, experiment: str | None, profile: str | None) -> tuple[pd.DataFrame | None, str, str | None,
+                                                                        str | None]:
+    """(expected, note, experiment, profile) for ``load_tables``: the experiment's current expansion when
+    it is given or read from ``results/<experiment>/<profile>`` and expands, else None (with why)."""
+    name = resolve_experiment(experiment) if experiment else (path.parent.name or None)
+    prof = profile or path.name or None
+    if not name or not prof:
+        return None, "not bound to a spec (no experiment/profile given or in the path): every folder read", name, prof
+    exp, note = expected_matrix(name, prof)
+    if exp is None:
+        return None, f"not bound to a spec: {note}; every folder read", name, prof
+    return exp, note, name, prof
+
+
+def _dedup(rows: list[dict], expected: pd.DataFrame | None) -> tuple[set[str], list[dict]]:
+    """Run ids to drop so that no (task, label, seed) is pooled twice, and their excluded rows.
+
+    With ``expected`` the folder must be the expansion's run id for its (task, label, seed) (a folder
+    under a current id whose spec.json names another cell is dropped). Without it, two finished
+    folders claiming one (task, label, seed) are both dropped: nothing on disk says which is current.
+    """
+    drop, out = set(), []
+    want = {}
+    if expected is not None and {"run_id", "task", "label", "seed"} <= set(expected.columns):
+        want = {(str(t), str(lab), int(sd)): rid for rid, t, lab, sd in
+                expected[["run_id", "task", "label", "seed"]].itertuples(index=False)}
+        for r in rows:
+            key = (str(r["task"]), str(r["label"]), int(r["seed"]))
+            if want.get(key) != r["run_id"]:
+                drop.add(r["run_id"])
+                out.append({**{k: r[k] for k in ("run_id", "task", "method", "label", "seed", "run_dir")},
+                            "reason": f"{DUPLICATE}: spec.json says {key[0]} {key[1]} seed {key[2]}, whose "
+                                      f"current run id is {want.get(key)!r}, not this folder's"})
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        if r["run_id"] not in drop:
+            groups.setdefault((r["task"], r["label"], int(r["seed"])), []).append(r)
+    for (t, lab, sd), g in groups.items():
+        if len(g) < 2:
+            continue
+        ids = sorted(r["run_id"] for r in g)
+        for r in g:
+            drop.add(r["run_id"])
+            others = ", ".join(i for i in ids if i != r["run_id"])
+            out.append({**{k: r[k] for k in ("run_id", "task", "method", "label", "seed", "run_dir")},
+                        "reason": f"{DUPLICATE}: {t} {lab} seed {sd} is also finished in run(s) {others}; "
+                                  "neither is pooled (no expected matrix says which is current)"})
+    return drop, out
+
+
 def load_tables(path: str | Path, experiment: str | None = None, profile: str | None = None,
-                expected: pd.DataFrame | None = None) -> Tables:
+                expected: pd.DataFrame | None = None, *, bind: bool = True) -> Tables:
     """Tidy tables of the runs under ``path`` (a ``results/<experiment>/<profile>`` directory).
 
-    ``expected`` (columns run_id, task, label, method, seed; :func:`expected_matrix`) restricts
-    the tables to those run ids; every other folder goes to :attr:`Tables.stale`. Without it
-    every folder is read: tests and ad-hoc inspection only, the CLI readers use
-    :func:`load_for_spec`. A missing or empty directory gives empty tables.
+    Binding to the spec: ``expected`` (columns run_id, task, label, method, seed; :func:`expected_matrix`)
+    restricts the tables to those run ids; every other folder goes to :attr:`Tables.stale`. When
+    ``expected`` is None and ``bind`` is true (the default), the experiment and profile are taken from
+    the arguments, else from the path (``<experiment>/<profile>``), and if that experiment expands at
+    that profile its expansion is ``expected`` (what :func:`load_for_spec` does). Only when nothing
+    expands (synthetic folders, an invalid experiment file) or with ``bind=False`` is every folder
+    read: ``bind=False`` is the explicit way for tests and ad-hoc inspection to read every folder
+    under a real experiment's path. :attr:`Tables.binding` says which happened.
+
+    One (task, label, seed) is never pooled twice. With an expected matrix only its run id for that
+    cell counts (a folder under a current id whose spec.json names another cell is excluded). Without
+    one, every finished folder claiming a (task, label, seed) that another finished folder also claims
+    is excluded, all of them, each with a reason naming the others (``duplicate seed: ...``): nothing
+    on disk says which is current, so none is trusted. A missing or empty directory gives empty tables.
     """
     path = Path(path)
-    runs, curves, excluded, stale, niches, cands, provs = [], [], [], [], [], [], []
+    if expected is None and bind:
+        expected, binding, experiment, profile = _bind(path, experiment, profile)
+    elif expected is None:
+        binding = "not bound to a spec (bind=False): every folder read"
+    else:
+        binding = "expected matrix given by the caller"
+    runs, loaded, excluded, stale, provs = [], [], [], [], []
     run_dirs = sorted(p for p in (path / "runs").glob("*") if p.is_dir()) if (path / "runs").is_dir() else []
     want = None if expected is None else set(expected["run_id"])
     for d in run_dirs:
@@ -197,6 +350,14 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
             excluded.append({"run_id": d.name, "run_dir": str(d), **_spec_info(d), "reason": str(e)})
             continue
         runs.append(row)
+        loaded.append((row, curve, extras, prov))
+    drop, dups = _dedup(runs, expected)
+    excluded += dups
+    curves, niches, cands = [], [], []
+    runs = [r for r in runs if r["run_id"] not in drop]
+    for row, curve, extras, prov in loaded:
+        if row["run_id"] in drop:
+            continue
         curves.append(_with_keys(curve, row))
         if "niches" in extras:
             niches.append(_with_keys(extras["niches"], row))
@@ -208,13 +369,17 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
         runs_df = runs_df.sort_values(["task", "label", "seed"]).reset_index(drop=True)
     curves_df = (pd.concat(curves, ignore_index=True) if curves
                  else pd.DataFrame(columns=RUN_KEYS + ["curve", "env_steps", "return_mean", "return_std"]))
+    excl_df = pd.DataFrame(excluded, columns=EXCLUDED_COLUMNS)
+    if not excl_df.empty:
+        excl_df = excl_df.sort_values("run_id", kind="stable").reset_index(drop=True)
     return Tables(
-        runs=runs_df, curves=curves_df, excluded=pd.DataFrame(excluded, columns=EXCLUDED_COLUMNS),
+        runs=runs_df, curves=curves_df, excluded=excl_df,
         niches=pd.concat(niches, ignore_index=True) if niches else pd.DataFrame(columns=RUN_KEYS),
         candidates=pd.concat(cands, ignore_index=True) if cands else pd.DataFrame(columns=RUN_KEYS),
         provenance=provs, results_dir=path,
         experiment=experiment or (path.parent.name if path.parent.name else None),
-        profile=profile or path.name, stale=pd.DataFrame(stale, columns=EXCLUDED_COLUMNS), expected=expected)
+        profile=profile or path.name, stale=pd.DataFrame(stale, columns=EXCLUDED_COLUMNS), expected=expected,
+        binding=binding)
 
 
 def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Tables:
@@ -224,7 +389,9 @@ def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Ta
     """
     name = resolve_experiment(experiment)
     exp = expansion(name, profile)
-    return load_tables(results_dir(results_root, name, profile), name, profile, expected=exp)
+    t = load_tables(results_dir(results_root, name, profile), name, profile, expected=exp)
+    t.binding = f"expected matrix: the current expansion of {name!r} at {profile!r}"
+    return t
 
 
 # -- selections -----------------------------------------------------------

@@ -2,9 +2,13 @@
 aggregate IQM of normalised final return, each row's budget and steps used, and a rank.
 
 Per-task columns are in raw return (readable next to the thesis numbers); the
-aggregate is over the tasks with a normalisation entry (bench/normalization), pooled
-over every seed of every task (:func:`bench.analysis.stats.stratified_aggregate`), so
-adding a method moves no other method's numbers. Rows are ranked only against rows
+aggregate is over the tasks with a normalisation entry (bench/normalization), every seed
+of every task with the tasks weighted equally (:func:`bench.analysis.stats.stratified_aggregate`,
+:data:`bench.analysis.stats.AGGREGATE_RULE`: a 10-seed task counts as much as a 3-seed one), so
+adding a method moves no other method's numbers. Steps are the env steps the runs trained
+(``steps_used``: the fewest over a cell's seeds), not their declared budget; a row with a run
+stopped by its wall-clock limit (``stopped_by == "wall_s"``) never counts as having had its
+declared budget: it is its own unranked block and every such run is named in the notes. Rows are ranked only against rows
 with the same budget on every task: each budget is its own labelled block, named
 against the budget most rows have (the scaled-down SB3 baselines get theirs, and
 so does a hybrid row given several times PPO's budget for PPO-length candidates). Every cell shows its n; a cell of fewer than
@@ -17,11 +21,16 @@ import numpy as np
 import pandas as pd
 
 from bench.analysis import stats
-from bench.analysis.aggregate import Tables
+from bench.analysis.aggregate import Tables, budget_used, short_stop_text, short_stops
 
 FORMATS = ("md", "csv", "html")
 #: Cells with fewer seeds than this are flagged (the thesis averages 5 runs).
 FLAG_N = 5
+#: The display column of the aggregate (the rule is in its name: :data:`stats.AGGREGATE_RULE`).
+AGGREGATE_HEADER = "aggregate IQM (normalised, tasks weighted equally) [95% CI] n"
+#: The block of rows with a run stopped by its wall-clock limit before its env-step budget.
+SHORT_BLOCK = ("stopped by the wall-clock limit (wall_s) before the env-step budget: trained fewer steps than "
+               "declared, not ranked")
 
 
 def _block_name(ratio: float, budgets: dict[str, float]) -> str:
@@ -34,18 +43,25 @@ def _block_name(ratio: float, budgets: dict[str, float]) -> str:
 
 
 def _common_budget(runs: pd.DataFrame, task: str) -> float:
-    """The budget most labels have on ``task`` (ties: the largest), the reference of the blocks."""
-    per_label = pd.to_numeric(runs[runs.task == task].groupby("label").budget_env_steps.max(), errors="coerce")
+    """The budget most labels have on ``task`` (ties: the largest), the reference of the blocks; labels
+    with a run stopped by its wall-clock limit do not count (they did not train that budget)."""
+    tr = runs[runs.task == task]
+    short = set(short_stops(tr).label)
+    if short and not tr.label.isin(short).all():
+        tr = tr[~tr.label.isin(short)]
+    per_label = pd.to_numeric(tr.groupby("label").budget_env_steps.max(), errors="coerce")
     counts = per_label.value_counts()
     return float(max(counts[counts == counts.max()].index))
 
 
 def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
                       norm_version: str = stats.DEFAULT_VERSION) -> tuple[pd.DataFrame, list[str]]:
-    """(leaderboard, notes). Columns: ``block, rank, label, method, <task> IQM/lo/hi/n/metric/budget/used,
-    ..., aggregate_iqm, aggregate_ci_low, aggregate_ci_high, aggregate_n, seeds, tasks, full``;
-    blocks by budget (the common budget first, then larger, then smaller), sorted by aggregate IQM within
-    a block."""
+    """(leaderboard, notes). Columns: ``block, rank, label, method, <task> IQM/lo/hi/n/metric/budget/used/
+    short, ..., aggregate_iqm, aggregate_ci_low, aggregate_ci_high, aggregate_n, seeds, tasks, full, short``;
+    ``<task> used`` is the fewest env steps a seed of the cell trained (:func:`budget_used`), ``<task> short``
+    the number of its runs stopped by the wall-clock limit, ``short`` their total. Blocks by budget (the
+    common budget first, then larger, then smaller, then rows with a wall_s stop, never ranked), sorted by
+    aggregate IQM within a block. The aggregate weighs tasks equally (:data:`stats.AGGREGATE_RULE`)."""
     runs = tables.runs
     notes: list[str] = []
     if runs.empty:
@@ -75,7 +91,7 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
             if v.size == 0:
                 for k in ("IQM", "lo", "hi", "budget", "used"):
                     row[f"{t} {k}"] = np.nan
-                row[f"{t} metric"] = ""
+                row[f"{t} metric"], row[f"{t} short"] = "", 0
                 continue
             e = stats.interval_estimates({lab: v[:, None]}, ("iqm",), reps=reps, seed=seed).iloc[0]
             lo, hi = (e.ci_low, e.ci_high) if v.size >= 2 else (np.nan, np.nan)
@@ -84,21 +100,28 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
             b = pd.to_numeric(tr.budget_env_steps, errors="coerce")
             if b.nunique() > 1:
                 notes.append(f"{lab} on {t}: seeds with different budgets {sorted(b.unique())}")
-            row[f"{t} budget"], row[f"{t} used"] = float(b.max()), float(tr.env_steps.max())
+            row[f"{t} budget"], row[f"{t} used"] = float(b.max()), budget_used(tr)
+            row[f"{t} short"] = int(len(short_stops(tr)))
             budgets[t] = float(b.max())
             ratios.add(round(float(b.max()) / full_budget[t], 6))
-        row["budget_ratio"] = min(ratios) if len(ratios) == 1 else np.nan
-        row["block"] = _block_name(row["budget_ratio"], budgets) if len(ratios) == 1 else \
+        row["short"] = int(len(short_stops(lr)))
+        row["budget_ratio"] = min(ratios) if len(ratios) == 1 and not row["short"] else np.nan
+        row["block"] = SHORT_BLOCK if row["short"] else _block_name(row["budget_ratio"], budgets) \
+            if len(ratios) == 1 else \
             "mixed budgets across tasks (" + ", ".join(f"{t.split('/')[-1]} {b:,.0f}" for t, b in budgets.items()) + \
             "): not ranked"
+        if row["short"]:
+            notes.append(f"{lab}: {row['short']} run(s) stopped by the wall-clock limit before the env-step "
+                         f"budget, so the row is not ranked as a {'/'.join(f'{b:,.0f}' for b in budgets.values())}"
+                         f"-step row: {short_stop_text(lr)}")
         have = [t for t in agg_tasks if (lr.task == t).any()]
         row["tasks"] = f"{len(have)}/{len(agg_tasks)}"
-        row["full"] = bool(agg_tasks) and have == agg_tasks and len(ratios) == 1
+        row["full"] = bool(agg_tasks) and have == agg_tasks and len(ratios) == 1 and not row["short"]
         if have:
             per = [stats.normalize(lr[lr.task == t]["final_return_mean"].to_numpy(float), t, norm) for t in have]
             v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
             row["aggregate_iqm"], row["aggregate_ci_low"], row["aggregate_ci_high"] = v, lo, hi
-            row["aggregate_n"], row["aggregate_metric"] = n, stats.metric_name(n)
+            row["aggregate_n"], row["aggregate_metric"] = n, "iqm"  # weighted: the trim cuts weight, never nothing
         else:
             row["aggregate_iqm"] = row["aggregate_ci_low"] = row["aggregate_ci_high"] = np.nan
             row["aggregate_n"], row["aggregate_metric"] = 0, ""
@@ -107,7 +130,8 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
                          f"{[t for t in agg_tasks if t not in have]}), not ranked")
         rows.append(row)
     df = pd.DataFrame(rows)
-    df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * 1e9 - df["budget_ratio"].fillna(-1.0)
+    df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * 1e9 - df["budget_ratio"].fillna(-1.0) \
+        + (df["short"] > 0).astype(int) * 1e10
     df = df.sort_values(["_order", "block", "full", "aggregate_iqm"], ascending=[True, True, False, False],
                         na_position="last").drop(columns="_order")
     ranked = df["aggregate_iqm"].where(df["full"])
@@ -125,8 +149,11 @@ def _fmt_cell(v: float, lo: float, hi: float, n: int, metric: str, digits: int =
     return s
 
 
-def _fmt_steps(used: float, budget: float) -> str:
-    return "-" if not np.isfinite(budget) else f"{used:,.0f} / {budget:,.0f}"
+def _fmt_steps(used: float, budget: float, short: int = 0) -> str:
+    """``used / budget``; `` (wall_s stop: k)`` when k runs were stopped by the wall-clock limit."""
+    if not np.isfinite(budget):
+        return "-"
+    return f"{used:,.0f} / {budget:,.0f}" + (f" (wall_s stop: {int(short)})" if short else "")
 
 
 def display_table(df: pd.DataFrame) -> pd.DataFrame:
@@ -140,15 +167,20 @@ def display_table(df: pd.DataFrame) -> pd.DataFrame:
         short = t.split("/")[-1]
         out[f"{short} IQM [95% CI] n"] = [_fmt_cell(*x) for x in zip(df[f"{t} IQM"], df[f"{t} lo"], df[f"{t} hi"],
                                                                      df[f"{t} n"], df[f"{t} metric"])]
-        out[f"{short} steps used / budget"] = [_fmt_steps(u, b) for u, b in zip(df[f"{t} used"], df[f"{t} budget"])]
-    out["aggregate IQM (normalised) [95% CI] n"] = [
+        shorts = df[f"{t} short"] if f"{t} short" in df.columns else [0] * len(df)
+        out[f"{short} steps used / budget"] = [_fmt_steps(u, b, k) for u, b, k in
+                                               zip(df[f"{t} used"], df[f"{t} budget"], shorts)]
+    out[AGGREGATE_HEADER] = [
         _fmt_cell(*x, digits=3) for x in zip(df["aggregate_iqm"], df["aggregate_ci_low"], df["aggregate_ci_high"],
                                              df["aggregate_n"], df["aggregate_metric"])]
     return out
 
 
 LEGEND = (f"n: seeds in the cell; no CI under 2 seeds; '(mean)': fewer than 4 seeds, where the IQM's 25% trim "
-          f"removes nothing; '!': fewer than {FLAG_N} seeds. Rows are ranked only within their budget block.")
+          f"removes nothing; '!': fewer than {FLAG_N} seeds. Steps used: the fewest env steps a seed of the cell "
+          f"trained (the harness meter), not the declared budget; '(wall_s stop: k)': k runs ended by the "
+          f"wall-clock limit before the budget, such rows are never ranked. Rows are ranked only within their "
+          f"budget block. Aggregate: {stats.AGGREGATE_RULE}.")
 
 
 def render(df: pd.DataFrame, fmt: str, notes: list[str] | None = None) -> str:
@@ -192,6 +224,8 @@ def all_notes(tables: Tables, notes: list[str]) -> list[str]:
     """The notes ``locobench leaderboard`` prints under the table: the table's own, every run left
     out, and an empty spec said as such."""
     notes = list(notes) + excluded_notes(tables)
+    if tables.expected is None and tables.binding:  # every folder read: say so
+        notes.append(tables.binding)
     if tables.runs.empty:
         notes.append(f"no finished in-budget runs of the spec under {tables.results_dir}")
     return notes

@@ -17,7 +17,6 @@ import numpy as np
 import pandas as pd
 from rliable import library as rly
 from rliable import metrics
-from scipy import stats as scipy_stats
 
 
 def _arch_compat() -> None:
@@ -188,38 +187,88 @@ def interval_estimates(score_dict: Mapping[str, np.ndarray], metric_names: Seque
     return pd.DataFrame(rows)
 
 
-#: The aggregates on a flat array of pooled scores (rliable's take a runs x tasks matrix).
-POOLED: dict[str, Callable[[np.ndarray], float]] = {
-    "iqm": lambda x: float(scipy_stats.trim_mean(x, proportiontocut=0.25)),
-    "mean": lambda x: float(np.mean(x)),
-    "median": lambda x: float(np.median(x)),
+def task_weights(per_task: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(scores, weights) of every score of every non-empty task, each task weighing 1 in total: a
+    score of a task with ``n`` seeds weighs ``1 / (n_tasks * n)`` (the weights sum to 1)."""
+    parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
+    if not parts:
+        return np.zeros(0), np.zeros(0)
+    x = np.concatenate(parts)
+    w = np.concatenate([np.full(p.size, 1.0 / (len(parts) * p.size)) for p in parts])
+    return x, w
+
+
+def weighted_trimmed_mean(x: np.ndarray, w: np.ndarray, cut: float = 0.25) -> float:
+    """Mean of the middle ``1 - 2 cut`` of the weight mass of the distribution putting mass ``w`` on ``x``.
+
+    Scores straddling a quartile count with the part of their weight inside it, so the
+    interquartile mean (``cut=0.25``) of an equal-task-weight mixture is the same whether a task
+    has 3 or 30 seeds with the same empirical distribution. With equal weights and a count
+    divisible by 4 this is exactly ``scipy.stats.trim_mean(x, 0.25)`` (rliable's IQM).
+    """
+    x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
+    order = np.argsort(x, kind="stable")
+    x, w = x[order], w[order] / w.sum()
+    hi_c = np.cumsum(w)
+    lo_c = hi_c - w
+    inside = np.clip(np.minimum(hi_c, 1.0 - cut) - np.maximum(lo_c, cut), 0.0, None)
+    return float(np.dot(x, inside) / inside.sum())
+
+
+def weighted_median(x: np.ndarray, w: np.ndarray) -> float:
+    """The point with half the weight mass on either side (the mean of the two scores a split falls between)."""
+    x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
+    order = np.argsort(x, kind="stable")
+    x, c = x[order], np.cumsum(w[order]) / w.sum()
+    i = int(np.searchsorted(c, 0.5 - 1e-12))
+    if abs(c[i] - 0.5) <= 1e-12 and i + 1 < x.size:
+        return float((x[i] + x[i + 1]) / 2)
+    return float(x[i])
+
+
+#: The aggregates over tasks with equal task weight: ``f(scores, weights)`` (see :func:`task_weights`).
+WEIGHTED: dict[str, Callable[[np.ndarray, np.ndarray], float]] = {
+    "iqm": weighted_trimmed_mean,
+    "mean": lambda x, w: float(np.dot(x, w) / w.sum()),
+    "median": weighted_median,
 }
+
+#: How the aggregate over tasks weighs them, as the leaderboard, report and figures state it.
+AGGREGATE_RULE = ("tasks weighted equally: each task's seeds share weight 1/n_tasks (1/(n_tasks x n) each), "
+                  "the IQM is the mean of the middle 50% of that weight; a 10-seed task counts as much as a 3-seed one")
 
 
 def stratified_aggregate(per_task: Sequence[np.ndarray], metric: str = "iqm", reps: int = DEFAULT_REPS,
                          seed: int = DEFAULT_SEED) -> tuple[float, float, float, int]:
-    """(value, ci_low, ci_high, n) of ``metric`` over every score of every task pooled, with a 95%
-    stratified-bootstrap CI (each task's seeds resampled with replacement, its own count kept).
+    """(value, ci_low, ci_high, n) of ``metric`` over tasks weighted equally, with a 95% stratified-
+    bootstrap CI (each task's seeds resampled with replacement, its own count kept); ``n`` is the
+    number of scores.
 
-    Unlike rliable's (runs x tasks) matrices this needs no equal seed counts, so no seed is
-    dropped. No CI (NaN) for fewer than 2 scores.
+    Equal task weight (:data:`AGGREGATE_RULE`): every score of a task with ``n_t`` seeds weighs
+    ``1 / (n_tasks * n_t)``, and the IQM is the weighted interquartile mean
+    (:func:`weighted_trimmed_mean`: the mean of the middle half of the weight mass), the mean is
+    the mean of per-task means, the median the weighted median. So a task run with more seeds
+    does not outweigh the others (pooling the scores would let the quick profile's 10-seed double
+    pendulum decide the aggregate), and no seed is dropped either, unlike subsampling to rliable's
+    equal (runs x tasks) matrices. With equal seed counts divisible by 4 in total the IQM equals
+    rliable's. No CI (NaN) for fewer than 2 scores.
     """
-    if metric not in POOLED:
-        raise ValueError(f"metric {metric!r} is not allowed; allowed values: {sorted(POOLED)}")
-    f = POOLED[metric]
+    if metric not in WEIGHTED:
+        raise ValueError(f"metric {metric!r} is not allowed; allowed values: {sorted(WEIGHTED)}")
+    f = WEIGHTED[metric]
     parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
     if not parts:
         raise ValueError("stratified_aggregate needs at least one score")
-    pooled = np.concatenate(parts)
-    value = float(f(pooled))
-    if pooled.size < 2:
-        return value, float("nan"), float("nan"), int(pooled.size)
+    x, w = task_weights(parts)
+    value = float(f(x, w))
+    if x.size < 2:
+        return value, float("nan"), float("nan"), int(x.size)
     rng = np.random.default_rng(seed)
     boots = np.empty(reps)
     for i in range(reps):
-        boots[i] = f(np.concatenate([p[rng.integers(0, p.size, p.size)] for p in parts]))
+        boots[i] = f(np.concatenate([p[rng.integers(0, p.size, p.size)] for p in parts]), w)
     lo, hi = np.percentile(boots, [2.5, 97.5])
-    return value, float(lo), float(hi), int(pooled.size)
+    return value, float(lo), float(hi), int(x.size)
 
 
 def stratified_profile(per_task: Sequence[np.ndarray], taus: np.ndarray, reps: int = DEFAULT_REPS,
@@ -227,7 +276,8 @@ def stratified_profile(per_task: Sequence[np.ndarray], taus: np.ndarray, reps: i
     """Performance profile over every seed of every task: the mean over tasks of the fraction of a
     task's scores above each tau (rliable's definition), with a 95% stratified-bootstrap band.
 
-    Returns (points, (2, points)); equal to rliable's profile when seed counts are equal.
+    Tasks weigh equally (:data:`AGGREGATE_RULE`): each task's fraction counts once, whatever its
+    seed count. Returns (points, (2, points)); equal to rliable's profile when seed counts are equal.
     """
     parts = [np.asarray(p, dtype=float).ravel() for p in per_task if np.size(p)]
     taus = np.asarray(taus, dtype=float)
