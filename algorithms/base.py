@@ -6,8 +6,12 @@
 * ``budget`` is the harness's: every environment a method steps comes from it
   (:meth:`Budget.make_env`, :meth:`Budget.make_vec_env`) and is metered, or -- for
   a method with its own batched simulator such as the EA -- is reported with
-  :meth:`StepMeter.add`. Methods stop when :meth:`Budget.spent` is true (checked
-  between whole batches, so the count may pass the budget by at most one batch).
+  :meth:`StepMeter.add`. Methods stop when :meth:`Budget.spent` is true. The meter
+  enforces the budget: the step of a metered env that brings the meter to the budget
+  ends every running episode (``truncated=True``, ``info["budget_exhausted"]`` and, where
+  the budget alone ended it, ``info["budget_truncated"]``), and a step (or ``add``) past the
+  budget raises :class:`BudgetError`, so no method spends more than its budget.
+  :attr:`Budget.stopped_by` says what ended it ("env_steps" or "wall_s").
 * ``log`` receives method scalars (:meth:`RunLog.scalars`), extra tables
   (:meth:`RunLog.extra`), and hands the current policy to the harness's
   evaluator (:meth:`RunLog.maybe_evaluate`), which runs the same protocol for
@@ -80,18 +84,57 @@ def training_seed(*keys: int, span: int = 1000) -> int:
 
 
 class BudgetError(ValueError):
-    """A bad budget field; the message names it."""
+    """A bad budget field, or a step past the budget; the message names it."""
+
+
+#: ``info`` key of the step at which the budget ran out (every later step raises :class:`BudgetError`).
+BUDGET_EXHAUSTED = "budget_exhausted"
+#: ``info`` key of an episode the budget alone ended (``truncated=True`` set by the meter; the env
+#: itself neither terminated nor truncated it). Methods that plan their own cut at the budget read
+#: such a truncation as that cut (PPO, SB3).
+BUDGET_TRUNCATED = "budget_truncated"
 
 
 class StepMeter:
-    """Counts every environment step a run takes (the harness's meter)."""
+    """Counts every environment step a run takes (the harness's meter) and enforces its limit.
 
-    def __init__(self) -> None:
+    ``limit`` is the run's env-step budget (set by the :class:`Budget` that owns the meter; None:
+    no limit). :meth:`add` refuses to pass it (:class:`BudgetError`); :attr:`exhausted` is true once
+    the count reached it, or once a metered env found that the rest cannot pay one more step of all
+    its envs (:meth:`close`).
+    """
+
+    def __init__(self, limit: int | None = None) -> None:
         self.count = 0
+        self.limit = None if limit is None else int(limit)
+        self.closed = False
+
+    @property
+    def left(self) -> int | None:
+        """Steps the limit still allows (None: no limit)."""
+        return None if self.limit is None else max(0, self.limit - self.count)
+
+    @property
+    def exhausted(self) -> bool:
+        return self.closed or (self.limit is not None and self.count >= self.limit)
+
+    def close(self) -> None:
+        """No more steps (a vector env whose next step of all envs would pass the limit)."""
+        self.closed = True
+
+    def refuse(self, n: int, what: str = "a step") -> None:
+        """Raise :class:`BudgetError` if ``n`` more steps would pass the limit (or the meter is exhausted)."""
+        if n > 0 and self.limit is not None and (self.closed or self.count + n > self.limit):
+            state = "is spent" if self.exhausted else f"leaves {self.limit - self.count} env steps"
+            raise BudgetError(
+                f"budget 'env_steps'={self.limit} {state} (the meter is at {self.count}); {what} "
+                f"({n} env step{'s' if n != 1 else ''}) would pass it. A metered env ends its episodes "
+                f"(truncated) when the budget runs out: stop when budget.spent() is true")
 
     def add(self, n: int) -> None:
         if n < 0:
             raise ValueError(f"StepMeter.add: n={n} must be >= 0")
+        self.refuse(int(n), "StepMeter.add")
         self.count += int(n)
 
 
@@ -110,6 +153,7 @@ class Budget:
     meter: StepMeter = dataclasses.field(default_factory=StepMeter)
     _env_factory: Callable[..., Any] | None = dataclasses.field(default=None, repr=False)
     _t0: float = dataclasses.field(default_factory=time.monotonic, repr=False)
+    _stopped_by: str | None = dataclasses.field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.env_steps, (int, np.integer)) or self.env_steps <= 0:
@@ -120,6 +164,10 @@ class Budget:
             raise BudgetError(f"budget field 'eval_every'={self.eval_every!r} must be a positive integer")
         if not isinstance(self.eval_episodes, (int, np.integer)) or self.eval_episodes <= 0:
             raise BudgetError(f"budget field 'eval_episodes'={self.eval_episodes!r} must be a positive integer")
+        if self.meter.limit is None:
+            # the first Budget of a meter sets its limit; a view of it (dataclasses.replace with a smaller
+            # env_steps, the hybrid's EA phase) shares the meter and keeps the run's limit
+            self.meter.limit = int(self.env_steps)
 
     # -- accounting -------------------------------------------------------
     @property
@@ -133,11 +181,37 @@ class Budget:
     def elapsed(self) -> float:
         return time.monotonic() - self._t0
 
-    def spent(self) -> bool:
-        """True once the step budget (or the wall-clock limit) is used up."""
-        if self.meter.count >= self.env_steps:
+    def _stop(self, reason: str) -> None:
+        if self._stopped_by is None:
+            self._stopped_by = reason
+
+    def steps_spent(self) -> bool:
+        """True once the step budget is used up (the meter reached ``env_steps``, or a metered env found
+        the rest too small for one more step of all its envs)."""
+        if self.meter.count >= self.env_steps or self.meter.closed:
+            self._stop("env_steps")
             return True
-        return self.wall_s is not None and self.elapsed() >= self.wall_s
+        return False
+
+    def wall_over(self) -> bool:
+        """True once the wall-clock limit ``wall_s`` has passed (remembered as :attr:`stopped_by`)."""
+        if self.wall_s is not None and self.elapsed() >= self.wall_s:
+            self._stop("wall_s")
+            return True
+        return False
+
+    def spent(self) -> bool:
+        """True once the step budget (or the wall-clock limit) is used up; the first limit seen is
+        remembered as :attr:`stopped_by`."""
+        return self.steps_spent() or self.wall_over()
+
+    @property
+    def stopped_by(self) -> str | None:
+        """Why the budget was spent: "env_steps" (the meter reached the step budget) or "wall_s" (the
+        wall-clock limit fired when a method asked :meth:`spent`); None while neither happened."""
+        if self._stopped_by is None:
+            self.steps_spent()
+        return self._stopped_by
 
     # -- metered environments ---------------------------------------------
     def bind(self, env_factory: Callable[..., Any]) -> "Budget":

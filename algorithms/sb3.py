@@ -12,6 +12,10 @@ refused before any compute). SAC/TD3 step ``n_envs`` envs at a time: ``total_tim
 checks ``total_timesteps``, the callback ends collection when the next step would pass the
 budget inside such a collection (with the default ``train_freq`` 1 that never triggers and
 the run ends exactly on ``total_timesteps``). A wall-clock limit stops at the next step.
+So SB3 never reaches the meter's refusal; where its last step lands on the budget, the metered env's
+end of every episode there (``budget_truncated``) is SB3's own end of ``learn`` and is not passed on
+(:func:`algorithms.metering.strip_budget_ends`): SB3 sees the env exactly as before the meter enforced
+the budget, and its numbers are unchanged.
 
 Defaults are RL Zoo's MuJoCo hyper-parameters (rl-baselines3-zoo
 ``hyperparams/{ppo,sac,td3}.yml``, the generic MuJoCo entries): PPO n_steps
@@ -152,7 +156,8 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
                           f"= {chunk})")
 
     # SB3's own DummyVecEnv / SubprocVecEnv (the reference baseline), not the batched thesis vector env
-    venv = budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed), subprocess=cfg["subprocess_envs"], batched=False)
+    venv = _planned_ends(budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed),
+                                             subprocess=cfg["subprocess_envs"], batched=False))
     norm = None
     if kind == "ppo" and cfg["normalize"]:
         venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))
@@ -168,8 +173,7 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     model = algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
     policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
 
-    def wall_over() -> bool:
-        return budget.wall_s is not None and budget.elapsed() >= budget.wall_s
+    wall_over = budget.wall_over   # (remembers "wall_s" as the budget's stopped_by)
 
     class Hook(BaseCallback):
         """Evaluate after each update (PPO: at each rollout start; SAC/TD3: each step); stop on the wall limit
@@ -199,6 +203,25 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     finally:
         venv.close()
     return policy.frozen()
+
+
+def _planned_ends(venv: Any) -> Any:
+    """``venv`` wrapped so that the episodes the budget alone ended at SB3's last planned step are not
+    ended (SB3 plans ``total_timesteps`` within the budget and bootstraps its last rollout itself)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from algorithms.metering import strip_budget_ends
+
+    class PlannedEnds(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            dones, infos = strip_budget_ends(dones, infos)
+            return obs, rewards, dones, infos
+
+    return PlannedEnds(venv)
 
 
 def _log_scalars(model: Any, log: RunLog) -> None:

@@ -50,7 +50,15 @@ not metered; it returns its final observation, reward 0 and flags False) until
 :attr:`ThesisVectorEnv.ended` shows which envs wait for a reset.
 
 Metering: ``meter.add(k)`` (an :class:`algorithms.base.StepMeter` or anything with ``add``) at each
-``step``, ``k`` = the number of envs whose physics stepped. :class:`SB3VecEnv` (or :func:`to_sb3`) is a
+``step``, ``k`` = the number of envs whose physics stepped. A meter with a limit (a ``StepMeter`` of a
+``Budget``: ``left``, ``exhausted``, ``refuse``) is enforced: a step on an exhausted meter raises
+``algorithms.base.BudgetError``; a step that the rest of the budget cannot pay for every env that would
+step steps only the first ``left`` of them (in index order; the others are not stepped: reward 0, same
+observation); and the step at which the meter reaches the budget ends every running episode:
+``truncations[i] = True`` where the env itself neither terminated nor truncated, ``infos["budget_truncated"]``
+marks those envs, ``infos["budget_exhausted"]`` is all True (masks ``_budget_*``). Envs the budget ended
+are not reset (SAME_STEP: their final observation is both ``obs[i]`` and ``infos["final_obs"][i]``; at a
+step that stepped only some envs no env is reset). :class:`SB3VecEnv` (or :func:`to_sb3`) is a
 Stable-Baselines3 ``VecEnv`` over a SAME_STEP vector env (``terminal_observation`` and
 ``TimeLimit.truncated`` in the infos, auto-reset, float64 rewards as ``SubprocVecEnv`` gives).
 """
@@ -87,6 +95,8 @@ NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives t
 PARENT_WEIGHT = 0.85  # the calling process's share of envs relative to a worker's (it also runs the API)
 PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
+#: info keys of the step at which a metered budget ran out (= algorithms.base.BUDGET_EXHAUSTED / BUDGET_TRUNCATED)
+BUDGET_EXHAUSTED, BUDGET_TRUNCATED = "budget_exhausted", "budget_truncated"
 INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL
 STAGE_VEL_INT = int(STAGE_VEL)
@@ -598,6 +608,7 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         if not (isinstance(spin_s, (int, float)) and 0.0 <= spin_s <= 1.0):
             raise ValueError(f"argument 'spin_s'={spin_s!r} must be a number of seconds in [0, 1]")
         self.autoreset_mode, self.meter, self.info_terms = mode, meter, bool(info_terms)
+        self._limited = meter is not None and hasattr(meter, "left")   # a meter with a budget to enforce
         self.spin_s = float(spin_s)
         self.name = name or getattr(body, "harness_name", type(body).__name__)
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
@@ -749,11 +760,18 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"step: actions have shape {np.shape(actions)}; expected {act.shape}") from None
             act[...] = a.reshape(act.shape)
         ended = self._ended
+        if self._limited:
+            live = n if mode is AutoresetMode.SAME_STEP else n - int(np.count_nonzero(ended))
+            left = self.meter.left
+            if self.meter.exhausted or (live and left is not None and left < live):
+                return self._budget_step(live, left)
         if mode is AutoresetMode.SAME_STEP:
             self._run(b"A")
             if self.meter is not None:
                 self.meter.add(n)
             term, trunc = v["term"].copy(), v["trunc"].copy()
+            if self._limited and self.meter.exhausted:
+                return self._budget_end(np.ones(n, dtype=bool), None, term, trunc)
             # (count_nonzero: one C call; the ends are rare)
             done = term | trunc if np.count_nonzero(term) or np.count_nonzero(trunc) else None
             return v["obs"].copy(), v["reward"].copy(), term, trunc, self._infos(None, done)
@@ -767,12 +785,49 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
         if self.meter is not None and stepped:
             self.meter.add(stepped)
         term, trunc = v["term"].copy(), v["trunc"].copy()
+        if self._limited and self.meter.exhausted:
+            return self._budget_end(~ended, None if cmd != b"s" else v["do_step"].copy(), term, trunc)
         done = term | trunc
         if mode is AutoresetMode.NEXT_STEP:
             self._ended = done
         else:
             self._ended = ended | done
         infos = self._infos(None if cmd != b"s" else v["do_step"].copy(), None)
+        return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
+
+    def _budget_step(self, live: int, left: int | None):
+        """A step the meter's budget cannot pay for every env that would step (module doc: Metering):
+        refused on an exhausted meter, else only the first ``left`` of them step, and the budget ends
+        every running episode."""
+        if self.meter.exhausted:
+            self.meter.refuse(max(1, live), "a step of this vector env" + (f" ({live} running envs)" if live else ""))
+        v, n = self._v, self.num_envs
+        running = np.ones(n, dtype=bool) if self.autoreset_mode is AutoresetMode.SAME_STEP else ~self._ended
+        stepping = np.zeros(n, dtype=bool)
+        stepping[np.flatnonzero(running)[:left]] = True
+        v["do_step"][:] = stepping
+        v["do_reset"][:] = False   # nothing is reset: the budget has no next episode
+        self._run(b"s")
+        self.meter.add(int(left))
+        v["terms"][:, ~stepping] = 0.0   # the envs out of the step have no reward terms
+        return self._budget_end(running, stepping, v["term"].copy(), v["trunc"].copy())
+
+    def _budget_end(self, running: np.ndarray, stepped: np.ndarray | None, term: np.ndarray,
+                    trunc: np.ndarray):
+        """The results of the step at which the meter reached its budget: every ``running`` episode the
+        env did not end itself is truncated by the budget (``infos["budget_truncated"]``) and not reset."""
+        v, n = self._v, self.num_envs
+        cut = running & ~(term | trunc)
+        trunc = trunc | cut
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            rows = np.flatnonzero(cut if stepped is None else running)   # partial step: nobody was reset
+            v["final_obs"][rows] = v["obs"][rows]
+            infos = self._infos(stepped, running)
+        else:
+            self._ended = self._ended | running
+            infos = self._infos(stepped, None)
+        infos[BUDGET_EXHAUSTED], infos["_" + BUDGET_EXHAUSTED] = np.ones(n, dtype=bool), np.ones(n, dtype=bool)
+        infos[BUDGET_TRUNCATED], infos["_" + BUDGET_TRUNCATED] = cut, np.ones(n, dtype=bool)
         return v["obs"].copy(), v["reward"].copy(), term, trunc, infos
 
     def _infos(self, stepped: np.ndarray | None, ended: np.ndarray | None) -> dict[str, Any]:
@@ -935,6 +990,10 @@ def _make_sb3_class(VecEnv: type) -> type:
                 src = fcols if dones[i] else cols
                 info = {} if src is None else {k: c[i] for k, c in zip(names, src)}
                 info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                if BUDGET_EXHAUSTED in infos:   # the step at which the meter's budget ran out
+                    info[BUDGET_EXHAUSTED] = True
+                    if infos[BUDGET_TRUNCATED][i]:
+                        info[BUDGET_TRUNCATED] = True
                 if dones[i]:
                     info["terminal_observation"] = infos["final_obs"][i]
                     self.reset_infos[i] = {}

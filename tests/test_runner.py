@@ -339,3 +339,74 @@ def test_ray_missing_gives_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match=r"optional dependency ray.*locobench\[ray\]"):
         runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="ray", progress=False)
     assert not any(p.name == "status.json" for p in (tmp_path / "r").rglob("*"))
+
+
+def _three_episodes(task, budget, seed, config, log):
+    """Returns by itself after 3 episodes, long before its budget (status.json stopped_by "method")."""
+    env = budget.make_env(seed)
+    for episode in range(3):
+        obs, _ = env.reset(seed=seed * 10_000 + episode)
+        done = False
+        while not done:
+            _, _, term, trunc, _ = env.step(np.zeros(1, np.float32))
+            done = term or trunc
+    log.maybe_evaluate(LinearPolicy(np.zeros(task.obs_dim)))
+    return LinearPolicy(np.zeros(task.obs_dim))
+
+
+three_episodes = Method(name="three_episodes", train=_three_episodes)
+
+
+def test_status_json_says_what_ended_training(tmp_path):
+    """env_steps_used is the meter, stopped_by "env_steps" (the meter reached 1500: the metered env cut the
+    last episode there) or "method" (returned by itself); neither field changes the run ids."""
+    exp = experiment(tmp_path, seeds=1, methods=[{"method": "tests.test_runner:tiny", "label": "tiny"},
+                                                 {"method": "tests.test_runner:three_episodes", "label": "three"}])
+    ids_before = [s.run_id for s in runner.expand(exp, "smoke")]
+    res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="inline", progress=False)
+    assert res.ok
+    got = {}
+    for s in runner.expand(exp, "smoke"):
+        rd = store.run_dir(tmp_path / "r", "tiny", "smoke", s.run_id)
+        st = store.read_status(rd)
+        prov = json.loads((rd / "provenance.json").read_text())
+        assert st["env_steps_used"] == prov["env_steps"] and "stopped_by" not in json.loads((rd / "spec.json").read_text())
+        got[s.label] = (st["env_steps_used"], st["stopped_by"])
+    assert got["tiny"] == (1500, "env_steps")
+    assert got["three"][1] == "method" and 3 <= got["three"][0] < 1500
+    assert [s.run_id for s in runner.expand(exp, "smoke")] == ids_before
+
+
+def test_a_run_stopped_by_wall_s_says_so_in_status(tmp_path):
+    """A profile with env_steps 960,000,000 and wall_s 0.5: the run stops on the wall clock after a few
+    thousand steps; status.json and `locobench status` say "stopped by wall_s at <used> of 960,000,000"."""
+    from bench.analysis.aggregate import score_problem
+
+    doc = {"name": "wall", "tasks": [TASK], "methods": [{"method": "tests.test_runner:tiny", "label": "tiny"}],
+           "seeds": 1, "profiles": {"smoke": {"budget": {"env_steps": 960_000_000, "wall_s": 0.5,
+                                                         "eval_every": 480_000_000, "eval_episodes": 1}}}}
+    exp = tmp_path / "wall.yaml"
+    exp.write_text(yaml.safe_dump(doc))
+    results = tmp_path / "r"
+    assert runner.run_matrix(exp, "smoke", results=results, backend="inline", progress=False).ok
+    (spec,) = runner.expand(exp, "smoke")
+    rd = store.run_dir(results, "wall", "smoke", spec.run_id)
+    st = store.read_status(rd)
+    used = st["env_steps_used"]
+    assert st["state"] == "done" and st["stopped_by"] == "wall_s" and 0 < used < 960_000_000
+    assert used == json.loads((rd / "provenance.json").read_text())["env_steps"]
+    out = cli("status", str(exp), "--profile", "smoke", "--results", str(results))
+    assert out.returncode == 0, out.stderr
+    assert f"done (stopped by wall_s at {used:,} of 960,000,000 env steps)" in out.stdout
+    js = json.loads(cli("status", str(exp), "--profile", "smoke", "--results", str(results), "--json").stdout)
+    (row,) = js["runs"]
+    assert (row["stopped_by"], row["env_steps_used"], row["budget_env_steps"]) == ("wall_s", used, 960_000_000)
+    # a record from before these fields reads as it did: done, no stop reason shown
+    old = {k: v for k, v in st.items() if k not in ("env_steps_used", "stopped_by")}
+    store.atomic_write_bytes(rd / store.STATUS, store.json_bytes(old))
+    assert store.unfinished_reason(rd) is None and score_problem(rd) is None
+    js = json.loads(cli("status", str(exp), "--profile", "smoke", "--results", str(results), "--json").stdout)
+    (row,) = js["runs"]
+    assert row["state"] == "done" and row["stopped_by"] is None and row["summary"] == "done"
+    out = cli("status", str(exp), "--profile", "smoke", "--results", str(results))
+    assert out.returncode == 0 and "stopped by" not in out.stdout

@@ -24,11 +24,18 @@ def status(experiment: str, profile: str, results: str) -> dict:
     specs = runner.expand(exp, profile)
     st = runner.states(specs, results)
     from bench.analysis.aggregate import score_problem
-    from bench.run.store import run_dir
+    from bench.run.store import read_status, run_dir
 
     runs = [{"run_id": s.run_id, "task": s.task, "method": s.method, "label": s.label, "seed": s.seed,
              "state": st[s.run_id]} for s in specs]
     for r, s in zip(runs, specs):  # done for the runner, but not scored by the readers (e.g. over budget)
+        if r["state"] in ("done", "failed"):
+            rd = run_dir(results, s.experiment, s.profile, s.run_id)
+            # what ended training (records from before these fields: None)
+            rec = read_status(rd) or {}
+            r["env_steps_used"], r["stopped_by"] = rec.get("env_steps_used"), rec.get("stopped_by")
+            r["budget_env_steps"] = int(s.budget["env_steps"])
+            r["summary"] = run_summary(r)
         if r["state"] == "done":
             why = score_problem(run_dir(results, s.experiment, s.profile, s.run_id))
             r["scored"], r["not_scored_reason"] = why is None, why
@@ -45,6 +52,17 @@ def status(experiment: str, profile: str, results: str) -> dict:
             "not_in_current_spec": other,
             "counts": {k: sum(r["state"] == k for r in runs) for k in STATES},
             "cells": [{"task": t, "label": lab, **c} for (t, lab), c in cells.items()]}
+
+
+def run_summary(r: dict) -> str:
+    """A run's state with what ended its training when that was not its env-step budget, e.g. "done
+    (stopped by wall_s at 3,384 of 960,000,000 env steps)"; just the state otherwise (and for records
+    without ``stopped_by``)."""
+    state, by, used, budget = r.get("state"), r.get("stopped_by"), r.get("env_steps_used"), r.get("budget_env_steps")
+    if by in (None, "env_steps") or used is None:
+        return str(state)
+    of = f" of {budget:,}" if isinstance(budget, int) else ""
+    return f"{state} (stopped by {by} at {int(used):,}{of} env steps)"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -66,6 +84,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"{c['task']:<{wt}}  {c['label']:<{wl}}  " + "  ".join(f"{c[k]:>7}" for k in STATES))
     tot = out["counts"]
     print(f"{'total':<{wt}}  {'':<{wl}}  " + "  ".join(f"{tot[k]:>7}" for k in STATES))
+    short = [r for r in out["runs"] if r["state"] == "done" and r.get("stopped_by") == "wall_s"]
+    if short:
+        print(f"{len(short)} done run(s) stopped by their wall-clock limit before their env-step budget:")
+        for r in short:
+            print(f"  {r['run_id']}  {r['task']} {r['label']} seed {r['seed']}: {r['summary']}")
     unscored = [r for r in out["runs"] if r.get("scored") is False]
     if unscored:
         print(f"{len(unscored)} done run(s) not scored by the readers:")

@@ -197,7 +197,7 @@ def compute_record(spec_d: dict) -> dict:
     status: dict[str, Any] = {"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
                               "diverged": False}
     files: dict[str, bytes] = {"spec.json": store.json_bytes(spec.to_dict())}
-    log = budget = None
+    log = budget = stopped_by = None
     try:
         _seed_everything(spec.seed)
         from algorithms.registry import get_method
@@ -216,6 +216,7 @@ def compute_record(spec_d: dict) -> dict:
         eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
         log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
         policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
+        stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
         final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
         files["policy.npz"] = store.npz_bytes(policy.to_arrays())
         # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
@@ -240,6 +241,10 @@ def compute_record(spec_d: dict) -> dict:
             status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
                           traceback=traceback.format_exc(), final_return_mean=None)
     steps = budget.meter.count if budget is not None else 0
+    # what ended training: "env_steps" (the meter reached the budget), "wall_s" (the wall-clock limit
+    # fired), "method" (the method returned before either); a failed run: the limit that fired, or None
+    status.update(env_steps_used=int(steps),
+                  stopped_by=stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
     files["provenance.json"] = store.json_bytes(collect(clock, steps))
     return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
 
