@@ -217,8 +217,10 @@ def test_report_exits_non_zero_when_a_figure_or_claim_fails(tmp_path, monkeypatc
 
     def broken_claim(*a, **k):
         raise RuntimeError("synthetic claim bug")
+    monkeypatch.setitem(claims.KINDS, "broken", broken_claim)
+    bad_spec = claims.ClaimSpec("a broken claim", "x", "quote", "broken", "thesis/double_pendulum", (claims.EA,))
     monkeypatch.setitem(figures.FIGURES, "fig5_7", (broken, "Figure 5.7 - quadruped, EA and PPO"))
-    monkeypatch.setattr(claims, "CLAIMS", [broken_claim] + claims.CLAIMS[1:])
+    monkeypatch.setattr(claims, "CLAIMS", [bad_spec] + claims.CLAIMS[1:])
     rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50", "--no-filmstrips"])
     err = capsys.readouterr().err

@@ -158,8 +158,10 @@ def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None,
     if errors is not None:
         errors += [f"claim {r.statistic}: {r.reason}" for r in df.itertuples() if r.verdict == claims.ERROR]
     lines = [f"Evidence rules: >= {claims.MIN_SEEDS} seeds per side for a decided verdict; a difference needs the "
-             f"95% bootstrap CI of P(X>Y) to exclude 0.5 and an exact Mann-Whitney U test p < {claims.ALPHA}; "
-             f"'alike' needs TOST equivalence within {claims.EQUIV_MARGIN} normalised; budget rules per claim.", ""]
+             f"95% bootstrap CI of P(X>Y) to exclude 0.5 and an exact (permutation) Mann-Whitney U test p < "
+             f"{claims.ALPHA}; 'alike' needs TOST equivalence within {claims.EQUIV_MARGIN} normalised with every side "
+             f">= {claims.PERFORMANCE_FLOOR}; steps-to-reach by Gehan's test on censored intervals; best-of-K "
+             "against best-of-K; budgets counted in env steps actually trained; the rule of each claim below.", ""]
     return sum((_wrap(x) for x in lines), []) + claims.claim_lines(df)
 
 
@@ -168,8 +170,8 @@ def leaderboard_lines(tables: Tables, reps: int,
     """The leaderboard page; ``board``: :func:`bench.analysis.leaderboard.leaderboard_table`'s result, else computed."""
     df, notes = leaderboard.leaderboard_table(tables, reps=reps) if board is None else board
     notes = [leaderboard.LEGEND] + notes + leaderboard.excluded_notes(tables)
-    lines = [f"IQM of final return per task [95% CI]; aggregate: IQM of normalised final return over every seed of "
-             f"every task (normalization {stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
+    lines = [f"IQM of final return per task [95% CI]; aggregate: {stats.AGGREGATE_RULE} (normalization "
+             f"{stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
     if df.empty:
         return lines + ["No finished in-budget runs: nothing to rank."] + sum((_wrap(n) for n in notes), [])
     disp = leaderboard.display_table(df)
