@@ -134,6 +134,8 @@ def test_inline_run_writes_the_contract_layout(tmp_path):
         curve = pd.read_parquet(rd / "curve.parquet")
         main = curve[curve.curve == "main"]
         assert main.iloc[-1].return_mean == pytest.approx(status["final_return_mean"])
+        # the final policy on validation seeds (what a best-of-K selection among runs may look at)
+        assert np.isfinite(status["final_validation_mean"])
         assert main.env_steps.is_monotonic_increasing and main.iloc[0].env_steps < 500
         assert len(main) >= 4  # start, every 500 steps up to 1500, final
         scal = pd.read_parquet(rd / "scalars.parquet")

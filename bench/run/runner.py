@@ -185,10 +185,12 @@ def compute_record(spec_d: dict) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
     from algorithms.base import (
         EVAL_SEED_BASE,
+        VALIDATION_EPISODES_MAX,
         Budget,
         RunLog,
         TrainingDiverged,
         evaluate_policy,
+        validation_seeds,
     )
     from bench.run.provenance import Clock, collect
 
@@ -218,6 +220,11 @@ def compute_record(spec_d: dict) -> dict:
         policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
         stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
         final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
+        # the final policy on validation seeds too (disjoint from the evaluation seeds): what a selection
+        # among runs may look at, e.g. the best of K PPO runs (bench.analysis.claims.candidate_scores)
+        n_val = min(int(spec.budget["eval_episodes"]), VALIDATION_EPISODES_MAX)
+        val = evaluate_policy(lambda s: task.make_env(s), policy, validation_seeds(spec.seed, n_val))
+        status["final_validation_mean"] = float(val.summary()["return_mean"])
         files["policy.npz"] = store.npz_bytes(policy.to_arrays())
         # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
         for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
