@@ -141,6 +141,7 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -171,6 +172,10 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
         kwargs["action_noise"] = NormalActionNoise(np.zeros(act_dim), float(cfg["action_noise_std"]) * np.ones(act_dim))
     algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[kind]
     model = algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    # SB3's default logger (utils.configure_logger -> logger.configure(None, [""])) makes an empty
+    # tempdir/SB3-<date> folder per run; a Logger with no output formats keeps the values
+    # (name_to_value, read by _log_scalars) and writes nothing anywhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
     policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
 
     wall_over = budget.wall_over   # (remembers "wall_s" as the budget's stopped_by)

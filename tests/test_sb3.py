@@ -92,3 +92,22 @@ def test_sb3_ppo_improves_on_inverted_double_pendulum():
     _, log, _ = _run("sb3_ppo", 60_000, {"n_steps": 1024}, eval_every=10_000, episodes=5)
     first, best = log.curve[0]["return_mean"], max(r["return_mean"] for r in log.curve)
     assert best > 3 * first, (first, best)
+
+
+@pytest.mark.parametrize("name", ["sb3_ppo", "sb3_sac"])
+def test_sb3_writes_nothing_to_the_temp_dir(name, tmp_path, monkeypatch):
+    # SB3's default logger (logger.configure(folder=None)) makes tempdir/SB3-<date> per run (issue 22, 10)
+    import tempfile
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", None)   # gettempdir() re-reads TMPDIR
+    assert tempfile.gettempdir() == str(tmp)
+    b, log, _ = _run(name, 150, TINY[name])
+    assert b.meter.count > 0 and log.scalar_rows   # it trained, and SB3's train/ values still reach the log
+    left = sorted(p.name for p in tmp.iterdir())
+    assert not [n for n in left if n.startswith("SB3-")], left
+    # the only thing allowed: torch's per-user compile cache (torchinductor_<user>, one per user, made
+    # once on torch's first optimizer import in the process, not per run and not SB3's)
+    assert [n for n in left if not n.startswith("torchinductor_")] == [], left
