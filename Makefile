@@ -12,7 +12,7 @@ RESULTS ?= results
 JOBS ?=
 export MUJOCO_GL ?= egl
 
-.PHONY: install lock test test-slow reproduce report perf clean-venv
+.PHONY: install lock test test-slow reproduce report perf clean-venv web-assets
 
 install: $(STAMP)
 
@@ -58,3 +58,9 @@ perf: install
 
 clean-venv:
 	rm -rf $(VENV)
+
+# The web report's JavaScript (gait replay viewer): three.js pinned by bench/report/web/package-lock.json,
+# bundled with replay.js into one classic script (dist/replay.bundle.js) that pages opened from file:// can
+# load; `locobench report` copies it into the report folder. Needs node >= 18 and npm (the npm registry).
+web-assets:
+	cd bench/report/web && npm ci --no-audit --no-fund && npm run build
