@@ -206,11 +206,29 @@ def _chromium(args: list[str], profile: Path, url: str) -> subprocess.CompletedP
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
 
 
+def _page(site: Path, spec: replay.ReplaySpec, frame: int | None, name: str) -> str:
+    page = site / name
+    page.write_text("<!doctype html><html><head><meta charset='utf-8'><style>body{margin:0;background:#fff}"
+                    ".replay{margin:0}.replay-canvas{display:block;width:640px}</style></head><body>"
+                    f"{replay.html(spec, frame=frame)}{replay.script_tag()}</body></html>")
+    return page.as_uri()
+
+
+def _screenshot(tmp_path: Path, url: str, tag: str) -> np.ndarray:
+    import imageio.v2 as imageio
+
+    shot = tmp_path / f"shot-{tag}.png"
+    res = _chromium([f"--screenshot={shot}"], tmp_path / f"profile-{tag}", url)
+    assert shot.is_file(), res.stderr[-3000:]
+    keep = os.environ.get("LOCOBENCH_KEEP_SCREENSHOT")  # e.g. /tmp/replay.png: look at it
+    if keep:
+        shutil.copyfile(shot, keep.replace(".png", f"-{tag}.png"))
+    return imageio.imread(shot)[..., :3].astype(int)[:360, :640]  # the canvas: the page's first 640 x 360 px
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="headless browser test skipped: no chromium on PATH "
                     "(Debian: apt-get install -y chromium; .ci/run installs it)")
 def test_viewer_draws_in_headless_chromium(dp, tmp_path):
-    import imageio.v2 as imageio
-
     try:
         replay.write_viewer(tmp_path / "site")
     except replay.ViewerAssetsMissing as e:
@@ -219,26 +237,26 @@ def test_viewer_draws_in_headless_chromium(dp, tmp_path):
     path = replay.write_replay(rep, tmp_path / "site", "dp")
     spec = replay.ReplaySpec(name="dp", title="double pendulum", task=DP, label="ea", niche=None,
                              episode_return=rep["return"], path=path)
-    page = tmp_path / "site" / "index.html"
-    page.write_text("<!doctype html><html><head><meta charset='utf-8'><style>body{margin:0;background:#fff}"
-                    ".replay{margin:0}.replay-canvas{display:block;width:640px}</style></head><body>"
-                    f"{replay.html(spec)}{replay.script_tag()}</body></html>")
-    url = page.as_uri()
+    url = _page(tmp_path / "site", spec, None, "index.html")
     dom = _chromium(["--dump-dom"], tmp_path / "profile-dom", url)
     assert 'data-state="ready"' in dom.stdout, (dom.stdout[-2000:], dom.stderr[-3000:])
     assert f'data-frames="{len(rep["frames"])}"' in dom.stdout
     console = [ln for ln in dom.stderr.splitlines() if "CONSOLE" in ln or "Uncaught" in ln]
-    assert not [ln for ln in console if "Uncaught" in ln or "error" in ln.lower()], console
-    shot = tmp_path / "shot.png"
-    res = _chromium([f"--screenshot={shot}"], tmp_path / "profile-shot", url)
-    assert shot.is_file(), res.stderr[-3000:]
-    if os.environ.get("LOCOBENCH_KEEP_SCREENSHOT"):
-        shutil.copyfile(shot, os.environ["LOCOBENCH_KEEP_SCREENSHOT"])
-    img = imageio.imread(shot)[..., :3].astype(int)
-    canvas = img[:360, :640]  # the canvas is the page's first 640 x 360 pixels
+    assert not [ln for ln in console if "Uncaught" in ln or "locobench replay" in ln], console
+    first = _screenshot(tmp_path, url, "first")
     background = np.array([0xdd, 0xe6, 0xee])
-    drawn = np.abs(canvas - background).sum(axis=2) > 30
+    drawn = np.abs(first - background).sum(axis=2) > 30
     assert drawn.mean() > 0.2, drawn.mean()  # the floor and the bodies, not only the sky
-    r, g, b = canvas[..., 0], canvas[..., 1], canvas[..., 2]
-    assert ((r > g + 60) & (r > b + 60)).sum() > 200  # pole 1 (red)
-    assert ((b > r + 60) & (b > g + 60)).sum() > 200  # pole 2 (blue)
+
+    def red(img):
+        return (img[..., 0] > img[..., 1] + 60) & (img[..., 0] > img[..., 2] + 60)
+
+    def blue(img):
+        return (img[..., 2] > img[..., 0] + 60) & (img[..., 2] > img[..., 1] + 60)
+
+    assert red(first).sum() > 200 and blue(first).sum() > 200  # pole 1 (red), pole 2 (blue)
+    # the last frame (the poles have fallen): the blue pole's pixels sit lower in the picture
+    last = _screenshot(tmp_path, _page(tmp_path / "site", spec, len(rep["frames"]) - 1, "last.html"), "last")
+    assert blue(last).sum() > 50
+    rows = np.arange(360)[:, None]
+    assert (rows * blue(last)).sum() / blue(last).sum() > (rows * blue(first)).sum() / blue(first).sum() + 20

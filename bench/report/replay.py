@@ -171,11 +171,33 @@ def geom_description(model: Any, decimals: int = 4) -> tuple[list[dict], list[di
             skipped.append({"name": name, "type": kind, "reason": "not drawable in the replay viewer"})
             continue
         entry["rgba"] = _r(rgba, 3)
-        if mat >= 0:
-            entry["textured"] = bool((np.asarray(model.mat_texid[mat]) >= 0).any())
+        if mat >= 0 and t == 0:
+            checker = _checker(model, mat, size)
+            if checker is not None:
+                entry.update(checker)
         geoms.append(entry)
         ids.append(g)
     return geoms, skipped, ids
+
+
+def _checker(model: Any, mat: int, size: np.ndarray) -> dict | None:
+    """A plane's 2D texture as the viewer draws it: two checker colours (sampled from the texture's
+    first two squares) and ``tile``, the metres one texture repeat covers (MuJoCo's texrepeat)."""
+    texids = np.atleast_1d(np.asarray(model.mat_texid[mat]))
+    rgb_role = 1 if len(texids) > 1 else 0  # mjTEXROLE_RGB
+    tex = int(texids[rgb_role]) if texids[rgb_role] >= 0 else next((int(x) for x in texids if x >= 0), -1)
+    if tex < 0 or int(model.tex_type[tex]) != 0:  # 2D textures only (not cube/skybox)
+        return None
+    w, h, nc = int(model.tex_width[tex]), int(model.tex_height[tex]), int(model.tex_nchannel[tex])
+    adr = int(model.tex_adr[tex])
+    img = np.asarray(model.tex_data[adr:adr + w * h * nc]).reshape(h, w, nc)
+    c1, c2 = img[h // 4, w // 4, :3] / 255.0, img[h // 4, (3 * w) // 4, :3] / 255.0
+    rep = np.asarray(model.mat_texrepeat[mat], dtype=np.float64)
+    if bool(model.mat_texuniform[mat]):
+        tile = 1.0 / np.maximum(rep, 1e-9)
+    else:
+        tile = 2.0 * np.asarray(size[:2], dtype=np.float64) / np.maximum(rep, 1e-9)
+    return {"checker": [_r(c1, 3), _r(c2, 3)], "tile": _r(tile, 4)}
 
 
 def _frame_indices(n_states: int, control_dt: float, fps: float, max_frames: int) -> np.ndarray:
@@ -408,16 +430,19 @@ def script_tag(prefix: str = "") -> str:
     return f'<script src="{html_mod.escape(prefix)}assets/replay.js"></script>'
 
 
-def html(spec: ReplaySpec, prefix: str = "") -> str:
+def html(spec: ReplaySpec, prefix: str = "", frame: int | None = None) -> str:
     """The HTML of one replay: a canvas with ``data-src`` (the JSON) and ``data-script`` (its
     ``file://`` twin), play/pause, a scrub slider and a time read-out; drag orbits, the wheel zooms.
-    Paths are relative to the page (``prefix`` is put in front, e.g. ``"../"``)."""
+    Paths are relative to the page (``prefix`` is put in front, e.g. ``"../"``); ``frame``: the frame
+    shown before play (default the first). The page needs :func:`script_tag` once."""
     esc = html_mod.escape
     if spec.path is None:
         return f'<figure class="replay replay-missing"><figcaption>{esc(spec.note or spec.title)}</figcaption></figure>'
     src = f"{prefix}replays/{spec.name}.json"
     js = f"{prefix}replays/{spec.name}.js"
     niche = "" if spec.niche is None else f' data-niche="{spec.niche}"'
+    if frame is not None:
+        niche += f' data-frame="{int(frame)}"'
     return (f'<figure class="replay" data-src="{esc(src)}" data-script="{esc(js)}" data-name="{esc(spec.name)}"'
             f' data-task="{esc(spec.task)}" data-label="{esc(spec.label)}"{niche}>'
             f'<canvas class="replay-canvas" width="640" height="360" aria-label="{esc(spec.title)}"></canvas>'

@@ -8,7 +8,7 @@
 // first comes into view; over http the viewer falls back to fetch(data-src) (the .json twin).
 //
 // Markup (bench/report/replay.py html()):
-//   <figure class="replay" data-src="replays/x.json" data-script="replays/x.js" data-name="x">
+//   <figure class="replay" data-src="replays/x.json" data-script="replays/x.js" data-name="x" [data-frame="k"]>
 //     <canvas class="replay-canvas"></canvas>
 //     <div class="replay-controls"><button class="replay-play"> <input type=range class="replay-scrub">
 //       <span class="replay-time"></div></figure>
@@ -46,12 +46,12 @@ function color(rgba) {
   return new Color().setRGB(rgba[0], rgba[1], rgba[2], SRGBColorSpace);
 }
 
-function checkerTexture(rgba) {
+function checkerTexture(c1, c2) {
   const c = document.createElement('canvas');
   c.width = c.height = 64;
   const g = c.getContext('2d');
-  const base = color(rgba);
-  const dark = base.clone().multiplyScalar(0.75);
+  const base = color(c1);
+  const dark = color(c2);
   g.fillStyle = '#' + base.getHexString(SRGBColorSpace);
   g.fillRect(0, 0, 64, 64);
   g.fillStyle = '#' + dark.getHexString(SRGBColorSpace);
@@ -81,9 +81,11 @@ function geomMesh(g) {
   if (g.offset) geo.translate(g.offset[0], g.offset[1], g.offset[2]);
   const a = g.rgba[3];
   const mat = new MeshLambertMaterial({ color: color(g.rgba), transparent: a < 1, opacity: a });
-  if (g.type === 'plane') {
-    mat.map = checkerTexture(g.rgba[0] + g.rgba[1] + g.rgba[2] < 0.3 ? [0.45, 0.5, 0.55, 1] : g.rgba);
-    mat.map.repeat.set(s[0], s[1]); // 1 m squares
+  if (g.type === 'plane') { // the MJCF's checker texture if it has one, else 1 m squares of its colour
+    const tile = g.tile || [2, 2];
+    mat.map = g.checker ? checkerTexture(g.checker[0], g.checker[1])
+      : checkerTexture(g.rgba, g.rgba.map((x, i) => (i < 3 ? 0.8 * x : x)));
+    mat.map.repeat.set(2 * s[0] / tile[0], 2 * s[1] / tile[1]);
     mat.color.set(0xffffff);
   }
   return new Mesh(geo, mat);
@@ -175,7 +177,7 @@ class Viewer {
     this.button.addEventListener('click', () => (this.playing ? this.pause() : this.play()));
     this.orbitControls();
     this.resize();
-    this.show(0);
+    this.show(+this.fig.dataset.frame || 0); // data-frame: the frame shown first (default 0)
     this.fig.dataset.state = 'ready';
     this.fig.dataset.frames = String(rep.frames.length);
   }
