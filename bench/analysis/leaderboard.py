@@ -14,6 +14,11 @@ against the budget most rows have (the scaled-down SB3 baselines get theirs, and
 so does a hybrid row given several times PPO's budget for PPO-length candidates). Every cell shows its n; a cell of fewer than
 2 seeds has no CI, fewer than :data:`FLAG_N` is flagged ``!``, and an "IQM" over fewer
 than 4 seeds is labelled a mean.
+
+Besides the final return at each row's own budget, every task ranks all its rows at a matched budget
+read from their learning curves (:data:`MATCHED_RULE`; the ``<task> matched_*`` columns of
+:func:`leaderboard_table`, one table per task from :func:`task_tables` / :func:`per_task`), so rows of
+different budgets (the EA at 8M and PPO at 20M env steps) are set side by side at the budget both trained.
 """
 from __future__ import annotations
 
@@ -31,6 +36,102 @@ AGGREGATE_HEADER = "aggregate IQM (normalised, tasks weighted equally) [95% CI] 
 #: The block of rows with a run stopped by its wall-clock limit before its env-step budget.
 SHORT_BLOCK = ("stopped by the wall-clock limit (wall_s) before the env-step budget: trained fewer steps than "
                "declared, not ranked")
+
+
+#: The matched-budget rule (the ``<task> matched_*`` columns, :func:`task_tables`).
+MATCHED_RULE = ("Matched budget (per task): the largest env-step count every compared row reached, i.e. the fewest "
+                "env steps any compared run trained (its steps_used, never past its own budget). Each run is read "
+                "there at its last evaluation at or before that step (no interpolation: the score is that of a "
+                "policy trained within the matched budget, never one trained past it). Rows are ranked by the IQM "
+                "of those per-seed scores (ties share a rank); 'CI overlaps the leader's' marks a row whose 95% "
+                "bootstrap CI overlaps the leader's, i.e. not shown to be behind it. Rows with a run stopped by "
+                "its wall-clock limit (wall_s) neither set the matched budget nor are ranked.")
+#: The column of the final return at each row's own budget in the per-task tables.
+FINAL_HEADER = "final @ own budget: IQM [95% CI] n"
+#: :func:`per_task` columns, in order (see its docstring).
+TASK_COLUMNS = ["rank", "label", "method", "seeds", "final_iqm", "final_lo", "final_hi", "final_n", "final_metric",
+                "budget", "used", "short", "block", "block_rank", "matched_steps", "matched_iqm", "matched_lo",
+                "matched_hi", "matched_n", "matched_metric", "vs_leader"]
+_MATCHED = ("steps", "iqm", "lo", "hi", "n", "metric", "rank", "vs_leader")
+LEADER, OVERLAP, BEHIND = "leader", "CI overlaps the leader's", "behind the leader (CIs disjoint)"
+NO_CI, WALL_S = "no CI (fewer than 2 seeds)", "not ranked: a run stopped by wall_s"
+
+
+def steps_text(steps: float) -> str:
+    """A step count for a heading: ``8.0M``, ``40k``, else exact with thousands separators."""
+    if not np.isfinite(steps):
+        return "-"
+    if steps >= 1e6 and steps % 1e5 == 0:
+        return f"{steps / 1e6:.1f}M"
+    if steps >= 1e3 and steps % 1e3 == 0:
+        return f"{steps / 1e3:g}k"
+    return f"{steps:,.0f}"
+
+
+def matched_header(steps: float) -> str:
+    """The matched-budget column's heading, e.g. ``@ matched 8.0M env steps: IQM [95% CI] n``."""
+    return f"@ matched {steps_text(steps)} env steps: IQM [95% CI] n"
+
+
+def _reach(runs: pd.DataFrame) -> float:
+    """The env steps every run of ``runs`` trained: the fewest of ``steps_used`` (capped at each run's budget)."""
+    used = pd.to_numeric(runs["steps_used"], errors="coerce").to_numpy(float)
+    cap = pd.to_numeric(runs["budget_env_steps"], errors="coerce").to_numpy(float)
+    return float(np.nanmin(np.fmin(used, cap))) if len(runs) else float("nan")
+
+
+def _value_at(curve: pd.DataFrame, steps: float) -> float:
+    """The run's ``main`` curve at ``steps``: its last evaluation at or before it (NaN if none)."""
+    g = curve[(curve["curve"] == "main") & (pd.to_numeric(curve["env_steps"]) <= steps)]
+    if g.empty:
+        return float("nan")
+    return float(g.sort_values("env_steps", kind="stable")["return_mean"].iloc[-1])
+
+
+def _iqm_ci(v: np.ndarray, label: str, reps: int, seed: int) -> tuple[float, float, float]:
+    e = stats.interval_estimates({label: v[:, None]}, ("iqm",), reps=reps, seed=seed).iloc[0]
+    return (e.value, e.ci_low, e.ci_high) if v.size >= 2 else (e.value, np.nan, np.nan)
+
+
+def matched_budget(tables: Tables, task: str) -> float:
+    """The matched budget of ``task`` (:data:`MATCHED_RULE`): the fewest env steps a run of a compared row
+    trained (its ``steps_used``, capped at its budget); rows with a wall_s stop are not compared. NaN for none."""
+    tr = tables.runs[tables.runs.task == task]
+    short = set(short_stops(tr).label)
+    tr = tr[~tr.label.isin(short)]
+    return _reach(tr) if len(tr) else float("nan")
+
+
+def _matched(tables: Tables, task: str, reps: int, seed: int) -> dict[str, dict]:
+    """label -> the ``matched_*`` values of ``task`` (:data:`_MATCHED`)."""
+    runs, curves = tables.runs[tables.runs.task == task], tables.curves
+    m = matched_budget(tables, task)
+    short = set(short_stops(runs).label)
+    by_run = dict(tuple(curves[curves.run_id.isin(set(runs.run_id))].groupby("run_id", sort=False)))
+    out: dict[str, dict] = {}
+    for lab, g in runs.groupby("label", sort=True):
+        g = g.sort_values("seed")
+        vals = np.array([_value_at(by_run[rid], m) if rid in by_run else np.nan for rid in g.run_id]) \
+            if np.isfinite(m) and _reach(g) >= m else np.zeros(0)
+        vals = vals[np.isfinite(vals)]
+        r = {"steps": m, "n": int(vals.size), "metric": stats.metric_name(vals.size) if vals.size else "",
+             "rank": pd.NA, "vs_leader": WALL_S if lab in short else ""}
+        r["iqm"], r["lo"], r["hi"] = _iqm_ci(vals, lab, reps, seed) if vals.size else (np.nan,) * 3
+        out[lab] = r
+    ranked = {lab: r for lab, r in out.items() if lab not in short and np.isfinite(r["iqm"])}
+    if ranked:
+        iqm = pd.Series({lab: r["iqm"] for lab, r in ranked.items()})
+        ranks = iqm.rank(ascending=False, method="min").astype(int)
+        lead = ranked[iqm.idxmax()]
+        for lab, r in ranked.items():
+            r["rank"] = int(ranks[lab])
+            if r["rank"] == 1:
+                r["vs_leader"] = LEADER
+            elif not (np.isfinite(r["lo"]) and np.isfinite(lead["lo"])):
+                r["vs_leader"] = NO_CI
+            else:
+                r["vs_leader"] = OVERLAP if r["hi"] >= lead["lo"] and r["lo"] <= lead["hi"] else BEHIND
+    return out
 
 
 def _block_name(ratio: float, budgets: dict[str, float]) -> str:
@@ -57,7 +158,10 @@ def _common_budget(runs: pd.DataFrame, task: str) -> float:
 def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
                       norm_version: str = stats.DEFAULT_VERSION) -> tuple[pd.DataFrame, list[str]]:
     """(leaderboard, notes). Columns: ``block, rank, label, method, <task> IQM/lo/hi/n/metric/budget/used/
-    short, ..., aggregate_iqm, aggregate_ci_low, aggregate_ci_high, aggregate_n, seeds, tasks, full, short``;
+    short, ..., aggregate_iqm, aggregate_ci_low, aggregate_ci_high, aggregate_n, seeds, tasks, full, short``,
+    then per task the matched-budget columns ``<task> matched_steps/matched_iqm/matched_lo/matched_hi/
+    matched_n/matched_metric/matched_rank`` and ``<task> vs_leader`` (:data:`MATCHED_RULE`; :func:`per_task`
+    reshapes them into one table per task); ``rank`` is the aggregate's rank within the budget block;
     ``<task> used`` is the fewest env steps a seed of the cell trained (:func:`budget_used`), ``<task> short``
     the number of its runs stopped by the wall-clock limit, ``short`` their total. Blocks by budget (the
     common budget first, then larger, then smaller, then rows with a wall_s stop, never ranked), sorted by
@@ -129,6 +233,13 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
             notes.append(f"{lab}: aggregate over {len(have)} of {len(agg_tasks)} tasks (missing "
                          f"{[t for t in agg_tasks if t not in have]}), not ranked")
         rows.append(row)
+    for t in tasks:
+        mt = _matched(tables, t, reps, seed)
+        for row in rows:
+            r = mt.get(row["label"], {"steps": np.nan, "iqm": np.nan, "lo": np.nan, "hi": np.nan, "n": 0,
+                                      "metric": "", "rank": pd.NA, "vs_leader": ""})
+            for k in _MATCHED:
+                row[f"{t} {'' if k == 'vs_leader' else 'matched_'}{k}"] = r[k]
     df = pd.DataFrame(rows)
     df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * 1e9 - df["budget_ratio"].fillna(-1.0) \
         + (df["short"] > 0).astype(int) * 1e10
@@ -138,6 +249,68 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
     df.insert(0, "rank", ranked.groupby(df["block"]).rank(ascending=False, method="min").astype("Int64"))
     df.insert(0, "block", df.pop("block"))
     return df.reset_index(drop=True), notes
+
+
+def per_task(board: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """One table per task from a :func:`leaderboard_table` result, rows ranked at the task's matched budget
+    (:data:`MATCHED_RULE`), unranked rows last. Columns (:data:`TASK_COLUMNS`):
+
+    - ``rank``: rank at the matched budget (Int64; NA: not ranked, e.g. a wall_s stop);
+    - ``label``, ``method``, ``seeds``;
+    - ``final_iqm, final_lo, final_hi, final_n, final_metric``: the final return at the row's own budget
+      (IQM, 95% CI, seeds, "iqm" or "mean" under 4 seeds), heading :data:`FINAL_HEADER`;
+    - ``budget``, ``used``, ``short``: the row's env-step budget, the fewest env steps a seed trained, the
+      number of its runs stopped by wall_s;
+    - ``block``, ``block_rank``: the row's budget block and its rank there (by the aggregate, as in the
+      leaderboard's blocks);
+    - ``matched_steps``: the matched budget (one number per task; heading :func:`matched_header`);
+    - ``matched_iqm, matched_lo, matched_hi, matched_n, matched_metric``: each seed's return at the matched
+      budget, IQM with 95% CI;
+    - ``vs_leader``: :data:`LEADER`, :data:`OVERLAP`, :data:`BEHIND`, :data:`NO_CI` or :data:`WALL_S`.
+    """
+    out: dict[str, pd.DataFrame] = {}
+    if board.empty:
+        return out
+    tasks = [c[:-4] for c in board.columns if c.endswith(" IQM")]
+    for t in tasks:
+        if f"{t} matched_steps" not in board.columns:
+            continue
+        b = board[board[f"{t} n"] > 0]
+        d = pd.DataFrame({
+            "rank": pd.array(b[f"{t} matched_rank"], dtype="Int64"), "label": b["label"], "method": b["method"],
+            "seeds": b[f"{t} n"].astype(int), "final_iqm": b[f"{t} IQM"], "final_lo": b[f"{t} lo"],
+            "final_hi": b[f"{t} hi"], "final_n": b[f"{t} n"].astype(int), "final_metric": b[f"{t} metric"],
+            "budget": b[f"{t} budget"], "used": b[f"{t} used"], "short": b[f"{t} short"].astype(int),
+            "block": b["block"], "block_rank": pd.array(b["rank"], dtype="Int64"),
+            "matched_steps": b[f"{t} matched_steps"].astype(float), "matched_iqm": b[f"{t} matched_iqm"],
+            "matched_lo": b[f"{t} matched_lo"], "matched_hi": b[f"{t} matched_hi"],
+            "matched_n": b[f"{t} matched_n"].astype(int), "matched_metric": b[f"{t} matched_metric"],
+            "vs_leader": b[f"{t} vs_leader"]}, columns=TASK_COLUMNS)
+        d = d.sort_values(["rank", "matched_iqm", "label"], ascending=[True, False, True], na_position="last")
+        out[t] = d.reset_index(drop=True)
+    return out
+
+
+def task_tables(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
+                norm_version: str = stats.DEFAULT_VERSION) -> dict[str, pd.DataFrame]:
+    """task -> its table: every row of the task with its final return at its own budget and its rank at
+    the task's matched budget (:data:`MATCHED_RULE`); columns in :func:`per_task`. The numbers are
+    :func:`leaderboard_table`'s (``per_task(leaderboard_table(tables)[0])``)."""
+    return per_task(leaderboard_table(tables, reps=reps, seed=seed, norm_version=norm_version)[0])
+
+
+def display_task_table(t: pd.DataFrame) -> pd.DataFrame:
+    """A :func:`per_task` table for reading: estimate, CI and n in one cell per budget, both labelled."""
+    m = float(t["matched_steps"].dropna().iloc[0]) if t["matched_steps"].notna().any() else float("nan")
+    return pd.DataFrame({
+        "rank @ matched": [("-" if pd.isna(r) else int(r)) for r in t["rank"]],
+        "label": t["label"], "method": t["method"],
+        FINAL_HEADER: [_fmt_cell(*x) for x in zip(t.final_iqm, t.final_lo, t.final_hi, t.final_n, t.final_metric)],
+        "steps used / budget": [_fmt_steps(u, b, k) for u, b, k in zip(t.used, t.budget, t["short"])],
+        matched_header(m): [_fmt_cell(*x) for x in zip(t.matched_iqm, t.matched_lo, t.matched_hi, t.matched_n,
+                                                       t.matched_metric)],
+        "vs leader @ matched": t["vs_leader"].fillna(""),
+    })
 
 
 def _fmt_cell(v: float, lo: float, hi: float, n: int, metric: str, digits: int = 1) -> str:
@@ -179,30 +352,124 @@ def display_table(df: pd.DataFrame) -> pd.DataFrame:
 LEGEND = (f"n: seeds in the cell; no CI under 2 seeds; '(mean)': fewer than 4 seeds, where the IQM's 25% trim "
           f"removes nothing; '!': fewer than {FLAG_N} seeds. Steps used: the fewest env steps a seed of the cell "
           f"trained (the harness meter), not the declared budget; '(wall_s stop: k)': k runs ended by the "
-          f"wall-clock limit before the budget, such rows are never ranked. Rows are ranked only within their "
-          f"budget block. Aggregate: {stats.AGGREGATE_RULE}.")
+          f"wall-clock limit before the budget, such rows are never ranked. In the budget blocks rows are ranked "
+          f"(by the aggregate) only within their block; the per-task tables rank every row of a task at its "
+          f"matched budget. Aggregate: {stats.AGGREGATE_RULE}.")
 
 
-def render(df: pd.DataFrame, fmt: str, notes: list[str] | None = None) -> str:
-    """The leaderboard as Markdown (one table per budget block), CSV (raw numbers) or HTML."""
+def _task_heading(task: str, t: pd.DataFrame) -> str:
+    m = float(t["matched_steps"].dropna().iloc[0]) if t["matched_steps"].notna().any() else float("nan")
+    return f"{task}: final @ own budget, ranked @ matched {steps_text(m)} env steps"
+
+
+def _md_table(heading: str, g: pd.DataFrame) -> list[str]:
+    cols = list(g.columns)
+    return ([f"### {heading}", "", "| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+            + ["| " + " | ".join(str(v) for v in r) + " |" for r in g.itertuples(index=False)] + [""])
+
+
+_CSS = """
+body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #1d232a; margin: 2em auto;
+       max-width: 100em; padding: 0 1.5em; }
+h1 { font-size: 1.5em; margin-bottom: .2em; } h2 { font-size: 1.2em; margin-top: 2em; border-bottom: 1px solid #d0d7de; }
+h3 { font-size: 1.02em; margin: 1.4em 0 .4em; }
+.wrap { overflow-x: auto; }
+table { border-collapse: collapse; margin: .3em 0 1em; font-variant-numeric: tabular-nums; }
+th, td { padding: .3em .7em; border-bottom: 1px solid #e3e7eb; text-align: left; vertical-align: top; }
+th { background: #f3f5f7; cursor: pointer; user-select: none; min-width: 4em; max-width: 16em; }
+td { white-space: nowrap; } td.vs { white-space: normal; min-width: 9em; }
+th:hover { background: #e6ebf0; } th.asc::after { content: " \\25B2"; } th.desc::after { content: " \\25BC"; }
+tbody tr:nth-child(even) { background: #fafbfc; } tbody tr:hover { background: #eef4fb; }
+td.leader { color: #116329; font-weight: 600; } td.overlap { color: #9a6700; } td.unranked { color: #6e7781; }
+.notes { color: #57606a; font-size: .9em; } .notes p { margin: .4em 0; }
+"""
+
+_JS = """
+document.querySelectorAll("table.sortable").forEach(function (table) {
+  table.querySelectorAll("th").forEach(function (th, col) {
+    th.addEventListener("click", function () {
+      var asc = !th.classList.contains("asc");
+      table.querySelectorAll("th").forEach(function (h) { h.classList.remove("asc", "desc"); });
+      th.classList.add(asc ? "asc" : "desc");
+      var key = function (tr) {
+        var s = tr.children[col].textContent.trim(), x = parseFloat(s.replace(/,/g, ""));
+        return isNaN(x) ? s : x;
+      };
+      var body = table.tBodies[0], rows = Array.prototype.slice.call(body.rows);
+      rows.sort(function (a, b) {
+        var x = key(a), y = key(b), nx = typeof x === "number", ny = typeof y === "number";
+        if (nx !== ny) { return nx ? -1 : 1; }          /* numbers first, "-" last either way */
+        var c = nx ? x - y : String(x).localeCompare(String(y));
+        return asc ? c : -c;
+      });
+      rows.forEach(function (r) { body.appendChild(r); });
+    });
+  });
+});
+"""
+
+
+def _html_table(g: pd.DataFrame) -> str:
+    from html import escape
+
+    head = "".join(f"<th>{escape(str(c))}</th>" for c in g.columns)
+    body = []
+    for r in g.itertuples(index=False):
+        cells = []
+        for c, v in zip(g.columns, r):
+            cls = ""
+            if c == "vs leader @ matched":
+                cls = "vs " + {LEADER: "leader", OVERLAP: "overlap"}.get(v, "unranked" if str(v).startswith("not")
+                                                                          else "")
+            cells.append(f'<td class="{cls.strip()}">{escape(str(v))}</td>' if cls else f"<td>{escape(str(v))}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return (f'<div class="wrap"><table class="sortable"><thead><tr>{head}</tr></thead>\n<tbody>\n'
+            + "\n".join(body) + "\n</tbody></table></div>\n")
+
+
+def _html_page(disp: pd.DataFrame, tasks: dict[str, pd.DataFrame], notes: list[str], title: str) -> str:
+    from html import escape
+
+    parts = [f"<h1>{escape(title)}</h1>",
+             ("<p>Per task: every row's final return at its own budget and its rank at the matched budget. "
+              "Click a column heading to sort.</p>")]
+    if disp.empty:
+        parts.append("<p>No finished in-budget runs: nothing to rank.</p>")
+    if tasks:
+        parts.append("<h2>Per task: final @ own budget and ranked @ matched budget</h2>")
+        for task, t in tasks.items():
+            parts.append(f"<h3>{escape(_task_heading(task, t))}</h3>\n" + _html_table(display_task_table(t)))
+    if not disp.empty:
+        parts.append("<h2>Aggregate, ranked within each budget block</h2>")
+        for b, g in disp.groupby("block", sort=False):
+            parts.append(f"<h3>{escape(b)}</h3>\n" + _html_table(g.drop(columns="block")))
+    parts.append('<div class="notes">' + "".join(f"<p>{escape(n)}</p>\n" for n in notes) + "</div>")
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n<title>{escape(title)}</title>\n'
+            f"<style>{_CSS}</style>\n</head>\n<body>\n" + "\n".join(parts)
+            + f"\n<script>{_JS}</script>\n</body>\n</html>\n")
+
+
+def render(df: pd.DataFrame, fmt: str, notes: list[str] | None = None, title: str = "locobench leaderboard") -> str:
+    """The leaderboard as Markdown (one table per budget block, then one per task: final @ own budget and
+    ranked @ matched budget), CSV (raw numbers, the matched-budget columns included) or HTML (a standalone
+    page: inline CSS, the same tables, sortable by a few lines of inline JavaScript; ``title`` its heading)."""
     if fmt not in FORMATS:
         raise ValueError(f"--format {fmt!r} is not allowed; allowed values: {list(FORMATS)}")
     if fmt == "csv":
         return df.to_csv(index=False)
     disp = display_table(df)
-    notes = [LEGEND] + list(notes or [])
+    tasks = per_task(df)
+    notes = [LEGEND] + ([MATCHED_RULE] if tasks else []) + list(notes or [])
     if fmt == "html":
-        body = "".join(f"<h3>{b}</h3>\n" + g.drop(columns="block").to_html(index=False, border=0)
-                       for b, g in disp.groupby("block", sort=False)) if not disp.empty else "<p>no finished runs</p>"
-        return body + "".join(f"<p><em>{n}</em></p>\n" for n in notes)
+        return _html_page(disp, tasks, notes if not disp.empty else notes[1:], title)
     if disp.empty:
         return "_no finished in-budget runs_\n" + "".join(f"\n_{n}_" for n in notes[1:]) + "\n"
     lines: list[str] = []
     for b, g in disp.groupby("block", sort=False):
-        g = g.drop(columns="block")
-        cols = list(g.columns)
-        lines += [f"### {b}", "", "| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
-        lines += ["| " + " | ".join(str(v) for v in r) + " |" for r in g.itertuples(index=False)] + [""]
+        lines += _md_table(b, g.drop(columns="block"))
+    for task, t in tasks.items():
+        lines += _md_table(_task_heading(task, t), display_task_table(t))
     return "\n".join(lines) + "".join(f"\n_{n}_" for n in notes) + "\n"
 
 
