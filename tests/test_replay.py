@@ -40,7 +40,7 @@ def dp(tmp_path_factory):
 
 
 def test_record_is_the_harness_evaluation_episode(dp):
-    d, rep = dp
+    _, rep = dp
     assert rep["seed"] == 3 and rep["eval_seed"] == eval_seeds(3, 1)[0]
     assert rep["format"] == replay.FORMAT and rep["policy_file"] == "policy.npz"
     policy = _policy(DP)
@@ -142,8 +142,9 @@ def test_write_viewer_names_make_web_assets(tmp_path, monkeypatch):
 
 
 def test_replays_for_median_run_and_candidates_by_niche(tmp_path):
-    from bench.analysis.aggregate import load_tables
     from synthetic import SynthRun, write_runs
+
+    from bench.analysis.aggregate import load_tables
 
     arrays = _policy(DP).to_arrays()
     runs = [SynthRun(DP, "hybrid", s, final=f, policy=arrays, candidates=[(9, f), (2, f / 2)])
@@ -203,7 +204,7 @@ def _chromium(args: list[str], profile: Path, url: str) -> subprocess.CompletedP
            "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
            "--disable-default-apps", f"--user-data-dir={profile}", "--window-size=800,600",
            "--virtual-time-budget=3000", "--enable-logging=stderr", "--v=0", *args, url]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
 
 
 def _page(site: Path, spec: replay.ReplaySpec, frame: int | None, name: str) -> str:

@@ -220,8 +220,6 @@ def record(run_dir: str | Path | None, task: str, policy_file: str | Path = "pol
     ``policy`` (an object with ``initial_state``/``act``) replaces the file. ``max_steps`` cuts
     the episode (``cut_at_max_steps`` then true; the return is that of the cut episode).
     """
-    import mujoco
-
     from algorithms.base import eval_seeds
     from tasks.registry import get_task
 
