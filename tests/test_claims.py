@@ -95,8 +95,9 @@ def test_thesis_like_data_verdicts(thesis_like):
     assert got == EXPECTED, thesis_like.loc[[k for k in EXPECTED if got[k] != EXPECTED[k]], "reason"].to_dict()
     assert thesis_like.loc["PPO beats EA on walker2d in the long run", "p_value"] == pytest.approx(2 / 252)
     hb = thesis_like.loc["The best hybrid candidate beats PPO on walker2d"]
-    assert "equal PPO steps" in hb.reason and "EA phase cost a median 30,000 env steps" in hb.reason
-    assert "has 1 finished in-budget seed(s)" in hb.reason and "1 group(s) from 5 PPO runs" in hb.reason
+    # the synthetic candidates run 70k PPO steps, plain PPO 100k: both are chosen at their ends, so no
+    # like-with-like comparison at equal PPO steps exists
+    assert "would not compare like with like" in hb.reason and hb.verdict == claims.INCONCLUSIVE
     for name in ("The hybrid adds nothing over PPO on the humanoid", "The hybrid achieves the best results on the humanoid"):
         assert "fig 5.10" in thesis_like.loc[name, "reason"] and "6.1" in thesis_like.loc[name, "reason"]
     assert (thesis_like.budget_fraction.dropna() == 1.0).all()
@@ -140,12 +141,12 @@ def test_a_claim_that_raises_is_an_error_and_the_others_still_run(tmp_path, monk
 
 
 def test_candidates_fall_back_to_the_env_step_meter_and_say_so(tmp_path):
-    runs = [SynthRun(W, "ppo", s, 7000.0 + s) for s in range(5)]
+    runs = [SynthRun(W, "ppo", s, 7000.0 + s) for s in range(10)]
     runs += [SynthRun(W, "hybrid", s, 8000.0, candidates=[(0, 8000.0 + s), (1, 7500.0)]) for s in range(5)]
     t = aggregate.load_tables(write_runs(tmp_path, runs))
     t.curves = t.curves.drop(columns=["ppo_steps"])
     x, _, how = claims.candidate_scores(t, W, "best")
-    assert "no ppo_steps column" in how and x.values.size == 5
+    assert "no ppo_steps column" in how and x.values.size == 5 and "5 pair(s) of 5 hybrid runs" in how
     assert np.allclose(np.sort(x.values), np.sort(t.candidates.groupby("run_id").final_return.max().to_numpy()))
 
 
@@ -154,7 +155,7 @@ def test_hybrid_candidate_is_chosen_on_validation_not_on_the_evaluation_returns(
     scores higher on the evaluation seeds; PPO's runs, K at a time, are chosen the same way."""
     # candidate 0 is best on evaluation (9000) but worst on validation; candidate 1 wins validation
     hy = [SynthRun(W, "hybrid", s, 8000.0, candidates=[(0, 9000.0), (1, 7000.0)], validation=False) for s in range(2)]
-    ppo = [SynthRun(W, "ppo", s, 6000.0 + 100 * s) for s in range(4)]
+    ppo = [SynthRun(W, "ppo", s, 6000.0 + 100 * s, budget=70_000) for s in range(4)]  # = the candidates' PPO steps
     t = aggregate.load_tables(write_runs(tmp_path, hy + ppo))
     ca = t.candidates.copy()
     ca["final_validation"] = np.where(ca.candidate == 0, 10.0, 20.0)
@@ -165,7 +166,8 @@ def test_hybrid_candidate_is_chosen_on_validation_not_on_the_evaluation_returns(
     assert np.all(np.abs(worst.values - 9000.0) < 500)
     # PPO: seeds (0, 1) and (2, 3) form the groups of K = 2; the validation returns follow the finals
     assert ppo_best.values.size == 2 and ppo_best.values[0] > ppo_worst.values[0]
-    assert "best of 2 candidates chosen on validation episodes" in how and "2 group(s) from 4 PPO runs" in how
+    assert "the best of its K candidates chosen on validation episodes" in how and "(K = 2)" in how
+    assert "2 pair(s) of 2 hybrid runs from 4 PPO runs" in how
     # without candidate validation numbers the side is empty, and the claim says why
     t.candidates = ca.drop(columns="final_validation")
     b2, _, how2 = claims.candidate_scores(t, W, "best")
@@ -241,7 +243,8 @@ def test_best_of_k_with_no_hybrid_effect_is_not_decided(tmp_path):
     rng = np.random.default_rng(3)
     hy = [SynthRun(W, "hybrid", s, 5000.0, candidates=[(k, float(v)) for k, v in enumerate(rng.normal(5000, 500, 5))],
                    validation_noise=0.02, tau=1e3) for s in range(8)]
-    ppo = [SynthRun(W, "ppo", s, float(v), validation_noise=0.02, tau=1e3) for s, v in enumerate(rng.normal(5000, 500, 40))]
+    ppo = [SynthRun(W, "ppo", s, float(v), validation_noise=0.02, tau=1e3, budget=70_000)
+           for s, v in enumerate(rng.normal(5000, 500, 40))]
     df = _check(tmp_path, hy + ppo)
     r = df.loc["The best hybrid candidate beats PPO on walker2d"]
     assert r.verdict != claims.REPRODUCED, r.reason
@@ -253,7 +256,7 @@ def test_best_of_k_decides_a_real_hybrid_effect_and_needs_validation(tmp_path):
     rng = np.random.default_rng(4)
     hy = [SynthRun(W, "hybrid", s, 8000.0, candidates=[(k, float(v)) for k, v in enumerate(rng.normal(8000, 300, 5))])
           for s in range(5)]
-    ppo = [SynthRun(W, "ppo", s, float(v)) for s, v in enumerate(rng.normal(5000, 300, 25))]
+    ppo = [SynthRun(W, "ppo", s, float(v), budget=70_000) for s, v in enumerate(rng.normal(5000, 300, 25))]
     r = _check(tmp_path / "a", hy + ppo).loc["The best hybrid candidate beats PPO on walker2d"]
     assert r.verdict == claims.REPRODUCED, r.reason
     # the same runs without PPO validation returns: inconclusive, naming why
@@ -315,3 +318,56 @@ def test_claims_are_declarations():
 
     import bench.analysis.claims as mod
     assert "bench.report" not in inspect.getsource(mod)
+
+
+def test_a_noisy_plateau_near_the_level_does_not_favour_the_side_evaluated_more_often(tmp_path):
+    # identical curves levelling off just under 95% of the maximum (noise 1%): the side evaluated every
+    # 1,000 steps gets 25x the chances to touch the level; on one common grid both get the same
+    for n_seeds, level in ((5, 0.935), (10, 0.94)):
+        runs = [SynthRun(DP, m, s, level * 7200, tau=3e3, noise=0.01, eval_every=every)
+                for s in range(n_seeds) for m, every in (("ea", 1_000), ("ppo", 25_000))]
+        r = _check(tmp_path / str(n_seeds), runs, budgets={DP: 1e9}).loc[
+            "EA needs fewer env steps than PPO to solve the double pendulum"]
+        assert r.verdict == claims.INCONCLUSIVE, r.reason
+        assert "one grid of 25,000 env steps" in r.reason
+
+
+def test_best_of_k_pairs_each_hybrid_run_with_as_many_ppo_runs_as_it_had_candidates(tmp_path):
+    # 9 hybrid runs with 8 candidates, 1 with a single one; everything from one distribution
+    rng = np.random.default_rng(5)
+    hy = [SynthRun(W, "hybrid", s, 5000.0, tau=1e3, validation_noise=0.02,
+                   candidates=[(k, float(v)) for k, v in enumerate(rng.normal(5000, 500, 1 if s == 0 else 8))])
+          for s in range(10)]
+    ppo = [SynthRun(W, "ppo", s, float(v), tau=1e3, budget=70_000, validation_noise=0.02)
+           for s, v in enumerate(rng.normal(5000, 500, 80))]
+    t = aggregate.load_tables(write_runs(tmp_path, hy + ppo))
+    x, y, how = claims.candidate_scores(t, W, "best")
+    assert "K = 1, 8, 8, 8, 8, 8, 8, 8, 8, 8)" in how and x.values.size == y.values.size == 10  # 1 + 9 x 8 <= 80
+    r = claims.check_claims(t, reps=REPS, thesis_budgets=FULL).set_index("claim").loc[
+        "The best hybrid candidate beats PPO on walker2d"]
+    assert r.verdict != claims.REPRODUCED, r.reason
+
+
+def test_best_of_k_needs_both_sides_chosen_where_they_are_read(tmp_path):
+    # PPO chosen on its final validation (100k) but read at the candidates' 70k PPO steps: refused
+    hy = [SynthRun(W, "hybrid", s, 8000.0, candidates=[(0, 8000.0), (1, 7000.0)]) for s in range(5)]
+    ppo = [SynthRun(W, "ppo", s, 5000.0) for s in range(10)]
+    r = _check(tmp_path, hy + ppo).loc["The best hybrid candidate beats PPO on walker2d"]
+    assert r.verdict == claims.INCONCLUSIVE and "would not compare like with like" in r.reason
+
+
+def test_a_wall_clock_stop_blocks_a_decided_verdict(tmp_path):
+    # EA cut at 50k of 100k by wall_s, PPO full: the difference is clear, but it depends on the host
+    runs = [SynthRun(W, "ppo", s, 7000.0 + s) for s in range(5)]
+    runs += [SynthRun(W, "ea", s, 3000.0 + s, steps_used=50_000, stopped_by="wall_s", wall_limit=10.0)
+             for s in range(5)]
+    r = _check(tmp_path, runs).loc["PPO beats EA on walker2d in the long run"]
+    assert r.verdict == claims.INCONCLUSIVE and "depend on the host's speed" in r.reason
+    assert r.budget_env_steps == 50_000
+
+
+def test_not_reached_is_decided_when_a_method_under_spends_by_less_than_a_generation(tmp_path):
+    runs = [SynthRun(DP, "ea", s, 3000.0 + s, steps_used=99_500, stopped_by="method") for s in range(5)]
+    runs += [SynthRun(DP, "ppo", s, 3000.0 + s) for s in range(5)]
+    r = _check(tmp_path, runs).loc["EA and PPO both reach the double pendulum's theoretical maximum"]
+    assert r.verdict == claims.NOT_REPRODUCED and r.budget_fraction == pytest.approx(0.995), r.reason

@@ -368,3 +368,16 @@ def test_report_writes_the_reference_next_to_the_pdf_by_default_and_not_with_no_
     assert (tmp_path / "b" / "x" / "report.pdf").read_bytes() == (tmp_path / "b" / "x.pdf").read_bytes()
     assert cli_main(base + ["--reports", str(tmp_path / "c"), "--no-reference"]) == 0
     assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["cmp-smoke.pdf"]
+
+
+def test_rounding_between_cpus_is_consistent_not_a_zero_variance_difference():
+    # every seed at the cap on both sides, one side rounded by 1e-7: Welch with no spread would give p = 0
+    from bench.report import reference
+    ref = {"statistic": "mean", "value": 7200.0, "ci_low": 7200.0, "ci_high": 7200.0, "n": 3, "budget_env_steps": 1e6,
+           "env_steps_used": 1e6, "seeds": [0, 1, 2], "final_returns": [7200.0] * 3}
+    new = dict(ref, final_returns=[7200.0 * (1 - 1e-7)] * 3)
+    (row,) = reference.compare_cells([(ref, new)])
+    assert row["status"] == reference.CONSISTENT and "within rounding" in row["reason"] and row["p"] is None
+    far = dict(ref, final_returns=[7100.0] * 3)
+    (row,) = reference.compare_cells([(ref, far)])
+    assert row["status"] == reference.INCONSISTENT

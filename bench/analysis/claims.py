@@ -70,6 +70,10 @@ FAR_MARGIN = 0.2
 REACH_FRACTION = 0.95
 #: "In the long run" / "after training" claims need this fraction of the thesis budget, either way.
 LONG_RUN_FRACTION = 0.5
+#: A run within this fraction of the full thesis budget counts as a full-budget run (unless stopped by
+#: wall_s): a method that stops because its next whole generation or batch would not fit under-spends
+#: by less (one EA generation is 0.16% of the double pendulum's budget, 0.0125% of the humanoid's).
+FULL_BUDGET_TOLERANCE = 0.01
 #: The thesis budgets (appendix B) the budget rules measure against.
 THESIS_BUDGETS = thesis_budgets()
 #: Sources of the humanoid contradiction, named on both of its claims.
@@ -168,13 +172,15 @@ def _rule_difference(spec: ClaimSpec) -> str:
     eq = (f"; refuted by equivalence (TOST within {spec.margin} normalised, both sides >= {PERFORMANCE_FLOOR})"
           if spec.margin is not None else "")
     return (f">= {MIN_SEEDS} seeds per side; {_budget_text(spec)}; 95% bootstrap CI of P(X > Y) excludes 0.5 and "
-            f"exact Mann-Whitney U p < {ALPHA}{eq}")
+            f"Mann-Whitney U p < {ALPHA} (permutation p-value: exact up to {exact.EXACT_LIMIT:,} splits, "
+            f"else Monte Carlo, as the test column says){eq}")
 
 
 def _rule_alike(spec: ClaimSpec) -> str:
     return (f">= {MIN_SEEDS} seeds per side; {_budget_text(spec)}; every side's mean normalised score >= "
             f"{PERFORMANCE_FLOOR} and every pair TOST-equivalent within {spec.margin} (p < {ALPHA}); refuted only "
-            f"when the 95% CI of a pair's difference lies outside +-{spec.margin}")
+            f"when a pair's Welch CI of the difference (95%, Bonferroni over the pairs) lies outside "
+            f"+-{spec.margin}")
 
 
 RULES: dict[str, Callable[[ClaimSpec], str]] = {
@@ -183,8 +189,9 @@ RULES: dict[str, Callable[[ClaimSpec], str]] = {
                         "trained, with no run stopped early"),
     "faster": lambda s: (f">= {MIN_SEEDS} seeds each; steps to {REACH_FRACTION:.0%} of max_return as intervals "
                          "between evaluations, a run that never reached censored at its own last evaluation; "
-                         f"Gehan's generalised Wilcoxon, exact permutation p < {ALPHA}, and the 95% bootstrap CI "
-                         "of P(first side reaches first) excludes 0.5; decided at any budget"),
+                         "every run read on one grid of the coarsest evaluation interval; Gehan's generalised "
+                         f"Wilcoxon, permutation p < {ALPHA}, and the 95% bootstrap CI of P(first side reaches "
+                         "first) excludes 0.5; decided at any budget"),
     "beats": _rule_difference,
     "best_of_k": lambda s: ("the best hybrid candidate (by final validation return) against the best of K plain PPO "
                             "runs chosen the same way, K = the hybrid's candidates, at equal PPO steps; "
@@ -239,10 +246,13 @@ def difference_ci(x: np.ndarray, y: np.ndarray, level: float = 0.95) -> tuple[fl
     return d - h, d + h
 
 
-def _evidence_gaps(c: Claim, sides: list[Side], need_fraction: float, thesis_budget: float | None) -> list[str]:
+def _evidence_gaps(c: Claim, sides: list[Side], need_fraction: float, thesis_budget: float | None,
+                   stops_are_gaps: bool = True) -> list[str]:
     """Missing seeds and budget, as reasons (empty: enough evidence); fills ``c.seeds`` and budgets.
 
-    The budget is the env steps actually trained: the smallest over every compared run."""
+    The budget is the env steps actually trained: the smallest over every compared run. A run stopped
+    by its wall-clock limit trained what the host allowed, so it blocks a decided verdict (unless
+    ``stops_are_gaps`` is False, where the caller only notes it); the note is left in ``c.reason``."""
     c.seeds = ", ".join(f"{s.name} {s.values.size}" for s in sides)
     gaps = [f"{s.name} has {s.values.size} finished in-budget seed(s), needs >= {MIN_SEEDS}"
             for s in sides if s.values.size < MIN_SEEDS]
@@ -263,6 +273,8 @@ def _evidence_gaps(c: Claim, sides: list[Side], need_fraction: float, thesis_bud
                         "`locobench plan thesis --profile thesis` for its cost)")
     stops = [f"{s.short_stops} {s.name} run(s) stopped by their wall-clock limit (wall_s), not full-budget runs"
              for s in sides if s.short_stops]
+    if stops_are_gaps and stops:
+        gaps.append("a verdict on runs cut by a wall-clock limit would depend on the host's speed")
     c.reason = "; ".join(stops)
     return gaps
 
@@ -330,14 +342,16 @@ def decide_alike(c: Claim, sides: list[Side], need_fraction: float, thesis_budge
         c.reason = _join(*gaps, stops)
         return c
     c.test = (f"TOST (two one-sided Welch t-tests), margin {margin} normalised, floor {floor}; "
-              "refutation: Welch 95% CI of the difference outside the margin")
+              "refutation: Welch CI of the difference (95%, Bonferroni over pairs) outside the margin")
     notes, p_eq_all, apart = [], [], []
+    n_pairs = len(sides) * (len(sides) - 1) // 2
+    level = 1 - (1 - 0.95) / max(1, n_pairs)  # Bonferroni: a refutation on any pair keeps 5% overall
     for i, a in enumerate(sides):
         for b in sides[i + 1:]:
             p, lo, hi = stats.probability_of_improvement(a.values, b.values, reps=reps, seed=seed)
             enough = min(a.values.size, b.values.size) >= 2
             p_eq = tost(a.values, b.values, margin) if enough else 1.0
-            d_lo, d_hi = difference_ci(a.values, b.values) if enough else (float("nan"), float("nan"))
+            d_lo, d_hi = difference_ci(a.values, b.values, level) if enough else (float("nan"), float("nan"))
             p_eq_all.append(p_eq)
             if enough and (d_lo > margin or d_hi < -margin):
                 apart.append(f"{a.name} vs {b.name}")
@@ -352,7 +366,8 @@ def decide_alike(c: Claim, sides: list[Side], need_fraction: float, thesis_budge
         c.reason = _join(*gaps, stops) + f" ({detail})"
     elif apart:
         c.verdict = NOT_REPRODUCED
-        c.reason = _join(f"the 95% CI of the difference lies outside +-{margin} for " + ", ".join(apart), detail, stops)
+        c.reason = _join(f"the {100 * level:.3g}% CI of the difference lies outside +-{margin} for " + ", ".join(apart),
+                         detail, stops)
     elif c.p_value < ALPHA and not low:
         c.verdict, c.reason = REPRODUCED, _join(f"every pair equivalent within {margin}", detail, stops)
     else:
@@ -428,7 +443,7 @@ def _reach(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Mappi
     if mr is None:
         c.reason = f"no max_return known for {spec.task}"
         return c
-    gaps = _evidence_gaps(c, sides, 0.0, _budget(budgets, spec.task))
+    gaps = _evidence_gaps(c, sides, 0.0, _budget(budgets, spec.task), stops_are_gaps=False)
     stops = c.reason
     est = {s.name: stats.interval_estimates({s.name: (s.values / mr)[:, None]}, ("mean",), reps=reps,
                                             seed=seed).iloc[0] for s in sides}
@@ -436,7 +451,8 @@ def _reach(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Mappi
     c.value, c.ci_low, c.ci_high = worst.value, worst.ci_low, worst.ci_high
     c.test = "95% stratified-bootstrap CI of the mean (rliable)"
     detail = ", ".join(f"{m} {e.value:.3f} [{e.ci_low:.3f}, {e.ci_high:.3f}]" for m, e in est.items())
-    full = np.isfinite(c.budget_fraction) and c.budget_fraction >= 1.0 and not any(s.short_stops for s in sides)
+    full = (np.isfinite(c.budget_fraction) and c.budget_fraction >= 1.0 - FULL_BUDGET_TOLERANCE
+            and not any(s.short_stops for s in sides))
     if gaps:
         c.reason = _join(*gaps, stops) + f" ({detail})"
     elif all(e.ci_low >= REACH_FRACTION for e in est.values()):
@@ -477,10 +493,39 @@ def crossing(g: pd.DataFrame, level: float) -> Crossing:
     return Crossing(float(s0), float(s1), float(s0 + (level - r0) / (r1 - r0) * (s1 - s0)))
 
 
-def _crossings(tables: Tables, runs: pd.DataFrame, level: float) -> list[Crossing]:
+def common_step(curves: pd.DataFrame, run_ids: list[str]) -> float:
+    """The coarsest evaluation interval among ``run_ids``: the largest of each run's median spacing."""
+    gaps = [float(np.median(np.diff(np.sort(g.env_steps.to_numpy(float)))))
+            for _, g in curves[curves.run_id.isin(run_ids)].groupby("run_id") if len(g) > 1]
+    return max(gaps) if gaps else 0.0
+
+
+def on_grid(g: pd.DataFrame, step: float) -> pd.DataFrame:
+    """One run's curve read at 0, step, 2 step, ... up to its last evaluation (linear interpolation), so
+    that every run has as many chances to cross a level however often it was evaluated."""
+    g = g.sort_values("env_steps")
+    x, y = g.env_steps.to_numpy(float), g.return_mean.to_numpy(float)
+    if step <= 0 or x.size < 2:
+        return g[["env_steps", "return_mean"]]
+    grid = np.arange(0.0, x[-1] + 0.5 * step, step)
+    grid = grid[(grid >= x[0]) & (grid <= x[-1])]
+    return pd.DataFrame({"env_steps": grid, "return_mean": np.interp(grid, x, y)})
+
+
+def _crossings(tables: Tables, runs: pd.DataFrame, level: float, step: float) -> list[Crossing]:
+    """Each run's crossing of ``level`` read on the common grid of spacing ``step``."""
     cur = tables.curves[(tables.curves.curve == "main") & tables.curves.run_id.isin(runs.run_id)]
     by = dict(tuple(cur.groupby("run_id")))
-    return [crossing(by[r], level) if r in by else Crossing(0.0, float("inf"), float("inf")) for r in runs.run_id]
+    out = []
+    for r in runs.run_id:
+        if r not in by:
+            out.append(Crossing(0.0, float("inf"), float("inf")))
+            continue
+        c = crossing(on_grid(by[r], step), level)
+        own = crossing(by[r], level)
+        # a run that reached at none of its own evaluations is censored at its last one (what it trained)
+        out.append(own if not np.isfinite(own.hi) else c)
+    return out
 
 
 def reach_first_probability(x: list[Crossing], y: list[Crossing], reps: int, seed: int
@@ -508,8 +553,10 @@ def _faster(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Mapp
     if mr is None:
         c.reason = f"no max_return known for {spec.task}"
         return c
-    cross = [_crossings(tables, _runs_of(tables, spec.task, pick_label(tables.runs, spec.task, s.method, s.variant)),
-                        REACH_FRACTION * mr) for s in spec.sides]
+    side_runs = [_runs_of(tables, spec.task, pick_label(tables.runs, spec.task, s.method, s.variant))
+                 for s in spec.sides]
+    step = common_step(tables.curves[tables.curves.curve == "main"], [r for rs in side_runs for r in rs.run_id])
+    cross = [_crossings(tables, rs, REACH_FRACTION * mr, step) for rs in side_runs]
     gaps = _evidence_gaps(c, sides, 0.0, _budget(budgets, spec.task))
     stops = c.reason
     c.value, c.ci_low, c.ci_high, undecided = reach_first_probability(cross[0], cross[1], reps, seed)
@@ -523,9 +570,10 @@ def _faster(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Mapp
                         for x in xs)
 
     stat = (f"P({a.title} first) {c.value:.2f} [{c.ci_low:.2f}, {c.ci_high:.2f}], Gehan p = {c.p_value:.3g}, "
-            f"{undecided} of {len(cross[0]) * len(cross[1])} pairs undecided; steps to reach (interpolated "
-            f"between evaluations, read-out error <= {bound:,.0f} env steps, the widest evaluation interval "
-            f"around a crossing): {a.title} {fmt(cross[0])}, {b.title} {fmt(cross[1])}")
+            f"{undecided} of {len(cross[0]) * len(cross[1])} pairs undecided; steps to reach, every run read on "
+            f"one grid of {step:,.0f} env steps (the coarsest evaluation interval) and interpolated between grid "
+            f"points, read-out error <= {bound:,.0f} env steps: {a.title} {fmt(cross[0])}, {b.title} "
+            f"{fmt(cross[1])}")
     excl = c.ci_low > 0.5 or c.ci_high < 0.5
     if gaps:
         c.reason = _join(*gaps, stops) + f" ({stat})"
@@ -654,17 +702,25 @@ def _validation_choice(tables: Tables, which: str) -> dict[str, str]:
     return out
 
 
-def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Side, Side, str]:
-    """(per hybrid seed the best/worst candidate's return, per group of K plain PPO runs the best/worst
-    run's return, how they were compared).
+#: Selection happens at the end of each candidate's PPO phase and of each PPO run (their final
+#: validation); reading both at equal PPO steps is like with like only when that point lies within
+#: this fraction of every compared run's end.
+SELECTION_TOLERANCE = 0.05
 
-    Like with like: the hybrid's candidate is chosen on its validation episodes (extras ``candidates``:
-    ``final_validation``, disjoint from the evaluation seeds) out of K candidates; PPO's runs are taken
-    K at a time in seed order, and in each group the run chosen the same way, on its final validation
-    return (status.json ``final_validation_mean``). Both are read at the same PPO step count when the
-    candidate curves carry ``ppo_steps`` (the largest every candidate and every PPO run reached), else
-    at their final returns. Missing validation numbers on either side leave that side empty (the claim
-    is then inconclusive, and ``how`` says why).
+
+def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Side, Side, str]:
+    """(per hybrid seed the best/worst candidate's return, per matching group of plain PPO runs the
+    best/worst run's return, how they were compared).
+
+    Like with like: each hybrid run's candidate is chosen on its validation episodes (extras
+    ``candidates``: ``final_validation``, disjoint from the evaluation seeds) out of its own K
+    candidates; for each hybrid run (seed order) the next K plain PPO runs (seed order) form its
+    group, and in each group the run is chosen the same way, on its final validation return
+    (status.json ``final_validation_mean``). Both are read at the same PPO step count when the
+    candidate curves carry ``ppo_steps`` (the largest every candidate and every PPO run reached),
+    else at their final returns; since both were chosen at their ends, that step count must lie
+    within :data:`SELECTION_TOLERANCE` of every compared run's end. Missing validation numbers, or
+    ends too far apart, leave the sides empty (the claim is then inconclusive, and ``how`` says why).
     """
     choose = np.argmax if which == "best" else np.argmin
     chosen = _validation_choice(tables, which)
@@ -672,8 +728,9 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
     hy_runs = _runs_of(tables, task, pick_label(tables.runs, task, "hybrid"))
     cur = tables.curves[tables.curves.run_id.isin(hy_runs.run_id) & tables.curves.curve.str.startswith("candidate-")]
     hy_b, ppo_b = steps_trained(hy_runs), steps_trained(ppo_runs)
-    k = int(cur.groupby("run_id").curve.nunique().min()) if not cur.empty else 0
-    name, ppo_name = f"hybrid {which} candidate", f"PPO {which} of {k} runs"
+    ks = cur.groupby("run_id").curve.nunique() if not cur.empty else pd.Series(dtype=int)
+    k_text = "K" if ks.empty or ks.nunique() > 1 else str(int(ks.iloc[0]))
+    name, ppo_name = f"hybrid {which} candidate", f"PPO {which} of {k_text} runs"
 
     def empty(why: str) -> tuple[Side, Side, str]:
         return (Side(name, np.zeros(0), hy_b, wall_stops(hy_runs)),
@@ -688,17 +745,25 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
     ppo_val = np.array([_run_validation(d) for d in ppo_runs.run_dir], float)
     if not np.isfinite(ppo_val).all():
         return empty(f"{int((~np.isfinite(ppo_val)).sum())} of {len(ppo_runs)} PPO runs have no final validation "
-                     f"return: the {which} of {k} PPO runs cannot be chosen the way the hybrid's candidate is")
+                     f"return: the {which} of K PPO runs cannot be chosen the way the hybrid's candidate is")
     main = tables.curves[tables.curves.run_id.isin(ppo_runs.run_id) & (tables.curves.curve == "main")]
     if "ppo_steps" in cur.columns and cur.ppo_steps.notna().all():
-        s_cap = min(float(cur.groupby(["run_id", "curve"]).ppo_steps.max().min()),
-                    float(main.groupby("run_id").env_steps.max().min()))
+        cand_end = cur.groupby(["run_id", "curve"]).ppo_steps.max()
+        ppo_end = main.groupby("run_id").env_steps.max()
+        s_cap = min(float(cand_end.min()), float(ppo_end.min()))
+        last = max(float(cand_end.max()), float(ppo_end.max()))
+        if s_cap < (1 - SELECTION_TOLERANCE) * last:
+            return empty(f"the candidates ran {cand_end.min():,.0f}-{cand_end.max():,.0f} PPO steps and plain PPO "
+                         f"{ppo_end.min():,.0f}-{ppo_end.max():,.0f} env steps: both are chosen on validation at "
+                         f"their ends, so reading them at {s_cap:,.0f} would not compare like with like (every "
+                         f"end within {SELECTION_TOLERANCE:.0%} of the others is needed; candidate_budget: each "
+                         "gives every candidate plain PPO's budget)")
 
         def at_cap(g: pd.DataFrame, x: str) -> float:
             g = g.sort_values(x)
             return float(np.interp(s_cap, g[x], g.return_mean))
 
-        xs = [at_cap(g[g.curve == chosen[rid]], "ppo_steps") for rid, g in cur.groupby("run_id", sort=False)]
+        per_hy = {rid: at_cap(g[g.curve == chosen[rid]], "ppo_steps") for rid, g in cur.groupby("run_id")}
         per_ppo = {rid: at_cap(g, "env_steps") for rid, g in main.groupby("run_id")}
         how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
         ca = tables.candidates
@@ -707,17 +772,26 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
             if ea.notna().any():
                 how += f"; the hybrid's EA phase cost a median {ea.median():,.0f} env steps before hand-off"
     else:
-        xs = [float(g[g.curve == chosen[rid]].sort_values("env_steps").return_mean.iloc[-1])
-              for rid, g in cur.groupby("run_id", sort=False)]
+        per_hy = {rid: float(g[g.curve == chosen[rid]].sort_values("env_steps").return_mean.iloc[-1])
+                  for rid, g in cur.groupby("run_id")}
         per_ppo = dict(zip(ppo_runs.run_id, ppo_runs.final_return_mean.astype(float)))
         how = ("no ppo_steps column on the candidate curves: final returns compared on the env-step meter "
                "(each candidate had a share of the hybrid's budget)")
-    ids = list(ppo_runs.run_id)
-    groups = [list(range(i, i + k)) for i in range(0, len(ids) - k + 1, k)]
-    ys = [per_ppo[ids[g[int(choose(ppo_val[g]))]]] for g in groups]
-    how += (f"; the {which} of {k} candidates chosen on validation episodes, against the {which} of each group of "
-            f"{k} PPO runs (seed order) chosen on their validation episodes: {len(groups)} group(s) from "
-            f"{len(ids)} PPO runs (>= {MIN_SEEDS * k} PPO runs give {MIN_SEEDS} groups)")
+    ids, xs, ys, sizes, pos = list(ppo_runs.run_id), [], [], [], 0
+    for rid in [r for r in hy_runs.run_id if r in per_hy]:  # seed order
+        k = int(ks[rid])
+        if pos + k > len(ids):
+            break
+        group = list(range(pos, pos + k))
+        pos += k
+        xs.append(per_hy[rid])
+        ys.append(per_ppo[ids[group[int(choose(ppo_val[group]))]]])
+        sizes.append(k)
+    k_list = ", ".join(str(k) for k in sizes) if len(set(sizes)) > 1 else (str(sizes[0]) if sizes else "-")
+    how += (f"; per hybrid run the {which} of its K candidates chosen on validation episodes, against the {which} "
+            f"of the next K plain PPO runs (seed order) chosen on their validation episodes (K = {k_list}): "
+            f"{len(xs)} pair(s) of {len(per_hy)} hybrid runs from {len(ids)} PPO runs (>= {MIN_SEEDS} hybrid runs "
+            f"and {MIN_SEEDS} x K PPO runs are needed)")
     return (Side(name, np.asarray(xs, float), hy_b, wall_stops(hy_runs)),
             Side(ppo_name, np.asarray(ys, float), ppo_b, wall_stops(ppo_runs)), how)
 
@@ -832,7 +906,8 @@ def claims_json(tables: Tables, profile: str, df: pd.DataFrame) -> str:
 
     rows = [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()}
             for r in df.to_dict(orient="records")]
-    return json.dumps({"experiment": tables.experiment, "profile": profile, "runs_scored": len(tables.runs),
+    return json.dumps({"experiment": tables.experiment, "profile": profile,
+                       "binding": getattr(tables, "binding", ""), "runs_scored": len(tables.runs),
                        "runs_not_scored": len(tables.excluded), "not_in_current_spec": list(tables.stale.run_id),
                        "claims": rows}, indent=2)
 

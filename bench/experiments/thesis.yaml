@@ -70,10 +70,11 @@ profiles:
   # (5-14): the pilot's seeds, having been looked at, are not reused for the verdict.
   # Deviation from the thesis, named: the two rows get different budgets (the thesis gives every
   # method the same budget on a task); neither claim compares final returns at equal budget (one
-  # compares steps-to-reach, where a run that never reaches counts as slower, the other each method
-  # against the maximum), and the leaderboard ranks only within equal-budget blocks.
+  # compares steps-to-reach, where a run that never reaches is censored at its own last evaluation,
+  # the other each method against the maximum), and the leaderboard also ranks every row at the
+  # largest env-step count all rows reached (8M here).
   # Both rows are evaluated every 250k env steps, so steps-to-reach is read at the same resolution on
-  # either side (the claim also interpolates between evaluations and reports the read-out bound).
+  # either side (the claim reads every run on one grid of the coarsest interval and reports the bound).
   # Hyper-parameters: appendix B throughout (the methods' defaults); the only change from them is
   # sb3_sac's learning_starts (see the method list).
   #

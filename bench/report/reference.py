@@ -45,6 +45,9 @@ CELL_COLUMNS = ["task", "label", "method", "block", "rank", "budget_env_steps", 
 AGREE, DIFFERS, CANNOT = "agree", "differs", "cannot compare"
 #: cell statuses (and CANNOT)
 IDENTICAL, CONSISTENT, INCONSISTENT, TOO_FEW = "identical", "consistent", "inconsistent", "too few seeds to tell"
+#: Per-seed final returns this close (relative) on the same seeds are the float rounding of another CPU
+#: type (tests/test_golden.py allows the same), never a difference to test.
+ROUNDING_REL = 1e-4
 CELL_STATUSES = (IDENTICAL, CONSISTENT, INCONSISTENT, TOO_FEW, CANNOT)
 #: family-wise error rate of the cell tests (Holm over every cell tested)
 ALPHA = 0.05
@@ -303,6 +306,9 @@ def judge_cell(ref: dict | None, new: dict | None) -> tuple[str, str, float | No
     n = dict(zip(new["seeds"], new["final_returns"]))
     if r.keys() == n.keys() and all(_same_bits(r[k], n[k]) for k in r):
         return IDENTICAL, f"the same final returns bit for bit on all {len(r)} seeds", None
+    if r.keys() == n.keys() and all(math.isclose(r[k], n[k], rel_tol=ROUNDING_REL, abs_tol=1e-8) for k in r):
+        return CONSISTENT, (f"the same seeds, final returns equal within rounding (relative {ROUNDING_REL:g}, as "
+                            f"the golden test allows on another CPU) on all {len(r)} seeds"), None
     if min(len(r), len(n)) < MIN_SEEDS:
         return TOO_FEW, f"under {MIN_SEEDS} seeds on a side (reference n={len(r)}, new n={len(n)})", None
     return "tested", "", welch_p(ref["final_returns"], new["final_returns"])
