@@ -8,7 +8,9 @@
   a method with its own batched simulator such as the EA -- is reported with
   :meth:`StepMeter.add`. Methods stop when :meth:`Budget.spent` is true. The meter
   enforces the budget: the step of a metered env that brings the meter to the budget
-  ends every running episode (``truncated=True``, ``info["budget_exhausted"]`` and, where
+  ends that env's running episodes (every env of a vector env; another single env made
+  by ``make_env`` is not told and raises on its next step) (``truncated=True``,
+  ``info["budget_exhausted"]`` and, where
   the budget alone ended it, ``info["budget_truncated"]``), and a step (or ``add``) past the
   budget raises :class:`BudgetError`, so no method spends more than its budget.
   :attr:`Budget.stopped_by` says what ended it ("env_steps" or "wall_s").
