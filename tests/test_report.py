@@ -1,5 +1,8 @@
-"""The PDF report and the leaderboard CLI, read back."""
+"""The report (web page and PDF) and the leaderboard CLI, read back."""
 from __future__ import annotations
+
+import re
+import warnings
 
 import numpy as np
 import pandas.testing as pd_testing
@@ -22,24 +25,83 @@ def _text(pdf) -> list[str]:
     return [p.extract_text() for p in PdfReader(pdf).pages]
 
 
-def test_report_has_every_section_and_figure(tmp_path):
-    res = make_thesis_results(tmp_path / "results", experiment="exp", profile="smoke", seeds=3)
+def _html(site) -> str:
+    return (site / "index.html").read_text()
+
+
+def _section(html: str, sid: str) -> str:
+    """The HTML of ``<section id=sid>``."""
+    start = html.index(f'<section id="{sid}"')
+    return html[start:html.index("</section>", start)]
+
+
+@pytest.fixture(scope="module")
+def thesis_report(tmp_path_factory):
+    """The report of a synthetic thesis-like matrix (3 seeds, one failed and one corrupt run), written once."""
+    tmp = tmp_path_factory.mktemp("report")
+    res = make_thesis_results(tmp / "results", experiment="exp", profile="smoke", seeds=3)
     t = aggregate.load_tables(res, "exp", "smoke")
-    out = report.write_report(t, tmp_path / "r.pdf", "exp", "smoke", reps=100, filmstrips=False)
-    pages = _text(out)
-    # title, provenance, completeness, claims (several pages), leaderboard, 9 figures, filmstrips
-    claims_pages = [p for p in pages if p.startswith("Thesis claims")]
-    assert len(pages) == 4 + len(claims_pages) + 9 + 1 and len(claims_pages) >= 1
-    starts = ["locobench report", "Provenance", "Matrix completeness", "Thesis claims"]
-    for i, title in enumerate(starts):
-        assert pages[i].startswith(title) or title in pages[i]
-    k = 3 + len(claims_pages)
-    assert pages[k].startswith("Leaderboard")
-    claims_text = "\n".join(claims_pages)
-    assert "[INCONCLUSIVE] PPO beats EA on walker2d" in claims_text and "needs >= 5" in claims_text
-    assert "Excluded runs" in pages[2] and "synthetic failure" in pages[2]  # the failed run is listed
-    assert "Fig 5.2" in pages[k + 1] and "Niche study" in pages[k + 8]
-    assert "Gait filmstrips" in pages[-1]
+    errors: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = report.write_report(t, tmp / "reports" / "exp-smoke.pdf", "exp", "smoke", reps=100,
+                                  filmstrips=False, errors=errors)
+    return {"pdf": out, "site": tmp / "reports" / "exp-smoke", "errors": errors, "warnings": caught, "tables": t}
+
+
+def test_report_writes_a_web_page_and_its_pdf_with_every_section(thesis_report):
+    site, pdf = thesis_report["site"], thesis_report["pdf"]
+    assert thesis_report["errors"] == []
+    assert pdf == site.parent / "exp-smoke.pdf" and pdf.read_bytes()[:5] == b"%PDF-"
+    assert {"index.html", "report.css", "report.js"} <= {p.name for p in site.iterdir()}
+    html = _html(site)
+    for sid in ("summary", "claims", "leaderboard", "curves", "thesis", "niches", "aggregates", "replays",
+                "provenance"):
+        assert f'<section id="{sid}"' in html, sid
+    assert "Reproducing Kammerland &amp; Hjohlman (2018)" in html
+    # every figure as SVG on the page and as a 200 dpi PNG (the PDF's)
+    from PIL import Image
+    svgs = re.findall(r'<img src="(figures/[^"]+\.svg)"', html)
+    assert len(svgs) >= 10 and all((site / s).is_file() for s in svgs)
+    for s in svgs:
+        png = site / s.replace(".svg", ".png")
+        dpi = Image.open(png).info.get("dpi", (0, 0))
+        assert round(dpi[0]) >= 200, png
+    assert "figures/claims_forest.svg" in html
+    text = "\n".join(_text(pdf))
+    for heading in ("Summary", "Thesis claims", "Evidence per claim", "Leaderboard", "Learning curves",
+                    "Thesis figures", "Niche study", "Gait replays", "Provenance and completeness"):
+        assert heading in text, heading
+    assert "synthetic failure" in text and "Excluded runs" in text  # the failed run is listed
+
+
+def test_claims_at_a_glance(thesis_report):
+    from bench.analysis import claims
+    html = _html(thesis_report["site"])
+    sec = _section(html, "claims")
+    rows = re.findall(r'<tr class="claim"', sec)
+    assert len(rows) == len(claims.CLAIMS)
+    assert sec.count('<details class="claim-evidence"') == len(claims.CLAIMS)  # evidence folded away
+    assert "PPO beats EA on walker2d in the long run" in sec and "(5.2, fig 5.4)" in sec
+    assert "needs &gt;= 5" in sec and "Mann-Whitney U" in sec
+    assert not re.search(r"\d,\d{3},\d{3}/\d", sec)  # no walls of per-seed step counts
+    summary = _section(html, "summary")
+    assert f"{len(claims.CLAIMS)} inconclusive" in summary  # 3 seeds a side decide nothing
+
+
+def test_report_writes_no_library_warnings(thesis_report):
+    assert [str(w.message) for w in thesis_report["warnings"]] == []
+
+
+def test_humanized_numbers():
+    from bench.report import humanize as H
+    assert H.steps(2_758_516) == "2.8M" and H.steps(150_000) == "150k" and H.steps(940) == "940"
+    assert H.steps(float("nan")) == "-" and H.steps(1.875e6) == "1.9M"
+    assert H.text("steps EA 2,758,516/1,538,353/3,301,377 vs 8,000,000") == "steps EA (2.8M, 1.5M, 3.3M) vs 8M"
+    assert H.text("budget 1,875,000 env steps; 7,200.5 return; 3/4/5 seeds") == \
+        "budget 1.9M env steps; 7,200.5 return; (3, 4, 5) seeds"
+    assert H.ci(0.98, 0.91, 1.0) == "0.98 [0.91, 1.00]" and H.pvalue(4.33e-5) == "p = 4.3e-05"
+    assert H.shorten("a; " * 200, 50).endswith(" …") and len(H.shorten("a; " * 200, 50)) <= 52
 
 
 def test_hybrid_runs_without_a_ppo_phase_are_named(tmp_path):
@@ -55,10 +117,12 @@ def test_hybrid_runs_without_a_ppo_phase_are_named(tmp_path):
 
 def test_report_over_empty_results_says_what_is_missing(tmp_path):
     t = aggregate.load_tables(tmp_path / "nothing", "none", "smoke")
-    pages = _text(report.write_report(t, tmp_path / "e.pdf", "none", "smoke", reps=50, filmstrips=False))
-    assert "No finished runs" in pages[1] and "whole matrix is missing" in pages[2]
-    assert "no finished in-budget EA or PPO runs" in pages[3]
-    assert sum("no data" in p for p in pages) >= 9
+    pdf = report.write_report(t, tmp_path / "e.pdf", "none", "smoke", reps=50, filmstrips=False)
+    html = _html(tmp_path / "e")
+    assert "No finished runs" in html and "whole matrix is missing" in html and "nothing to rank" in html
+    assert '<section id="claims"' not in html  # not a thesis experiment: no claims
+    text = "\n".join(_text(pdf))
+    assert "No finished runs" in text and "nothing to rank" in text
 
 
 SPEC = """
@@ -87,7 +151,7 @@ FINALS = {("thesis/double_pendulum", "ea"): 7000.0, ("thesis/double_pendulum", "
           ("thesis/walker2d", "ppo"): 5000.0, ("thesis/walker2d", "sb3_ppo"): 6500.0}
 
 
-def test_report_cli_with_filmstrip(tmp_path):
+def test_report_cli_with_filmstrip(tmp_path, capsys):
     from algorithms.policies import NetworkPolicy, PolicySpec
     spec = PolicySpec((6, 32, 16, 1))
     pol = NetworkPolicy(spec, spec.xavier(np.random.default_rng(0))).to_arrays()
@@ -104,15 +168,58 @@ def test_report_cli_with_filmstrip(tmp_path):
     rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50"])
     assert rc == 0
+    err = capsys.readouterr().err
+    site = tmp_path / "reports" / "fs-smoke"  # the web page and the reference files
+    assert f"written: web page {site / 'index.html'}" in err and "report: " in err  # progress per section
+    assert "Warning" not in err and "WARNING" not in err
     pdf = tmp_path / "reports" / "fs-smoke.pdf"
-    strips = tmp_path / "reports" / "fs-smoke-filmstrips"   # not in the reference folder reports/fs-smoke/
-    assert not list((tmp_path / "reports" / "fs-smoke").glob("*.gif"))
+    strips = tmp_path / "reports" / "fs-smoke-filmstrips"
+    assert not list(site.rglob("*.gif"))  # the GIFs stay beside, the page shows the PNG strips
     assert (strips / "thesis_double_pendulum-ea.png").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-ea.gif").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-sb3_ppo.png").stat().st_size > 1000  # SB3 policies render too
+    assert (site / "replays" / "thesis_double_pendulum-ea.png").is_file()
+    assert 'src="replays/thesis_double_pendulum-sb3_ppo.png"' in _html(site)
+    assert (site / "report.pdf").read_bytes() == pdf.read_bytes()
     text = "\n".join(_text(pdf))
     assert "thesis/double_pendulum - ea" in text and "thesis/double_pendulum - sb3_ppo" in text
     assert "skipped" not in text
+
+
+COMPARISON = """
+name: cmp
+description: A new method against the EA on the double pendulum.
+tasks: [thesis/double_pendulum]
+methods:
+  - {method: ea, label: ea}
+  - {method: sb3_ppo, label: newcomer}
+seeds: 3
+profiles:
+  smoke:
+    budget: {env_steps: 40_000, eval_every: 10_000, eval_episodes: 2}
+"""
+
+
+def test_a_new_method_gets_a_method_comparison_report(tmp_path, capsys):
+    exp = tmp_path / "cmp.yaml"
+    exp.write_text(COMPARISON)
+    write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "ea"): 7000.0,
+                                                        ("thesis/double_pendulum", "newcomer"): 5000.0})
+    rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
+                   "--reports", str(tmp_path / "reports"), "--reps", "50", "--no-filmstrips"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "Warning" not in err and "WARNING" not in err
+    html = _html(tmp_path / "reports" / "cmp-smoke")
+    assert "Method comparison: cmp" in html and "A new method against the EA on the double pendulum." in html
+    assert "Kammerland" not in _section(html, "summary") and "Reproducing" not in html
+    assert '<section id="claims"' not in html and '<section id="thesis"' not in html
+    curves = _section(html, "curves")
+    assert "figures/curves-thesis-double_pendulum.svg" in curves or "figures/" in curves
+    board = _section(html, "leaderboard")
+    assert "newcomer" in board and "ea" in board
+    text = "\n".join(_text(tmp_path / "reports" / "cmp-smoke.pdf"))
+    assert "Method comparison: cmp" in text and "Reproducing" not in text and "Thesis claims" not in text
 
 
 def test_leaderboard_cli_formats_budget_blocks_and_n(tmp_path):
@@ -208,25 +315,32 @@ def test_bad_inputs_exit_2_naming_the_culprit_and_write_nothing(tmp_path, capsys
 
 def test_report_exits_non_zero_when_a_figure_or_claim_fails(tmp_path, monkeypatch, capsys):
     from bench.analysis import claims
-    from bench.report import figures
+    from bench.report import content, figures
     exp = _spec(tmp_path)
     write_spec_runs(tmp_path / "results", exp, "smoke", FINALS)
 
-    def broken(tables):
+    def broken(*a, **k):
         raise RuntimeError("synthetic figure bug")
 
     def broken_claim(*a, **k):
         raise RuntimeError("synthetic claim bug")
     monkeypatch.setitem(claims.KINDS, "broken", broken_claim)
     bad_spec = claims.ClaimSpec("a broken claim", "x", "quote", "broken", "thesis/double_pendulum", (claims.EA,))
-    monkeypatch.setitem(figures.FIGURES, "fig5_7", (broken, "Figure 5.7 - quadruped, EA and PPO"))
+    jobs = content.figure_jobs
+    monkeypatch.setattr(content, "figure_jobs", lambda *a, **k: [content.FigureJob(
+        "fig5_7", "thesis", "Figure 5.7 - quadruped, EA and PPO", "caption", broken)] + jobs(*a, **k)[:1])
+    if hasattr(figures, "FIGURES"):
+        monkeypatch.setitem(figures.FIGURES, "fig5_7", (broken, "Figure 5.7 - quadruped, EA and PPO"))
     monkeypatch.setattr(claims, "CLAIMS", [bad_spec] + claims.CLAIMS[1:])
     rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50", "--no-filmstrips"])
     err = capsys.readouterr().err
     assert rc == 1 and "synthetic figure bug" in err and "synthetic claim bug" in err
+    html = _html(tmp_path / "reports" / "exp-smoke")
+    assert "ERROR drawing Figure 5.7" in html and '<span class="badge err">error</span>' in html
     text = "\n".join(_text(tmp_path / "reports" / "exp-smoke.pdf"))
-    assert "ERROR drawing Figure 5.7" in text and "[ERROR]" in text and "synthetic claim bug" in text
+    assert "ERROR drawing Figure 5.7" in text and "synthetic claim bug" in text
+    assert not (tmp_path / "reports" / "exp-smoke" / "figures" / "fig5_7.svg").exists()
 
 
 def test_leaderboard_numbers_do_not_move_when_a_method_is_added(tmp_path):

@@ -1,6 +1,10 @@
-"""``locobench report EXP --profile P``: the PDF report of the spec's results, and its reference
-folder (PDF copy, leaderboard as Markdown and CSV, claims JSON, figures as PNG, meta.json; see
-bench/report/reference.py); exits 1 when a claim or a figure failed internally (the error is on its page)."""
+"""``locobench report EXP --profile P``: the report of the spec's results as a static web page
+(``<reports>/<experiment>-<profile>/index.html``, its CSS, JS, figures as SVG and PNG and the gait
+replays in that one folder; it opens from disk) and as a PDF typeset from the same content
+(``<reports>/<experiment>-<profile>.pdf``). The web page's folder is also the reference folder (PDF
+copy, leaderboard as Markdown and CSV, claims JSON, meta.json; see bench/report/reference.py).
+Progress per section goes to stderr; exits 1 when a claim or a figure failed internally (the error
+is shown in its place)."""
 from __future__ import annotations
 
 import argparse
@@ -15,9 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=None, help="PDF path (default: reports/<experiment>-<profile>.pdf)")
     p.add_argument("--reports", default="reports", help="reports directory (default: reports)")
     p.add_argument("--reference-out", default=None, metavar="DIR",
-                   help="reference folder to write (default: the PDF's path without .pdf, i.e. "
-                        "reports/<experiment>-<profile>/); to commit one: reports/reference/<experiment>-<profile>")
-    p.add_argument("--no-reference", action="store_true", help="write only the PDF, no reference folder")
+                   help="folder of the web page and the reference files (default: the PDF's path without .pdf, "
+                        "i.e. reports/<experiment>-<profile>/); to commit one: reports/reference/<experiment>-<profile>")
+    p.add_argument("--no-reference", action="store_true",
+                   help="write the web page (reports/<experiment>-<profile>/) and the PDF, no reference files")
     add_reps_argument(p)
     p.add_argument("--no-filmstrips", action="store_true", help="skip rendering gait filmstrips")
 
@@ -33,15 +38,14 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.reports) / f"{name}-{args.profile}.pdf"
     ref = None if args.no_reference else Path(args.reference_out) if args.reference_out else \
         out.with_suffix("") if out.suffix else out.with_name(out.name + "-reference")
-    if ref is not None:
-        for old in (ref / "figures").glob("*.png"):  # a figure that fails now must not leave last time's
-            old.unlink()
+    site = ref if ref is not None else Path(args.reports) / f"{name}-{args.profile}"
     claims_df = claims.check_claims(tables, reps=args.reps)
     board = leaderboard.leaderboard_table(tables, reps=args.reps)
     errors: list[str] = []
     write_report(tables, out, name, args.profile, reps=args.reps, filmstrips=not args.no_filmstrips,
                  strip_dir=Path(args.reports) / f"{name}-{args.profile}-filmstrips", errors=errors, claims_df=claims_df,
-                 board=board, figure_dir=None if ref is None else ref / "figures")
+                 board=board, site_dir=site, progress=True)
+    print(f"written: web page {site / 'index.html'} (opens from disk)", file=sys.stderr)
     print(f"written: {out}", file=sys.stderr)
     if ref is not None:
         reference.write_reference(ref, tables, name, args.profile, args.reps, claims_df, board, pdf=out,

@@ -1,44 +1,29 @@
-"""``locobench report EXP --profile P``: the study's PDF (matplotlib PdfPages).
+"""``locobench report EXP --profile P``: one report, two renderings.
 
-Pages: title + provenance, matrix completeness, thesis claims, leaderboard,
-every figure, gait filmstrips. Over an incomplete or empty matrix each page
-says what is missing instead of failing; an internal error in a claim or a
-figure is shown as an error on its page and returned by :func:`write_report`
-(``locobench report`` then exits 1).
+The content (bench/report/content.py) is computed once: summary, thesis claims (table, forest
+plot, evidence), leaderboard per task, learning curves, thesis figures, niche study, gait
+replays, provenance and completeness. It is written as a static web page
+(``<site>/index.html`` with its CSS, JS and figures in the same folder; opens from disk) and
+typeset from the same template into the PDF by WeasyPrint (bench/report/render.py). An
+experiment that runs no thesis claim's sides is a method comparison: its own title and
+description, no claims and no thesis figures. Over an incomplete or empty matrix each section
+says what is missing; an internal error in a claim or a figure is shown in place and returned
+in ``errors`` (``locobench report`` then exits 1).
 """
 from __future__ import annotations
 
+import sys
 import textwrap
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_pdf import PdfPages
 
 from bench.analysis import claims, leaderboard, stats
 from bench.analysis.aggregate import Tables, completeness, expected_matrix
-from bench.report import figures
+from bench.report import content, render
 
-matplotlib.rcParams["pdf.fonttype"] = 42  # TrueType text: searchable and extractable
-
-PAGE = (11.69, 8.27)  # A4 landscape, inches
-SECTIONS = ("Provenance", "Matrix completeness", "Thesis claims", "Leaderboard", "Figures", "Gait filmstrips")
-
-
-def _text_page(pdf: PdfPages, title: str, lines: list[str], size: float = 8.0) -> None:
-    """One or more pages of monospace text under ``title`` (continued pages are marked)."""
-    per_page = int(48 * 8.0 / size)
-    chunks = [lines[i:i + per_page] for i in range(0, max(1, len(lines)), per_page)] or [[]]
-    for k, chunk in enumerate(chunks):
-        fig = plt.figure(figsize=PAGE)
-        fig.text(0.04, 0.95, title + (" (continued)" if k else ""), fontsize=16, weight="bold", va="top")
-        fig.text(0.04, 0.90, "\n".join(chunk), fontsize=size, family="monospace", va="top")
-        pdf.savefig(fig)
-        plt.close(fig)
+SECTIONS = ("Summary", "Thesis claims", "Leaderboard", "Learning curves", "Thesis figures", "Niche study",
+            "Gait replays", "Provenance and completeness")
 
 
 def _table_lines(df: pd.DataFrame, width: int = 170) -> list[str]:
@@ -50,37 +35,6 @@ def _table_lines(df: pd.DataFrame, width: int = 170) -> list[str]:
 
 def _wrap(s: str, width: int = 160, indent: str = "    ") -> list[str]:
     return textwrap.wrap(s, width, subsequent_indent=indent) or [""]
-
-
-def provenance_lines(tables: Tables, experiment: str, profile: str) -> list[str]:
-    lines = [f"experiment: {experiment}    profile: {profile}    results: {tables.results_dir}", ""]
-    if not tables.provenance:
-        return lines + ["No finished runs: no provenance to show."]
-    prov = pd.DataFrame([_flat_provenance(p) for p in tables.provenance])
-
-    def uniq(col: str) -> str:
-        if col not in prov:
-            return "(not recorded)"
-        vals = sorted({str(v) for v in prov[col].dropna()})
-        return ", ".join(vals) if vals else "(not recorded)"
-
-    versions: dict[str, set] = {}
-    for v in prov.get("versions", pd.Series(dtype=object)).dropna():
-        for k, x in (v or {}).items():
-            versions.setdefault(k, set()).add(str(x))
-    lines += [f"git commit: {uniq('git_commit')}    dirty: {uniq('git_dirty')}",
-              f"host: {uniq('host')}", f"cpu: {uniq('cpu')} x {uniq('cpu_count')} cores", ""]
-    lines += ["versions:"] + [f"  {k}: {', '.join(sorted(v))}" for k, v in sorted(versions.items())] + [""]
-    r = tables.runs
-    wall = pd.to_numeric(prov.get("wall_s"), errors="coerce") if "wall_s" in prov else pd.Series(dtype=float)
-    start = prov["start"].dropna().min() if "start" in prov else None
-    end = prov["end"].dropna().max() if "end" in prov else None
-    lines += [f"finished runs: {len(r)}    excluded runs: {len(tables.excluded)}",
-              f"total wall time over runs: {np.nansum(wall):,.0f} s    first start: {start}    last end: {end}", "",
-              "budgets (env steps) per task and method:"]
-    b = r.groupby(["task", "label"]).agg(budget_env_steps=("budget_env_steps", "max"), seeds=("seed", "nunique"),
-                                         mean_wall_s=("wall_s", "mean")).reset_index()
-    return lines + ["  " + x for x in _table_lines(b)] + [""] + lock_lines(tables.provenance)
 
 
 def lock_lines(provenance: list[dict]) -> list[str]:
@@ -128,8 +82,8 @@ def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[st
         for e in tables.excluded.itertuples():
             lines += _wrap(f"  {e.run_id}  {e.task} {e.label} seed {e.seed}: {e.reason}")
     if not tables.stale.empty:
-        lines += ["", f"Not in the current spec ({len(tables.stale)} folder(s): another config, budget or version; "
-                      "never pooled):"]
+        lines += ["", (f"Not in the current spec ({len(tables.stale)} folder(s): another config, budget or version; "
+                      "never pooled):")]
         for e in tables.stale.itertuples():
             lines += _wrap(f"  {e.run_id}  {e.task} {e.label} seed {e.seed}")
     return lines
@@ -142,121 +96,105 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
     bare = runs[(runs.method == "hybrid") & ~runs.run_id.isin(tables.candidates.run_id)]
     if bare.empty:
         return []
-    lines = ["", f"{len(bare)} hybrid run(s) never reached the PPO phase: one EA generation spent the whole "
-                 "budget, so these rows show the EA phase's best individual:"]
+    lines = ["", (f"{len(bare)} hybrid run(s) never reached the PPO phase: one EA generation spent the whole "
+                 "budget, so these rows show the EA phase's best individual:")]
     for r in bare.sort_values(["task", "label", "seed"]).itertuples():
         lines.append(f"  {r.run_id}  {r.task} {r.label} seed {r.seed}: {int(r.env_steps)} env steps of "
                      f"{int(r.budget_env_steps)} budgeted")
     return lines
 
 
-def claims_lines(tables: Tables, reps: int, errors: list[str] | None = None,
-                 df: pd.DataFrame | None = None) -> list[str]:
-    """The claims page: the same text as ``locobench claims``; claims that raised go to ``errors``.
-    ``df``: the claims already checked (:func:`bench.analysis.claims.check_claims`), else checked here."""
-    df = claims.check_claims(tables, reps=reps) if df is None else df
-    if errors is not None:
-        errors += [f"claim {r.statistic}: {r.reason}" for r in df.itertuples() if r.verdict == claims.ERROR]
-    lines = [f"Evidence rules: >= {claims.MIN_SEEDS} seeds per side for a decided verdict; a difference needs the "
-             f"95% bootstrap CI of P(X>Y) to exclude 0.5 and an exact (permutation) Mann-Whitney U test p < "
-             f"{claims.ALPHA}; 'alike' needs TOST equivalence within {claims.EQUIV_MARGIN} normalised with every side "
-             f">= {claims.PERFORMANCE_FLOOR}; steps-to-reach by Gehan's test on censored intervals; best-of-K "
-             "against best-of-K; budgets counted in env steps actually trained; the rule of each claim below.", ""]
-    return sum((_wrap(x) for x in lines), []) + claims.claim_lines(df)
 
 
-def leaderboard_lines(tables: Tables, reps: int,
-                      board: tuple[pd.DataFrame, list[str]] | None = None) -> list[str]:
-    """The leaderboard page; ``board``: :func:`bench.analysis.leaderboard.leaderboard_table`'s result, else computed."""
-    df, notes = leaderboard.leaderboard_table(tables, reps=reps) if board is None else board
-    notes = [leaderboard.LEGEND] + notes + leaderboard.excluded_notes(tables)
-    lines = [f"IQM of final return per task [95% CI]; aggregate: {stats.AGGREGATE_RULE} (normalization "
-             f"{stats.DEFAULT_VERSION}, (score - random) / (reference - random)).", ""]
-    if df.empty:
-        return lines + ["No finished in-budget runs: nothing to rank."] + sum((_wrap(n) for n in notes), [])
-    disp = leaderboard.display_table(df)
-    for block, g in disp.groupby("block", sort=False):
-        lines += _wrap(f"Block: {block}") + _table_lines(g.drop(columns="block"), 230) + [""]
-    return lines + sum((_wrap(n) for n in notes), [])
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="report", unit="step", file=sys.stderr, disable=not enabled, leave=False,
+                bar_format="{desc}: {n}/{total} {postfix}")
 
 
-def _figure_pages(pdf: PdfPages, tables: Tables, reps: int, errors: list[str],
-                  figure_dir: Path | None = None) -> None:
-    """One page per figure; with ``figure_dir`` each figure drawn is also written there as ``<name>.png``."""
-    for name, (draw, caption) in figures.FIGURES.items():
-        try:
-            fig = draw(tables, reps=reps) if name == "aggregates" else draw(tables)
-            if figure_dir is not None:
-                figure_dir.mkdir(parents=True, exist_ok=True)
-                fig.savefig(figure_dir / f"{name}.png", dpi=110)  # as figures.save_figure writes it
-        except Exception as e:  # shown on its page, and the report exits non-zero
-            errors.append(f"{caption}: {type(e).__name__}: {e}")
-            fig = plt.figure(figsize=PAGE)
-            ax = fig.add_subplot()
-            ax.axis("off")
-            ax.text(0.5, 0.5, f"ERROR drawing {caption}:\n{type(e).__name__}: {e}", ha="center", va="center",
-                    color="darkred", fontsize=11, wrap=True, transform=ax.transAxes)
-        fig.set_size_inches(PAGE)
-        fig.text(0.01, 0.005, f"Figures - {caption}", fontsize=8, color="0.4")
-        pdf.savefig(fig)
-        plt.close(fig)
+def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path, reps: int,
+                  errors: list[str], claims_df: pd.DataFrame | None, board: tuple[pd.DataFrame, list[str]] | None,
+                  strips: list[dict], progress: bool = False) -> dict:
+    """The report's content for the templates; figures (SVG + PNG) and filmstrips are written into
+    ``site_dir`` on the way."""
+    from bench.run.provenance import now_iso
 
+    thesis = content.is_thesis_study(tables)
+    jobs = content.figure_jobs(tables, thesis, reps)
+    bar = _progress(6 + len(jobs), progress)
 
-def _filmstrip_pages(pdf: PdfPages, strips: list[dict]) -> None:
-    shown = [s for s in strips if s.get("png")]
-    if not shown:
-        _text_page(pdf, "Gait filmstrips", ["No filmstrips rendered."] + sum((_wrap(s.get("note", "")) for s in strips), []))
-        return
-    for i in range(0, len(shown), 4):
-        fig, axes = plt.subplots(4, 1, figsize=PAGE)
-        fig.suptitle("Gait filmstrips" + (" (continued)" if i else ""), fontsize=14, weight="bold")
-        for ax, s in zip(axes, shown[i:i + 4] + [None] * 4):
-            ax.axis("off")
-            if s is None:
-                continue
-            ax.imshow(plt.imread(s["png"]))
-            ax.set_title(s["title"], fontsize=8)
-        pdf.savefig(fig)
-        plt.close(fig)
-    notes = [s["note"] for s in strips if s.get("note")]
-    if notes:
-        _text_page(pdf, "Gait filmstrips - notes", sum((_wrap(n) for n in notes), []))
+    def step(what: str) -> None:
+        bar.set_postfix_str(what, refresh=False)
+        bar.update(1)
+
+    fig_dir = site_dir / "figures"
+    step("claims")
+    claims_ctx, forest = None, None
+    if thesis:
+        claims_df = claims.check_claims(tables, reps=reps) if claims_df is None else claims_df
+        errors += [f"claim {r.claim}: {r.reason}" for r in claims_df.itertuples() if r.verdict == claims.ERROR]
+        claims_ctx = content.claims_section(claims_df)
+        forest = content.draw_figures([content.FigureJob(
+            "claims_forest", "claims", "Claims at a glance: effect sizes with 95% CIs",
+            f"Each claim's statistic (C1-C{len(claims_df)}, as in the table) with its 95% bootstrap CI; most are "
+            "P(X > Y), where 0.5 (dashed) is no difference; grey ticks mark a claim's own threshold (e.g. 0.95 of "
+            "the maximum for 'reaches', 0 for 'alike').", lambda: content.draw_forest(claims_df))], fig_dir, errors)[0]
+    else:
+        claims_df = None
+    step("leaderboard")
+    board = leaderboard.leaderboard_table(tables, reps=reps) if board is None else board
+    board_ctx = content.leaderboard_section(tables, reps, board)
+    figs = content.draw_figures(jobs, fig_dir, errors, step=lambda name: step(f"figure {name}"))
+    step("gait replays")
+    replays = content.replays_section(strips, site_dir)
+    step("provenance")
+    prov = content.provenance_section(tables, experiment, profile)
+    comp = content.completeness_section(tables, experiment, profile)
+    bar.close()
+
+    figure_sections = [(sec, name, [f for f in figs if f.section == sec]) for sec, name in
+                       content.FIGURE_SECTIONS.items()]
+    figure_sections = [s for s in figure_sections if s[2]]
+    sections = [("summary", "Summary")] + ([("claims", "Thesis claims")] if thesis else []) + [
+        ("leaderboard", "Leaderboard")] + [(s, n) for s, n, _ in figure_sections] + [
+        ("replays", "Gait replays"), ("provenance", "Provenance and completeness")]
+    if thesis:
+        title, subtitle = "Reproducing Kammerland & Hjohlman (2018)", content.THESIS_TITLE.split(", ", 1)[1]
+    else:
+        runs = tables.expected if tables.expected is not None and not tables.expected.empty else tables.runs
+        labels = ", ".join(sorted(set(runs.label))) or "no methods"
+        tasks = ", ".join(content.short_task(t) for t in sorted(set(runs.task))) or "no tasks"
+        title, subtitle = f"Method comparison: {experiment}", f"{labels} on {tasks}"
+    return {"title": title, "subtitle": subtitle, "description": content.experiment_description(experiment),
+            "experiment": experiment, "profile": profile, "date": now_iso(), "thesis": thesis,
+            "sections": sections, "summary": content.summary_section(tables, claims_df, board[0]),
+            "claims": claims_ctx, "forest": forest, "board": board_ctx, "figure_sections": figure_sections,
+            "replays": replays, "provenance": prov, "completeness": comp, "errors": list(errors)}
 
 
 def write_report(tables: Tables, out: str | Path, experiment: str, profile: str, reps: int = stats.DEFAULT_REPS,
                  filmstrips: bool = True, strip_dir: str | Path | None = None,
                  errors: list[str] | None = None, claims_df: pd.DataFrame | None = None,
-                 board: tuple[pd.DataFrame, list[str]] | None = None, figure_dir: str | Path | None = None) -> Path:
-    """Write the PDF report of ``tables`` to ``out``; returns its path. Internal errors of claims and
-    figures (each shown on its page) are appended to ``errors``. ``claims_df``/``board``: claims and
-    leaderboard already computed (the reference folder shares them); ``figure_dir``: also write each
-    figure as PNG there."""
+                 board: tuple[pd.DataFrame, list[str]] | None = None, site_dir: str | Path | None = None,
+                 progress: bool = False) -> Path:
+    """Write the web page into ``site_dir`` (default: ``out`` without its suffix) and the PDF to
+    ``out``; returns the PDF's path. Internal errors of claims and figures (each shown in place) are
+    appended to ``errors``. ``claims_df``/``board``: claims and leaderboard already computed (the
+    reference folder shares them); ``progress``: a per-section progress line on stderr."""
     errors = [] if errors is None else errors
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    site = Path(site_dir) if site_dir is not None else out.with_suffix("")
+    for old in [*(site / "figures").glob("*.svg"), *(site / "figures").glob("*.png"), *(site / "replays").glob("*.png")]:
+        old.unlink()  # a figure that fails now must not leave last time's
     strips: list[dict] = []
     if filmstrips:
         try:
             from bench.report.filmstrip import render_best_policies
             strips = render_best_policies(tables, strip_dir or out.with_name(out.stem + "-filmstrips"))
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 -- said on the page
             strips = [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]
-    with PdfPages(out) as pdf:
-        fig = plt.figure(figsize=PAGE)
-        fig.text(0.5, 0.62, f"locobench report: {experiment} / {profile}", ha="center", fontsize=24, weight="bold")
-        fig.text(0.5, 0.54, "Reproducing Kammerland & Hjohlman (2018), Neural Network Driven Locomotion of General "
-                 "Bodies Using RL and EAs", ha="center", fontsize=11)
-        fig.text(0.5, 0.45, f"{len(tables.runs)} finished in-budget runs, {len(tables.excluded)} excluded, "
-                 f"{len(tables.stale)} not in the current spec; sections: "
-                 + ", ".join(SECTIONS), ha="center", fontsize=9)
-        pdf.savefig(fig)
-        plt.close(fig)
-        _text_page(pdf, "Provenance", provenance_lines(tables, experiment, profile))
-        _text_page(pdf, "Matrix completeness", completeness_lines(tables, experiment, profile))
-        _text_page(pdf, "Thesis claims", claims_lines(tables, reps, errors, claims_df), size=7)
-        _text_page(pdf, "Leaderboard", leaderboard_lines(tables, reps, board), size=7)
-        _figure_pages(pdf, tables, reps, errors, Path(figure_dir) if figure_dir is not None else None)
-        _filmstrip_pages(pdf, strips)
-        info = pdf.infodict()
-        info["Title"] = f"locobench report {experiment} {profile}"
+    ctx = build_context(tables, experiment, profile, site, reps, errors, claims_df, board, strips, progress)
+    render.write_site(ctx, site)
+    render.write_pdf(ctx, site, out)
     return out
