@@ -13,21 +13,28 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
-from scipy.stats import trim_mean  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, MaxNLocator
+from scipy.stats import trim_mean
 
-from bench.analysis.aggregate import Tables, interpolate, mean_std_curve, pick_label  # noqa: E402
-from bench.analysis.thesis import DP, HUMANOID, QUAD, THESIS_TASKS, WALKER, max_return_of  # noqa: E402,F401
+from bench.analysis.aggregate import Tables, interpolate, mean_std_curve, pick_label
+from bench.analysis.thesis import (
+    DP,
+    HUMANOID,
+    QUAD,
+    THESIS_TASKS,
+    WALKER,
+    max_return_of,
+)
 
 COLORS = {"ea": "tab:green", "ppo": "tab:blue", "hybrid": "tab:red", "rnn": "tab:purple", "ffnn": "tab:green"}
 #: colours for rows that are not a built-in method (plugins, variants), in label order
@@ -193,10 +200,23 @@ def _new(ncols: int = 1, title: str = "", width: float = 5.2, height: float = 3.
     return fig, list(axes[0])
 
 
+def _no_offset(fig: Figure) -> None:
+    """No offset or scientific notation on any numeric axis ("+7.199e3" on returns near 7200)."""
+    from matplotlib.ticker import ScalarFormatter
+
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            f = axis.get_major_formatter()
+            if isinstance(f, ScalarFormatter):
+                f.set_useOffset(False)
+                f.set_scientific(False)
+
+
 def _finish(fig: Figure, axes) -> Figure:
     for ax in axes:
         if ax.get_legend() is None and ax.get_legend_handles_labels()[0]:
             _legend(ax)
+    _no_offset(fig)
     fig.tight_layout()
     return fig
 
@@ -358,6 +378,7 @@ def draw_curves(tables: Tables, task: str, reps: int = BOOT_REPS, seed: int = BO
         ax.axhline(mr, color="k", ls="--", lw=0.8, label=f"theoretical max {mr:,.0f}")
     handles, labels = ax.get_legend_handles_labels()
     ax.legend(handles, labels, fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    _no_offset(fig)
     fig.tight_layout()
     return fig
 
@@ -367,6 +388,24 @@ def common_reach(tables: Tables, task: str) -> float:
     runs = tables.runs[tables.runs.task == task]
     c = _main(tables, runs.run_id)
     return float(c.groupby("run_id")["env_steps"].max().min()) if len(c) else float("nan")
+
+
+def checkpoints(tables: Tables, task: str) -> list[tuple[int, str]]:
+    """(env steps, tag) of the sample-efficiency view: :data:`CHECKPOINTS` of :func:`common_reach` (every
+    row compared), then each larger row's reach (its seeds' earliest last evaluation) at which two or more
+    rows have trained that far (those rows compared: a matched budget, as the leaderboard's)."""
+    reach = common_reach(tables, task)
+    if not np.isfinite(reach):
+        return []
+    out = [(round(f * reach), f"{int(f * 100)}%") for f in CHECKPOINTS]
+    runs = tables.runs[tables.runs.task == task]
+    last = _main(tables, runs.run_id).groupby("run_id").env_steps.max()
+    reaches = sorted({float(last[rs.run_id].min()) for _, rs in runs.groupby("label")})
+    for r in reaches:
+        n = sum(1 for _, rs in runs.groupby("label") if last[rs.run_id].min() >= r)
+        if r > reach * 1.05 and n >= 2:
+            out.append((int(r), f"{n} rows"))
+    return out
 
 
 def _normalizer(task: str):
@@ -383,61 +422,68 @@ def _normalizer(task: str):
 
 
 def efficiency_table(tables: Tables, task: str, reps: int = BOOT_REPS, seed: int = BOOT_SEED) -> pd.DataFrame:
-    """Per (label, checkpoint): IQM of the (normalised) return of each run's latest evaluation at or before
-    the checkpoint, its 95% bootstrap CI and the seeds evaluated by then; checkpoints are
-    :data:`CHECKPOINTS` of :func:`common_reach`."""
-    reach = common_reach(tables, task)
-    cols = ["label", "method", "checkpoint", "env_steps", "iqm", "ci_low", "ci_high", "n", "n_runs"]
-    if not np.isfinite(reach):
+    """Per (label, checkpoint of :func:`checkpoints`): IQM of the (normalised) return of each run's latest
+    evaluation at or before the checkpoint, its 95% bootstrap CI and the seeds evaluated by then
+    (``n``; 0: not yet evaluated). A row whose runs have not all trained to a checkpoint has no entry there."""
+    cps = checkpoints(tables, task)
+    cols = ["label", "method", "checkpoint", "tag", "env_steps", "iqm", "ci_low", "ci_high", "n", "n_runs"]
+    if not cps:
         return pd.DataFrame(columns=cols)
-    steps = np.round(np.array(CHECKPOINTS) * reach)
+    steps = np.array([st for st, _ in cps], dtype=float)
     f, _ = _normalizer(task)
     rows = []
     runs = tables.runs[tables.runs.task == task]
+    last = _main(tables, runs.run_id).groupby("run_id").env_steps.max()
     for lab in sorted(runs.label.unique()):
         rs = runs[runs.label == lab].sort_values("seed")
         vals = f(value_at(tables, list(rs.run_id), steps))
-        for j, (frac, st) in enumerate(zip(CHECKPOINTS, steps)):
+        reach = float(last[rs.run_id].min())
+        for j, (st, tag) in enumerate(cps):
+            if st > reach:
+                continue
             v = vals[:, j][np.isfinite(vals[:, j])]
             m, lo, hi = iqm_band(v[:, None], reps, seed) if v.size else (np.array([np.nan]),) * 3
-            rows.append({"label": lab, "method": rs.method.iloc[0], "checkpoint": frac, "env_steps": int(st),
+            rows.append({"label": lab, "method": rs.method.iloc[0], "checkpoint": j, "tag": tag, "env_steps": int(st),
                          "iqm": float(m[0]), "ci_low": float(lo[0]), "ci_high": float(hi[0]), "n": int(v.size),
                          "n_runs": len(rs)})
     return pd.DataFrame(rows, columns=cols)
 
 
 def draw_efficiency(tables: Tables, task: str, reps: int = BOOT_REPS, seed: int = BOOT_SEED) -> Figure:
-    """Sample efficiency on ``task``: every row's (normalised) return at fixed env-step checkpoints
-    (25/50/75/100% of the smallest reach of all rows), IQM over seeds with 95% bootstrap CIs."""
+    """Sample efficiency on ``task``: every row's (normalised) return at matched env-step checkpoints
+    (:func:`checkpoints`), IQM over seeds with 95% bootstrap CIs; a row only where it trained that far."""
     tab = efficiency_table(tables, task, reps, seed)
-    fig, (ax,) = _new(1, f"{task}: sample efficiency at matched env steps (IQM over seeds, 95% bootstrap CI)",
+    fig, (ax,) = _new(1, f"{task}: return at matched env steps (IQM over seeds, 95% bootstrap CI)",
                       width=7.5, height=4.4)
     if tab.empty:
         placeholder(ax, f"no finished runs on {task}")
         return _finish(fig, (ax,))
     labels = list(dict.fromkeys(tab.label))
+    cps = tab.drop_duplicates("checkpoint").sort_values("checkpoint")
     width = 0.8 / max(1, len(labels))
     missing = []
     for i, lab in enumerate(labels):
         g = tab[tab.label == lab]
-        x = np.arange(len(g)) + (i - (len(labels) - 1) / 2) * width
+        x = g.checkpoint.to_numpy() + (i - (len(labels) - 1) / 2) * width
         ok = g.n.to_numpy() > 0
         col = _color(lab, g.method.iloc[0], labels)
         y, lo, hi = g.iqm.to_numpy(), g.ci_low.to_numpy(), g.ci_high.to_numpy()
         err = np.vstack([np.nan_to_num(y - lo), np.nan_to_num(hi - y)])
-        n = int(g.n_runs.iloc[0])
         if ok.any():
-            ax.errorbar(x[ok], y[ok], yerr=err[:, ok], fmt="o", color=col, capsize=2, ms=4, label=f"{lab} (n={n})")
-        for st, k in zip(g.env_steps[~ok], g.n[~ok]):
-            missing.append(f"{lab} at {steps_text(st)}")
-    first = tab.drop_duplicates("checkpoint")
-    ax.set_xticks(np.arange(len(first)), [f"{steps_text(s)}\n({int(c * 100)}%)" for s, c in
-                                          zip(first.env_steps, first.checkpoint)])
-    ax.set_xlabel("env steps (checkpoints: % of the smallest reach of all rows)")
+            ax.errorbar(x[ok], y[ok], yerr=err[:, ok], fmt="o", color=col, capsize=2, ms=4,
+                        label=f"{lab} (n={int(g.n_runs.iloc[0])})")
+        missing += [f"{lab} at {steps_text(st)}" for st in g.env_steps[~ok]]
+    n_q = len(CHECKPOINTS)
+    ax.set_xticks(cps.checkpoint, [f"{steps_text(s)}\n({t})" for s, t in zip(cps.env_steps, cps.tag)])
+    if len(cps) > n_q:
+        ax.axvline(n_q - 0.5, color="0.6", ls=":", lw=0.8)
+    ax.set_xlabel("env steps (% of the smallest reach: every row; then larger budgets: the rows that reached them)",
+                  fontsize=8)
     ax.set_ylabel(_normalizer(task)[1])
     if missing:
         ax.set_title("not yet evaluated: " + ", ".join(missing), fontsize=7)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    _no_offset(fig)
     fig.tight_layout()
     return fig
 
@@ -601,10 +647,15 @@ def draw_5_5(tables: Tables, smooth: int = 9) -> Figure:
         parts.append(f"each candidate's PPO phase: up to {longest:,.0f} env steps")
     if missing:
         parts.append(f"missing: {', '.join(missing)}")
+    ppo_reach = _main(tables, _runs(tables, WALKER, ppo_label).run_id).groupby("run_id").env_steps.max()
+    if n_ppo and n_c and longest > 1.1 * float(ppo_reach.min()):  # past it only the candidates trained
+        ax.axvline(float(ppo_reach.min()), color="navy", ls=":", lw=0.9,
+                   label=f"PPO's last evaluation ({steps_text(ppo_reach.min())})")
     ax.set_title("\n".join(["; ".join(parts[:1]), "; ".join(parts[1:])]).strip(), fontsize=8)
     h0, t0 = ax.get_legend_handles_labels()
-    ppo_h = [(h, t) for h, t in zip(h0, t0) if t.startswith("PPO")]
+    ppo_h = [(h, t) for h, t in zip(h0, t0) if t.startswith("PPO")]  # PPO's curve and its end
     _legend(ax, [h for h, _ in ppo_h] + handles, [t for _, t in ppo_h] + texts, inside=5)
+    _no_offset(fig)
     fig.tight_layout()
     return fig
 
@@ -681,7 +732,7 @@ def draw_niches(tables: Tables, task: str | None = None, top: int = TOP_NICHES) 
     else:
         lab = pick_label(tables.runs, task, "ea") or ni.label.iloc[0]
         sub = ni[ni.label == lab] if (ni.label == lab).any() else ni
-        seed = sorted(sub.seed.unique())[0]
+        seed = min(sub.seed.unique())
         one = sub[sub.seed == seed]
         ranked = one.groupby("niche_id").best.max().sort_values(ascending=False)
         named = list(ranked.index[:top])
@@ -713,11 +764,13 @@ def draw_niches(tables: Tables, task: str | None = None, top: int = TOP_NICHES) 
     if ca.empty or "final_return" not in ca.columns or xcol is None:
         placeholder(c, f"no extras/candidates.parquet in finished hybrid runs on {task}")
     else:
-        for seed, g in ca.groupby("seed"):
-            c.scatter(g[xcol], g.final_return, s=22, label=f"seed {seed} ({len(g)} candidates)")
-            for r in g.itertuples():
+        for k, (seed, g) in enumerate(ca.groupby("seed")):
+            sc = c.scatter(g[xcol], g.final_return, s=22, label=f"seed {seed} ({len(g)} candidates)",
+                           marker="os^vD<>p"[k % 8], alpha=0.8)
+            for r in g.itertuples():  # seeds' labels stacked, so candidates at one spot stay readable
                 c.annotate(f"niche {int(r.niche_id)}: {r.final_return:,.0f}", (getattr(r, xcol), r.final_return),
-                           fontsize=5.5, xytext=(3, 2), textcoords="offset points")
+                           fontsize=5.5, xytext=(4, 2 - 7 * k), textcoords="offset points",
+                           color=sc.get_facecolor()[0])
         c.set_xlabel(f"{xcol.replace('_', ' ')} (EA niche at hand-off)")
         c.set_ylabel("candidate's own final return after PPO")
         c.set_title("hybrid candidates by niche: hand-off vs final", fontsize=9)
@@ -838,6 +891,7 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             ax.legend(fontsize=6, loc="best")
     if notes:
         fig.text(0.5, 0.005, "; ".join(notes), ha="center", fontsize=7, color="0.3", wrap=True)
+    _no_offset(fig)
     fig.tight_layout(rect=(0, 0.04 if notes else 0, 1, 1))
     return fig
 
@@ -898,8 +952,7 @@ def _seeds_text(tables: Tables, task: str, labels: Sequence[str]) -> str:
 def _curve_specs(tables: Tables, task: str, reps: int) -> list[FigureSpec]:
     labels = sorted(tables.runs[tables.runs.task == task].label.unique())
     seeds = _seeds_text(tables, task, labels)
-    reach = common_reach(tables, task)
-    cps = ", ".join(steps_text(round(f * reach)) for f in CHECKPOINTS) if np.isfinite(reach) else "?"
+    cps = ", ".join(f"{steps_text(st)} ({tag})" for st, tag in checkpoints(tables, task)) or "none"
     ylab = _normalizer(task)[1].split(" (")[0]
     return [
         FigureSpec(f"curves-{_slug(task)}", "curves", f"{task}: learning curves",
@@ -908,9 +961,10 @@ def _curve_specs(tables: Tables, task: str, reps: int) -> list[FigureSpec]:
                    "row's common env-step grid up to its seeds' earliest last evaluation.",
                    lambda: draw_curves(tables, task, reps=reps)),
         FigureSpec(f"efficiency-{_slug(task)}", "curves", f"{task}: sample efficiency",
-                   f"{ylab[0].upper() + ylab[1:]} of every row on {task} at env steps {cps} (25/50/75/100% of "
-                   f"the smallest last evaluation of all runs): each run's latest evaluation at or before the "
-                   f"checkpoint, IQM over seeds ({seeds}), bars: 95% percentile bootstrap over seeds.",
+                   f"{ylab[0].upper() + ylab[1:]} of every row on {task} at env steps {cps}: 25/50/75/100% of the "
+                   "smallest last evaluation of all runs (every row compared), then each larger row budget that "
+                   "two or more rows trained to (those rows compared). Each run's latest evaluation at or before "
+                   f"the checkpoint, IQM over seeds ({seeds}), bars: 95% percentile bootstrap over seeds.",
                    lambda: draw_efficiency(tables, task, reps=reps)),
     ]
 
@@ -930,8 +984,8 @@ def _niches_spec(tables: Tables) -> FigureSpec:
     n_h = tables.candidates[tables.candidates.task == task].seed.nunique() if task and len(tables.candidates) else 0
     cap = (f"Niche study on {task}: left, each niche's best fitness over generations for one EA seed (the "
            f"{TOP_NICHES} niches with the highest best fitness named, the others grey); middle, the number of "
-           f"niches, mean +/- 1 std over {n_ea} EA seeds; right, each hybrid candidate's return at hand-off "
-           f"against its own final return after PPO, labelled by niche ({n_h} hybrid seeds).")
+           f"niches, mean over n={n_ea} EA seeds with one standard deviation shaded; right, each hybrid candidate's return at hand-off "
+           f"against its own final return after PPO, labelled by niche (n={n_h} hybrid seeds).")
     return FigureSpec("niches", "niches", "Niche study", cap, lambda: draw_niches(tables))
 
 
