@@ -27,14 +27,7 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 from scipy.stats import trim_mean
 
 from bench.analysis.aggregate import Tables, interpolate, mean_std_curve, pick_label
-from bench.analysis.thesis import (
-    DP,
-    HUMANOID,
-    QUAD,
-    THESIS_TASKS,
-    WALKER,
-    max_return_of,
-)
+from bench.analysis.thesis import DP, HUMANOID, QUAD, THESIS_TASKS, WALKER, max_return_of
 
 COLORS = {"ea": "tab:green", "ppo": "tab:blue", "hybrid": "tab:red", "rnn": "tab:purple", "ffnn": "tab:green"}
 #: colours for rows that are not a built-in method (plugins, variants), in label order
@@ -773,6 +766,7 @@ def draw_niches(tables: Tables, task: str | None = None, top: int = TOP_NICHES) 
                            color=sc.get_facecolor()[0])
         c.set_xlabel(f"{xcol.replace('_', ' ')} (EA niche at hand-off)")
         c.set_ylabel("candidate's own final return after PPO")
+        c.margins(x=0.2, y=0.08)  # room for the niche labels right of and below the points
         c.set_title("hybrid candidates by niche: hand-off vs final", fontsize=9)
         _legend(c, inside=6)
     return _finish(fig, (a, b, c))
@@ -858,7 +852,8 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
                    capsize=3, color=colors[lab])
     a.set_yticks(y, [e[0] for e in est], fontsize=7)
     a.set_xlabel("weighted IQM of normalised final return")
-    a.set_title(f"{len(tasks)} tasks, each weighing 1/{len(tasks)}", fontsize=9)
+    a.set_title(f"{len(tasks)} tasks, each weighing 1/{len(tasks)}" if len(tasks) > 1 else f"1 task ({tasks[0]})",
+                fontsize=9)
     allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
     taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
     for lab, per in pooled.items():
