@@ -39,20 +39,22 @@ def _section(html: str, sid: str) -> str:
 def thesis_report(tmp_path_factory):
     """The report of a synthetic thesis-like matrix (3 seeds, one failed and one corrupt run), written once."""
     tmp = tmp_path_factory.mktemp("report")
-    res = make_thesis_results(tmp / "results", experiment="exp", profile="smoke", seeds=3)
-    t = aggregate.load_tables(res, "exp", "smoke")
+    # a name no other test's experiment file has (a CLI test registers "exp" as a path for the session)
+    res = make_thesis_results(tmp / "results", experiment="synthetic-report", profile="smoke", seeds=3)
+    t = aggregate.load_tables(res, "synthetic-report", "smoke")
     errors: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        out = report.write_report(t, tmp / "reports" / "exp-smoke.pdf", "exp", "smoke", reps=100,
-                                  filmstrips=False, errors=errors)
-    return {"pdf": out, "site": tmp / "reports" / "exp-smoke", "errors": errors, "warnings": caught, "tables": t}
+        out = report.write_report(t, tmp / "reports" / "synthetic-report-smoke.pdf", "synthetic-report", "smoke",
+                                  reps=100, filmstrips=False, errors=errors)
+    return {"pdf": out, "site": tmp / "reports" / "synthetic-report-smoke", "errors": errors, "warnings": caught,
+            "tables": t}
 
 
 def test_report_writes_a_web_page_and_its_pdf_with_every_section(thesis_report):
     site, pdf = thesis_report["site"], thesis_report["pdf"]
     assert thesis_report["errors"] == []
-    assert pdf == site.parent / "exp-smoke.pdf" and pdf.read_bytes()[:5] == b"%PDF-"
+    assert pdf == site.parent / "synthetic-report-smoke.pdf" and pdf.read_bytes()[:5] == b"%PDF-"
     assert {"index.html", "report.css", "report.js"} <= {p.name for p in site.iterdir()}
     html = _html(site)
     for sid in ("summary", "claims", "leaderboard", "curves", "thesis", "niches", "aggregates", "replays",
@@ -170,7 +172,7 @@ def test_report_cli_with_filmstrip(tmp_path, capsys):
     assert rc == 0
     err = capsys.readouterr().err
     site = tmp_path / "reports" / "fs-smoke"  # the web page and the reference files
-    assert f"written: web page {site / 'index.html'}" in err and "report: " in err  # progress per section
+    assert f"written: web page {site / 'index.html'}" in err and "report [3/" in err  # progress per section
     assert "Warning" not in err and "WARNING" not in err
     pdf = tmp_path / "reports" / "fs-smoke.pdf"
     strips = tmp_path / "reports" / "fs-smoke-filmstrips"

@@ -48,10 +48,11 @@ def rendered(tmp_path_factory) -> dict:
     for r in runs:
         if r.task == "thesis/double_pendulum" and r.method == "ea":
             r.policy = pol
-    t = aggregate.load_tables(write_runs(tmp / "results", runs, "exp", "smoke"), "exp", "smoke")
+    name = "browser-synthetic"  # no other test's experiment file has this name
+    t = aggregate.load_tables(write_runs(tmp / "results", runs, name, "smoke"), name, "smoke")
     errors: list[str] = []
-    pdf = report.write_report(t, tmp / "reports" / "exp-smoke.pdf", "exp", "smoke", reps=50, errors=errors)
-    return {"pdf": pdf, "site": tmp / "reports" / "exp-smoke", "errors": errors, "tmp": tmp}
+    pdf = report.write_report(t, tmp / "reports" / f"{name}-smoke.pdf", name, "smoke", reps=50, errors=errors)
+    return {"pdf": pdf, "site": tmp / "reports" / f"{name}-smoke", "errors": errors, "tmp": tmp}
 
 
 @pytest.fixture(scope="module")
@@ -159,3 +160,13 @@ def test_no_pdf_text_runs_past_the_page_edge(rendered, tmp_path):
         assert (margin < 235).sum() == 0, f"{png.name}: ink in the right margin"
     text = subprocess.run([PDFTOTEXT, str(pdf), "-"], check=True, capture_output=True, text=True).stdout
     assert "Evidence per claim" in text and "Thesis claims" in text and "Gait replays" in text
+
+
+def test_without_a_browser_the_test_says_it_skipped(monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="SKIPPED the report's reader test needs Chromium, which is "
+                                                    "not installed \\(apt-get install -y chromium"):
+        _need(None, "Chromium")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match=".ci/run should have installed it"):
+        _need(None, "Chromium")

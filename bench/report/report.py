@@ -106,27 +106,38 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
 
 
 
-def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
+class Progress:
+    """``report [k/n] <section>`` on stderr (tqdm), one step per section and per figure."""
 
-    return tqdm(total=total, desc="report", unit="step", file=sys.stderr, disable=not enabled, leave=False,
-                bar_format="{desc}: {n}/{total} {postfix}")
+    def __init__(self, total: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, file=sys.stderr, disable=not enabled, leave=False,
+                        bar_format="report [{n}/{total}] {desc}")
+
+    def add(self, n: int) -> None:
+        self.bar.total += n
+        self.bar.refresh()
+
+    def __call__(self, what: str) -> None:
+        self.bar.set_description_str(what, refresh=False)
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path, reps: int,
                   errors: list[str], claims_df: pd.DataFrame | None, board: tuple[pd.DataFrame, list[str]] | None,
-                  strips: list[dict], progress: bool = False) -> dict:
+                  strips: list[dict], step: Progress | None = None) -> dict:
     """The report's content for the templates; figures (SVG + PNG) and filmstrips are written into
-    ``site_dir`` on the way."""
+    ``site_dir`` on the way; ``step`` is told each section and figure."""
     from bench.run.provenance import now_iso
 
     thesis = content.is_thesis_study(tables)
     jobs = content.figure_jobs(tables, thesis, reps)
-    bar = _progress(6 + len(jobs), progress)
-
-    def step(what: str) -> None:
-        bar.set_postfix_str(what, refresh=False)
-        bar.update(1)
+    step = step or Progress(0, False)
+    step.add(len(jobs))
 
     fig_dir = site_dir / "figures"
     step("claims")
@@ -151,7 +162,6 @@ def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path,
     step("provenance")
     prov = content.provenance_section(tables, experiment, profile)
     comp = content.completeness_section(tables, experiment, profile)
-    bar.close()
 
     figure_sections = [(sec, name, [f for f in figs if f.section == sec]) for sec, name in
                        content.FIGURE_SECTIONS.items()]
@@ -187,6 +197,8 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
     site = Path(site_dir) if site_dir is not None else out.with_suffix("")
     for old in [*(site / "figures").glob("*.svg"), *(site / "figures").glob("*.png"), *(site / "replays").glob("*.png")]:
         old.unlink()  # a figure that fails now must not leave last time's
+    step = Progress(7, progress)  # filmstrips, claims, leaderboard, replays, provenance, web page, PDF
+    step("filmstrips")
     strips: list[dict] = []
     if filmstrips:
         try:
@@ -194,7 +206,12 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
             strips = render_best_policies(tables, strip_dir or out.with_name(out.stem + "-filmstrips"))
         except Exception as e:  # noqa: BLE001 -- said on the page
             strips = [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]
-    ctx = build_context(tables, experiment, profile, site, reps, errors, claims_df, board, strips, progress)
-    render.write_site(ctx, site)
-    render.write_pdf(ctx, site, out)
+    try:
+        ctx = build_context(tables, experiment, profile, site, reps, errors, claims_df, board, strips, step)
+        step("web page")
+        render.write_site(ctx, site)
+        step("PDF")
+        render.write_pdf(ctx, site, out)
+    finally:
+        step.close()
     return out
