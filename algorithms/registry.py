@@ -93,7 +93,9 @@ def get_method(name: str) -> Method:
         return load_path(name)
     raise UnknownMethodError(
         f"unknown method {name!r}; available: {sorted(set(_BUILTIN) | set(eps))} "
-        "(or a 'module:object' path to a plugin)")
+        "(or a 'module:object' path to a plugin). A plugin package registers its methods under the "
+        "entry-point group 'locobench.algorithms' once installed into this environment, e.g. "
+        "`.venv/bin/pip install -e examples/locobench-cem` for the example 'cem'")
 
 
 def list_methods() -> list[tuple[str, str, str]]:

@@ -77,7 +77,7 @@ def test_method_rejects_unknown_config_keys():
 def test_unknown_method_lists_available():
     from algorithms.registry import UnknownMethodError, get_method
 
-    with pytest.raises(UnknownMethodError, match="unknown method 'nope'"):
+    with pytest.raises(UnknownMethodError, match=r"unknown method 'nope'.*pip install -e examples/locobench-cem"):
         get_method("nope")
 
 
