@@ -68,10 +68,12 @@ def _claim(c, name):
 
 def test_reference_folder_holds_every_output(ref, capsys):
     exp, results, d = ref
-    figs = {f"figures/{n}.png" for n in figures.FIGURES}
+    figs = {f"figures/{p.name}" for p in (d / "figures").iterdir()}
+    assert {f"figures/{n}.png" for n in ("fig5_2", "fig5_4", "aggregates")} <= figs
+    assert {f"figures/{n}.svg" for n in ("fig5_2", "fig5_4", "aggregates")} <= figs
     meta = json.loads((d / "meta.json").read_text())
     assert set(meta["files"]) == {"report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json",
-                                  "seeds.json", "meta.json"} | figs
+                                  "seeds.json", "meta.json", "index.html", "report.css", "report.js"} | figs
     assert meta["format"] == 2
     for f in meta["files"]:
         assert (d / f).stat().st_size > 100, f

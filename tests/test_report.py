@@ -1,6 +1,7 @@
 """The report (web page and PDF) and the leaderboard CLI, read back."""
 from __future__ import annotations
 
+import json
 import re
 import warnings
 
@@ -153,7 +154,8 @@ FINALS = {("thesis/double_pendulum", "ea"): 7000.0, ("thesis/double_pendulum", "
           ("thesis/walker2d", "ppo"): 5000.0, ("thesis/walker2d", "sb3_ppo"): 6500.0}
 
 
-def test_report_cli_with_filmstrip(tmp_path, capsys):
+def _gait_results(tmp_path, name):
+    """An EA run with a NetworkPolicy and an SB3 PPO run with its state_dict, on the double pendulum."""
     from algorithms.policies import NetworkPolicy, PolicySpec
     spec = PolicySpec((6, 32, 16, 1))
     pol = NetworkPolicy(spec, spec.xavier(np.random.default_rng(0))).to_arrays()
@@ -164,16 +166,62 @@ def test_report_cli_with_filmstrip(tmp_path, capsys):
     env = get_task("thesis/double_pendulum").make_env()
     sb3_pol = SB3Policy(sb3.PPO("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [8, 8]})).to_arrays()
     env.close()
-    exp = _spec(tmp_path, "fs")
+    exp = _spec(tmp_path, name)
     write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "ea"): 100.0}, policy=pol)
     write_spec_runs(tmp_path / "results", exp, "smoke", {("thesis/double_pendulum", "sb3_ppo"): 90.0}, policy=sb3_pol)
+    return exp
+
+
+def _report_cli(tmp_path, exp, capsys) -> str:
     rc = cli_main(["report", str(exp), "--profile", "smoke", "--results", str(tmp_path / "results"),
                    "--reports", str(tmp_path / "reports"), "--reps", "50"])
     assert rc == 0
     err = capsys.readouterr().err
-    site = tmp_path / "reports" / "fs-smoke"  # the web page and the reference files
-    assert f"written: web page {site / 'index.html'}" in err and "report [3/" in err  # progress per section
     assert "Warning" not in err and "WARNING" not in err
+    return err
+
+
+def test_report_cli_with_gait_replays(tmp_path, capsys):
+    """With the viewer built: one 3D replay per (task, label) on the web page, 4 still frames each in the PDF."""
+    from bench.report import replay
+
+    if not replay.BUNDLE.is_file():
+        pytest.skip(f"SKIPPED: the replay viewer is not built ({replay.MAKE_HINT})")
+    exp = _gait_results(tmp_path, "gait")
+    err = _report_cli(tmp_path, exp, capsys)
+    site = tmp_path / "reports" / "gait-smoke"
+    assert f"written: web page {site / 'index.html'}" in err and "report [3/" in err  # progress per section
+    assert "replay 1/2: thesis/double_pendulum - ea" in err and "replay frames 2/2" in err  # and per replay
+    assert not (tmp_path / "reports" / "gait-smoke-filmstrips").exists()  # the viewer replaces the filmstrips
+    assert (site / "assets" / "replay.js").read_bytes() == replay.BUNDLE.read_bytes()
+    html = _html(site)
+    sec = _section(html, "replays")
+    for name in ("thesis_double_pendulum-ea", "thesis_double_pendulum-sb3_ppo"):  # SB3 policies replay too
+        assert f'data-src="replays/{name}.json"' in sec and f'data-script="replays/{name}.js"' in sec
+        rep = json.loads((site / "replays" / f"{name}.json").read_text())
+        assert rep["task"] == "thesis/double_pendulum" and len(rep["frames"]) >= 2
+        assert f"return {rep['return']:,.1f} over {rep['length']} steps" in sec  # its own episode's return
+        for k in range(1, 5):
+            assert (site / "replays" / f"{name}-{k}.png").read_bytes()[:4] == b"\x89PNG"
+        assert f'src="replays/{name}-1.png"' not in html  # the stills are the PDF's, not the page's
+    assert html.count('<script src="assets/replay.js"></script>') == 1 and "<canvas" in sec
+    pdf = tmp_path / "reports" / "gait-smoke.pdf"
+    text = "\n".join(_text(pdf))
+    assert "thesis/double_pendulum - ea (seed" in text and "thesis/double_pendulum - sb3_ppo (seed" in text
+    replay_pages = [p for p in PdfReader(pdf).pages if "Gait replays" in (p.extract_text() or "")]
+    assert replay_pages and len(replay_pages[-1].images) >= 8  # two rows of four frames
+    meta = json.loads((site / "meta.json").read_text())
+    assert {"index.html", "report.css", "report.js", "assets/replay.js", "replays/thesis_double_pendulum-ea.json",
+            "replays/thesis_double_pendulum-ea-1.png"} <= set(meta["files"])
+
+
+def test_report_without_the_viewer_shows_filmstrips_and_says_why(tmp_path, capsys, monkeypatch):
+    from bench.report import replay
+
+    monkeypatch.setattr(replay, "BUNDLE", tmp_path / "no-bundle" / "replay.bundle.js")
+    exp = _gait_results(tmp_path, "fs")
+    _report_cli(tmp_path, exp, capsys)
+    site = tmp_path / "reports" / "fs-smoke"  # the web page and the reference files
     pdf = tmp_path / "reports" / "fs-smoke.pdf"
     strips = tmp_path / "reports" / "fs-smoke-filmstrips"
     assert not list(site.rglob("*.gif"))  # the GIFs stay beside, the page shows the PNG strips
@@ -181,7 +229,10 @@ def test_report_cli_with_filmstrip(tmp_path, capsys):
     assert (strips / "thesis_double_pendulum-ea.gif").stat().st_size > 1000
     assert (strips / "thesis_double_pendulum-sb3_ppo.png").stat().st_size > 1000  # SB3 policies render too
     assert (site / "replays" / "thesis_double_pendulum-ea.png").is_file()
-    assert 'src="replays/thesis_double_pendulum-sb3_ppo.png"' in _html(site)
+    sec = _section(_html(site), "replays")
+    assert 'src="replays/thesis_double_pendulum-sb3_ppo.png"' in sec and "data-src" not in sec
+    assert "filmstrips shown instead" in sec and "make web-assets" in sec  # the reason, on the page
+    assert not (site / "assets" / "replay.js").exists() and "assets/replay.js" not in _html(site)
     assert (site / "report.pdf").read_bytes() == pdf.read_bytes()
     text = "\n".join(_text(pdf))
     assert "thesis/double_pendulum - ea" in text and "thesis/double_pendulum - sb3_ppo" in text

@@ -19,7 +19,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "status": ("bench.cli.status_cli", "show done/running/failed/pending runs of an experiment"),
     "leaderboard": ("bench.cli.leaderboard_cli", "rank methods on an experiment's results (IQM with 95% CIs)"),
     "claims": ("bench.cli.claims_cli", "check the thesis's claims on an experiment's results, with the evidence"),
-    "report": ("bench.cli.report_cli", "write the PDF report of an experiment's results and its reference folder"),
+    "report": ("bench.cli.report_cli", "write an experiment's report, a web page and the PDF, and its reference folder"),
     "compare": ("bench.cli.compare_cli", "does a new run agree with a reference folder? claim by claim, cell by cell"),
     "perf": ("bench.perf.perf", "throughput benchmarks against a baseline measured in the same run"),
     "tasks": ("bench.cli.tasks_cli", "list the registered tasks with their sizes"),

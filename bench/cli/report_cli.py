@@ -1,6 +1,7 @@
 """``locobench report EXP --profile P``: the report of the spec's results as a static web page
 (``<reports>/<experiment>-<profile>/index.html``, its CSS, JS, figures as SVG and PNG and the gait
-replays in that one folder; it opens from disk) and as a PDF typeset from the same content
+replays in that one folder; it opens from disk; the replays' 3D viewer needs ``make web-assets``,
+else the page shows PNG filmstrips) and as a PDF typeset from the same content
 (``<reports>/<experiment>-<profile>.pdf``). The web page's folder is also the reference folder (PDF
 copy, leaderboard as Markdown and CSV, claims JSON, meta.json; see bench/report/reference.py).
 Progress per section goes to stderr; exits 1 when a claim or a figure failed internally (the error
@@ -24,7 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-reference", action="store_true",
                    help="write the web page (reports/<experiment>-<profile>/) and the PDF, no reference files")
     add_reps_argument(p)
-    p.add_argument("--no-filmstrips", action="store_true", help="skip rendering gait filmstrips")
+    p.add_argument("--no-replays", "--no-filmstrips", dest="no_filmstrips", action="store_true",
+                   help="skip the gait replays (the 3D viewer's recordings, or the filmstrips without it)")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from markupsafe import Markup
 from matplotlib.figure import Figure
 
 from bench.analysis import claims, leaderboard, stats
@@ -446,6 +447,13 @@ def draw_figures(jobs: Iterable[FigureJob], fig_dir: Path, errors: list[str],
 
 
 # -- gait replays -------------------------------------------------------------------------------
+REPLAYS_LEAD = ("One replay per (task, method): the median-return run's saved policy, replaying its first evaluation "
+                "episode (the harness's deterministic protocol); a hybrid run's PPO candidates follow it, grouped "
+                "by niche, each labelled with the return of its own episode.")
+#: frames per replay in the PDF (one row)
+STILLS = 4
+
+
 def replays_section(strips: list[dict], site_dir: Path) -> dict[str, Any]:
     """The filmstrips (PNG) copied into the web page's folder, and the notes of those not rendered."""
     shown = []
@@ -456,7 +464,86 @@ def replays_section(strips: list[dict], site_dir: Path) -> dict[str, Any]:
         dest.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(s["png"], dest / Path(s["png"]).name)
         shown.append({"title": H.text(s["title"]), "png": f"replays/{Path(s['png']).name}"})
-    return {"strips": shown, "notes": [H.text(s["note"]) for s in strips if s.get("note")]}
+    return {"strips": shown, "notes": [H.text(s["note"]) for s in strips if s.get("note")], "groups": [],
+            "script": None, "lead": None}
+
+
+def _filmstrips(tables: Tables, strip_dir: Path) -> list[dict]:
+    try:
+        from bench.report.filmstrip import render_best_policies
+
+        return render_best_policies(tables, strip_dir)
+    except Exception as e:  # noqa: BLE001 -- said on the page
+        return [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]
+
+
+def write_stills(spec: Any, site_dir: Path, n: int = STILLS) -> list[str]:
+    """``n`` PNG frames of a recorded replay as ``replays/<name>-<k>.png``; their paths relative to the page."""
+    from bench.report import replay
+
+    paths = []
+    for k, png in enumerate(replay.stills(spec, n=n), start=1):
+        rel = f"replays/{spec.name}-{k}.png"
+        (site_dir / rel).write_bytes(png)
+        paths.append(rel)
+    return paths
+
+
+def replay_groups(specs: list[Any], stills: dict[str, list[str] | str]) -> list[dict[str, Any]]:
+    """Replays per (task, label) as :func:`bench.report.replay.replays_for` orders them: the median run's
+    replay, then its hybrid candidates under their niche. ``stills``: name -> still paths, or why none."""
+    from bench.report import replay
+
+    groups: dict[tuple[str, str], dict[str, Any]] = {}
+    for s in specs:
+        g = groups.setdefault((s.task, s.label), {"title": f"{s.task} - {s.label}", "runs": [], "niches": {}})
+        got = stills.get(s.name, [])
+        item = {"name": s.name, "title": s.title, "ok": s.ok, "note": s.note, "html": Markup(replay.html(s)),
+                "stills": got if isinstance(got, list) else [], "stills_note": got if isinstance(got, str) else None}
+        if s.candidate is None:
+            g["runs"].append(item)
+        else:
+            g["niches"].setdefault(s.niche, []).append(item)
+    return [{**g, "niches": sorted(g["niches"].items(), key=lambda kv: (kv[0] is None, kv[0] or 0))}
+            for g in groups.values()]
+
+
+def gait_section(tables: Tables, site_dir: Path, strip_dir: Path, step: Any = None) -> dict[str, Any]:
+    """The gait replays: the 3D viewer's script copied into the page's folder, one recorded replay per
+    (task, label) and hybrid candidate (``replays/<name>.json`` and ``.js``) shown interactively on the
+    web page and as a row of :data:`STILLS` frames in the PDF. When the viewer's JavaScript is not built
+    (``make web-assets``), the PNG filmstrips instead, with the reason as a note. ``step``: the report's
+    progress (``step.add(n)``, ``step(what)``), told of each replay and its PDF frames."""
+    from bench.report import replay
+
+    try:
+        replay.write_viewer(site_dir)
+    except replay.ViewerAssetsMissing as e:
+        sec = replays_section(_filmstrips(tables, strip_dir), site_dir)
+        sec["notes"].insert(0, f"Interactive 3D replays not included, filmstrips shown instead: {e}")
+        return sec
+
+    def progress(i: int, n: int, title: str) -> None:
+        if step is None:
+            return
+        if i == 0:
+            step.add(2 * n)  # recording, then the PDF's frames
+        step(f"replay {i + 1}/{n}: {title}")
+
+    specs = replay.replays_for(tables, site_dir, progress=progress)
+    stills: dict[str, list[str] | str] = {}
+    for i, s in enumerate(specs):
+        if step is not None:
+            step(f"replay frames {i + 1}/{len(specs)}: {s.name}")
+        if not s.ok:
+            continue
+        try:
+            stills[s.name] = write_stills(s, site_dir)
+        except Exception as e:  # noqa: BLE001 -- said under the replay in the PDF
+            stills[s.name] = f"{s.title}: PDF frames not rendered ({type(e).__name__}: {e})"
+    notes = [] if specs else ["No finished runs with a saved policy: nothing to replay."]
+    return {"strips": [], "groups": replay_groups(specs, stills), "notes": notes, "lead": REPLAYS_LEAD,
+            "script": Markup(replay.script_tag()) if any(s.ok for s in specs) else None}
 
 
 # -- provenance and completeness ----------------------------------------------------------------

@@ -55,7 +55,11 @@ ALPHA = 0.05
 #: Welch's p-value on ~1-2 degrees of freedom says nothing about RL returns, which are not normal
 MIN_SEEDS = 3
 SEEDS_FILE = "seeds.json"
-FILES = ("report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json", SEEDS_FILE, "meta.json", "figures/")
+#: the web page (bench/report/render.py) and its assets; replays/ holds the gait replays (JSON, its
+#: file:// twin .js, the PDF's still frames) or the filmstrips, assets/ the replay viewer (make web-assets)
+WEB_FILES = ("index.html", "report.css", "report.js", "assets/", "replays/")
+FILES = ("report.pdf", "leaderboard.md", "leaderboard.csv", "claims.json", SEEDS_FILE, "meta.json", "figures/",
+         *WEB_FILES)
 
 
 class ReferenceError(ValueError):
@@ -158,6 +162,17 @@ def meta(tables: Tables, experiment: str, profile: str, reps: int, experiment_ar
     }
 
 
+def web_files(out_dir: str | Path) -> list[str]:
+    """The web page's files in ``out_dir`` (relative paths): index.html, its CSS and JS, the figures (SVG
+    and PNG), the replay viewer (assets/) and the replays (replays/); those the report wrote."""
+    out = Path(out_dir)
+    files = [f for f in WEB_FILES if not f.endswith("/") and (out / f).is_file()]
+    for sub in ("figures", *(f.rstrip("/") for f in WEB_FILES if f.endswith("/"))):
+        if (out / sub).is_dir():
+            files += [p.relative_to(out).as_posix() for p in sorted((out / sub).rglob("*")) if p.is_file()]
+    return files
+
+
 def write_reference(out_dir: str | Path, tables: Tables, experiment: str, profile: str, reps: int,
                     claims_df: pd.DataFrame, board: tuple[pd.DataFrame, list[str]], pdf: str | Path | None = None,
                     experiment_arg: str | None = None) -> dict[str, Path]:
@@ -177,7 +192,7 @@ def write_reference(out_dir: str | Path, tables: Tables, experiment: str, profil
         if Path(pdf).resolve() != paths["report.pdf"].resolve():
             shutil.copyfile(pdf, paths["report.pdf"])
     m = meta(tables, experiment, profile, reps, experiment_arg)
-    m["files"] = sorted([*paths, *(f"figures/{p.name}" for p in sorted((out / "figures").glob("*.png")))])
+    m["files"] = sorted([*paths, *web_files(out)])
     paths["meta.json"].write_text(json.dumps(m, indent=2) + "\n")
     return paths
 

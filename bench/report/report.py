@@ -107,13 +107,14 @@ def hybrid_without_ppo_lines(tables: Tables) -> list[str]:
 
 
 class Progress:
-    """``report [k/n] <section>`` on stderr (tqdm), one step per section and per figure."""
+    """``report [k/n] <section>`` on stderr (tqdm), one step per section, per figure and per gait replay
+    (its recording, then its PDF frames)."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=total, file=sys.stderr, disable=not enabled, leave=False,
-                        bar_format="report [{n}/{total}] {desc}")
+        self.bar = tqdm(total=total, file=sys.stderr, disable=not enabled, leave=False, mininterval=0,
+                        bar_format="report [{n}/{total}] {desc}")  # every step shown: a few dozen in all
 
     def add(self, n: int) -> None:
         self.bar.total += n
@@ -129,9 +130,10 @@ class Progress:
 
 def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path, reps: int,
                   errors: list[str], claims_df: pd.DataFrame | None, board: tuple[pd.DataFrame, list[str]] | None,
-                  strips: list[dict], step: Progress | None = None) -> dict:
-    """The report's content for the templates; figures (SVG + PNG) and filmstrips are written into
-    ``site_dir`` on the way; ``step`` is told each section and figure."""
+                  replays: dict, step: Progress | None = None) -> dict:
+    """The report's content for the templates; figures (SVG + PNG) are written into ``site_dir`` on
+    the way; ``replays``: the gait section already written there (:func:`content.gait_section`);
+    ``step`` is told each section and figure."""
     from bench.run.provenance import now_iso
 
     thesis = content.is_thesis_study(tables)
@@ -157,8 +159,6 @@ def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path,
     board = leaderboard.leaderboard_table(tables, reps=reps) if board is None else board
     board_ctx = content.leaderboard_section(tables, reps, board)
     figs = content.draw_figures(jobs, fig_dir, errors, step=lambda name: step(f"figure {name}"))
-    step("gait replays")
-    replays = content.replays_section(strips, site_dir)
     step("provenance")
     prov = content.provenance_section(tables, experiment, profile)
     comp = content.completeness_section(tables, experiment, profile)
@@ -191,23 +191,27 @@ def write_report(tables: Tables, out: str | Path, experiment: str, profile: str,
     """Write the web page into ``site_dir`` (default: ``out`` without its suffix) and the PDF to
     ``out``; returns the PDF's path. Internal errors of claims and figures (each shown in place) are
     appended to ``errors``. ``claims_df``/``board``: claims and leaderboard already computed (the
-    reference folder shares them); ``progress``: a per-section progress line on stderr."""
+    reference folder shares them); ``progress``: a per-section progress line on stderr. ``filmstrips``:
+    render the gait replays (the 3D viewer when ``make web-assets`` built it, else the PNG filmstrips
+    into ``strip_dir``); False leaves the section with a note."""
     errors = [] if errors is None else errors
     out = Path(out)
     site = Path(site_dir) if site_dir is not None else out.with_suffix("")
-    for old in [*(site / "figures").glob("*.svg"), *(site / "figures").glob("*.png"), *(site / "replays").glob("*.png")]:
-        old.unlink()  # a figure that fails now must not leave last time's
-    step = Progress(7, progress)  # filmstrips, claims, leaderboard, replays, provenance, web page, PDF
-    step("filmstrips")
-    strips: list[dict] = []
-    if filmstrips:
-        try:
-            from bench.report.filmstrip import render_best_policies
-            strips = render_best_policies(tables, strip_dir or out.with_name(out.stem + "-filmstrips"))
-        except Exception as e:  # noqa: BLE001 -- said on the page
-            strips = [{"note": f"filmstrips not rendered: {type(e).__name__}: {e}"}]
+    for old in [*(site / "figures").glob("*.svg"), *(site / "figures").glob("*.png"),
+                *(site / "replays").glob("*.png"), *(site / "replays").glob("*.json"), *(site / "replays").glob("*.js"),
+                *(site / "assets").glob("replay.js")]:
+        old.unlink()  # a figure or replay that fails now must not leave last time's
+    step = Progress(6, progress)  # gait replays, claims, leaderboard, provenance, web page, PDF (+ figures, replays)
     try:
-        ctx = build_context(tables, experiment, profile, site, reps, errors, claims_df, board, strips, step)
+        step("gait replays")
+        if filmstrips:
+            site.mkdir(parents=True, exist_ok=True)
+            replays = content.gait_section(tables, site, Path(strip_dir) if strip_dir is not None else
+                                           out.with_name(out.stem + "-filmstrips"), step)
+        else:
+            replays = content.replays_section([], site)
+            replays["notes"].append("Gait replays not rendered (--no-replays).")
+        ctx = build_context(tables, experiment, profile, site, reps, errors, claims_df, board, replays, step)
         step("web page")
         render.write_site(ctx, site)
         step("PDF")
