@@ -12,7 +12,7 @@ RESULTS ?= results
 JOBS ?=
 export MUJOCO_GL ?= egl
 
-.PHONY: install lock test test-slow reproduce report perf clean-venv web-assets
+.PHONY: install lock test test-slow reproduce report perf clean-venv web-assets report-assets
 
 install: $(STAMP)
 
@@ -45,11 +45,11 @@ test: install
 test-slow: install
 	$(VENV)/bin/pytest -q -m slow
 
-reproduce: install
+reproduce: install report-assets
 	$(VENV)/bin/locobench run $(EXPERIMENT) --profile $(PROFILE) --results $(RESULTS) $(if $(JOBS),--jobs $(JOBS),)
 	$(VENV)/bin/locobench report $(EXPERIMENT) --profile $(PROFILE) --results $(RESULTS)
 
-report: install
+report: install report-assets
 	$(VENV)/bin/locobench report $(EXPERIMENT) --profile $(PROFILE) --results $(RESULTS)
 
 perf: install
@@ -64,3 +64,13 @@ clean-venv:
 # load; `locobench report` copies it into the report folder. Needs node >= 18 and npm (the npm registry).
 web-assets:
 	cd bench/report/web && npm ci --no-audit --no-fund && npm run build
+
+# Before a report: build the replay viewer when it is missing and npm is there; without npm (or when the
+# build fails) the report's gait replays fall back to PNG filmstrips, said here and on the page.
+WEB_BUNDLE := bench/report/web/dist/replay.bundle.js
+NPM ?= npm
+report-assets:
+	@if [ -f $(WEB_BUNDLE) ]; then :; \
+	elif command -v $(NPM) >/dev/null 2>&1; then $(MAKE) --no-print-directory web-assets || \
+	  echo "make web-assets failed: the report's gait replays fall back to filmstrips"; \
+	else echo "$(NPM) not found: the report's gait replays fall back to filmstrips (install node and npm, then make web-assets)"; fi
