@@ -256,8 +256,10 @@ def test_ten_seeds_clearly_apart_are_inconsistent_and_identical_values_identical
     assert out[0]["status"] == "inconsistent" and out[0]["p"] < 1e-12 and out[0]["p_holm"] == out[0]["p"] * 2
     assert (out[1]["status"], out[1]["reason"]) == ("identical", "the same final returns bit for bit on all 10 seeds")
     assert out[2]["status"] == "consistent" and out[2]["p"] == pytest.approx(1.0)  # not bit for bit per seed
-    assert reference.compare_cells([(_side([1.0, 2.0]), _side([1.0, 2.0 + 1e-12]))])[0]["status"] == \
+    assert reference.compare_cells([(_side([1.0, 2.0]), _side([1.0, 2.5]))])[0]["status"] == \
         "too few seeds to tell"  # 2 a side: never tested
+    # the same seeds within rounding (relative 1e-4) need no n either: another CPU's last bits
+    assert reference.compare_cells([(_side([1.0, 2.0]), _side([1.0, 2.0 + 1e-12]))])[0]["status"] == "consistent"
     assert reference.compare_cells([(_side([5.0]), _side([5.0]))])[0]["status"] == "identical"  # identical needs no n
 
 
@@ -369,7 +371,11 @@ def test_report_writes_the_reference_next_to_the_pdf_by_default_and_not_with_no_
     assert cli_main(base + ["--out", str(tmp_path / "b" / "x.pdf")]) == 0
     assert (tmp_path / "b" / "x" / "report.pdf").read_bytes() == (tmp_path / "b" / "x.pdf").read_bytes()
     assert cli_main(base + ["--reports", str(tmp_path / "c"), "--no-reference"]) == 0
-    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["cmp-smoke.pdf"]
+    # --no-reference: the PDF and the web page (its folder), but none of the reference files
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["cmp-smoke", "cmp-smoke.pdf"]
+    page = tmp_path / "c" / "cmp-smoke"
+    assert (page / "index.html").is_file()
+    assert not any((page / f).exists() for f in ("meta.json", "claims.json", "seeds.json", "leaderboard.csv"))
 
 
 def test_rounding_between_cpus_is_consistent_not_a_zero_variance_difference():

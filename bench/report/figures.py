@@ -1007,7 +1007,7 @@ def report_figures(tables: Tables, thesis: bool, reps: int = BOOT_REPS) -> list[
     tasks = [t for t in THESIS_TASKS if t in tasks] + sorted(t for t in tasks if t not in THESIS_TASKS)
     out = [s for t in tasks for s in _curve_specs(tables, t, reps)]
     if thesis:
-        out += [_thesis_spec(tables, name) for name in _THESIS_ROWS]
+        out += [_thesis_spec(tables, name) for name in _THESIS_ROWS if name in FIGURES]
     if thesis or not tables.niches.empty:
         out.append(_niches_spec(tables))
     if thesis or _agg_inputs(tables)[2]:
