@@ -110,7 +110,7 @@ def test_humanized_numbers():
 def test_hybrid_runs_without_a_ppo_phase_are_named(tmp_path):
     runs = [SynthRun("thesis/quadruped", "hybrid", 0, 1500, candidates=[(0, 1500)]),
             SynthRun("thesis/quadruped", "hybrid", 1, 1400)]  # no candidates: the EA used the budget
-    t = aggregate.load_tables(write_runs(tmp_path / "results", runs, "exp", "smoke"), "exp", "smoke")
+    t = aggregate.load_tables(write_runs(tmp_path / "results", runs, "hybrid-no-ppo", "smoke"), "hybrid-no-ppo", "smoke")
     lines = report.hybrid_without_ppo_lines(t)
     bare = t.runs[t.runs.seed == 1].run_id.iloc[0]
     assert "1 hybrid run(s) never reached the PPO phase" in lines[1]
