@@ -333,3 +333,16 @@ def test_synthetic_thesis_matrix_renders_every_spec_without_warnings(tmp_path):
         warnings.simplefilter("error")
         for s in figures.report_figures(t, thesis=True, reps=50):
             assert s.save(tmp_path / f"{s.name}.png").stat().st_size > 5000
+
+
+def test_a_row_whose_seeds_were_each_evaluated_once_at_different_steps_is_drawn(tmp_path):
+    # the EA on a smoke budget: one generation each, so one evaluation per seed, each at its own env step
+    runs = [SynthRun("thesis/double_pendulum", "ea", s, 600.0 + 10 * s, budget=10_000, eval_every=20_000)
+            for s in range(3)]
+    t = aggregate.load_tables(write_runs(tmp_path, runs, "once-each", "smoke"), bind=False)
+    t.curves = t.curves.assign(env_steps=t.curves.seed.map({0: 9_000, 1: 9_200, 2: 9_400}))
+    t.runs = t.runs.assign(env_steps=[9_000, 9_200, 9_400])
+    fig = figures.draw_curves(t, "thesis/double_pendulum", reps=50)
+    ys = [y for c in fig.axes[0].containers if c.get_label().startswith("ea")
+          for y in np.atleast_1d(c.lines[0].get_ydata())]
+    assert ys and np.isfinite(ys).all() and 590 < ys[0] < 630  # the IQM of the three final returns

@@ -355,7 +355,12 @@ def draw_curves(tables: Tables, task: str, reps: int = BOOT_REPS, seed: int = BO
         keep = x > 0 if log else np.ones(x.size, bool)
         if keep.sum() <= 1:  # one evaluation step shared by the seeds: a point with its band as an error bar
             i = np.where(keep)[0][-1] if keep.any() else x.size - 1
-            ax.errorbar([x[i]], [m[i]], yerr=[[m[i] - lo[i]], [hi[i] - m[i]]] if np.isfinite(lo[i]) else None,
+            xi, mi, li, hi_ = x[i], m[i], lo[i], hi[i]
+            if not np.isfinite(mi):  # each seed evaluated once, at different steps: their final returns at the median
+                fin = r.runs.final_return_mean.to_numpy(float)[:, None]
+                (mi,), (li,), (hi_,) = iqm_band(fin, reps, seed)
+                xi = float(np.median(r.runs.env_steps.to_numpy(float)))
+            ax.errorbar([xi], [mi], yerr=[[mi - li], [hi_ - mi]] if np.isfinite(li) else None,
                         fmt="o", color=col, capsize=3, label=_row_label(r))
             continue
         ax.plot(x[keep], m[keep], color=col, lw=1.4, label=_row_label(r))
