@@ -20,6 +20,16 @@ from tasks.registry import get_task
 DP = "thesis/double_pendulum"
 
 
+
+def red(img: np.ndarray) -> np.ndarray:
+    """Pixels of the double pendulum's first pole (red) in an RGB image."""
+    return (img[..., 0] > img[..., 1] + 60) & (img[..., 0] > img[..., 2] + 60)
+
+
+def blue(img: np.ndarray) -> np.ndarray:
+    """Pixels of its second pole (blue)."""
+    return (img[..., 2] > img[..., 0] + 60) & (img[..., 2] > img[..., 1] + 60)
+
 def _policy(task: str, seed: int = 0, scale: float = 1.0) -> NetworkPolicy:
     spec = PolicySpec(tuple(get_task(task).layers), 0, "float64")
     return NetworkPolicy(spec, scale * spec.xavier(np.random.default_rng(seed)))
@@ -248,12 +258,6 @@ def test_viewer_draws_in_headless_chromium(dp, tmp_path):
     background = np.array([0xdd, 0xe6, 0xee])
     drawn = np.abs(first - background).sum(axis=2) > 30
     assert drawn.mean() > 0.2, drawn.mean()  # the floor and the bodies, not only the sky
-
-    def red(img):
-        return (img[..., 0] > img[..., 1] + 60) & (img[..., 0] > img[..., 2] + 60)
-
-    def blue(img):
-        return (img[..., 2] > img[..., 0] + 60) & (img[..., 2] > img[..., 1] + 60)
 
     assert red(first).sum() > 200 and blue(first).sum() > 200  # pole 1 (red), pole 2 (blue)
     # the last frame (the poles have fallen): the blue pole's pixels sit lower in the picture

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from synthetic import thesis_like_runs, write_runs
+from test_replay import blue, red
 
 from bench.analysis import aggregate, claims
 
@@ -190,12 +191,6 @@ def test_every_gait_replay_loads_and_draws_in_the_browser(rendered, browser):
     first = _canvas_pixels(fig)
     drawn = np.abs(first - SKY).sum(axis=2) > 30
     assert drawn.mean() > 0.2, drawn.mean()  # the floor and the bodies, not only the sky
-
-    def red(img):
-        return (img[..., 0] > img[..., 1] + 60) & (img[..., 0] > img[..., 2] + 60)
-
-    def blue(img):
-        return (img[..., 2] > img[..., 0] + 60) & (img[..., 2] > img[..., 1] + 60)
 
     assert red(first).sum() > 100 and blue(first).sum() > 100  # the double pendulum's poles (red, blue)
     browser.execute_script("const s = arguments[0].querySelector('.replay-scrub'); s.value = s.max;"
