@@ -446,6 +446,9 @@ class Method:
     #: config cannot run within a cell's budget (``budget``: the spec's mapping with ``env_steps``,
     #: ``eval_every``, ...); called when an experiment is validated, for every cell a profile runs.
     check_budget: Callable[[Any, dict, Mapping[str, Any]], Any] | None = None
+    #: ``run_id_config(resolved config) -> dict``: the part of the resolved config the run id hashes;
+    #: default (None): all of it. Lets a key that cannot change numbers stay out of the run id.
+    run_id_config: Callable[[dict], dict] | None = None
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
         """The defaults for ``task`` with ``overrides`` merged on top, checked (``check``)."""

@@ -57,15 +57,13 @@ The method's run-id version composes the versions of the methods it runs
 (``hybrid-<v>+ea-<v>+ppo-<v>``), and its resolved config embeds the fully
 resolved ``ea`` and ``ppo`` configs, so a change in either moves the hybrid's run
 ids.
-
-Version history: 1 -- first version. 2 -- validation-based choice, ``candidate_budget``,
-EA phase in whole generations, ``ppo_steps``, composed version and embedded sub-configs.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from fractions import Fraction
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
@@ -74,7 +72,10 @@ from algorithms import ppo as ppo_mod
 from algorithms.base import (VALIDATION_EPISODES_MAX, Budget, BudgetError, EvalResult, Method, RunLog,
                              evaluate_policy, merge_config, training_seed, validation_seeds)
 from algorithms.policies import NetworkPolicy
+from algorithms.ppo_learner import check_backward
 from algorithms.registry import register
+from algorithms.torch_private import torch_scope
+
 
 VERSION = "2"
 #: The run-id version: the hybrid's own and those of the methods it composes.
@@ -250,92 +251,165 @@ def validate(policy: NetworkPolicy, budget: Budget, seeds: list[int]) -> EvalRes
     return evaluate_policy(lambda s: budget.make_env(s), policy, seeds)
 
 
-def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> tuple[NetworkPolicy, list[dict]]:
-    """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows."""
-    cfg = resolve_config(task, config)
-    p = plan(task, cfg, int(budget.env_steps), int(budget.eval_every))  # before any compute
-    total = int(budget.env_steps)
-    val_seeds = validation_seeds(int(seed), int(cfg["validation_episodes"]))
-    # 1. EA phase: at most G whole generations within S - R steps
-    ea_cfg = {**_ea_config(cfg), "max_generations": p.generations}
-    ea_res = ea_mod.run_ea(task, _sub_budget(budget, int(budget.meter.count) + p.ea_steps), seed, ea_cfg, log)
-    ea_used = int(budget.meter.count)
-    best_policy: NetworkPolicy = ea_res.policy
-    best_val, best_k = -np.inf, None
-    # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
-    cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
-    rows: list[dict] = []
-    val_rows: list[dict] = []
-    finals: dict[str, NetworkPolicy] = {}
-    pcfg = _ppo_config(cfg)
-    K = len(cands)
+#: Salt of the candidates' rollout-episode seeds, ``training_seed(seed, ENV_SEED_SALT, k)``: "Hy" in ASCII,
+#: a seed stream of its own, apart from the EA's and the harness's evaluation and validation seeds. Pinned:
+#: the golden numbers and the shipped runs depend on it.
+ENV_SEED_SALT = 0x4879
+#: Candidate k's PPO learner seed is ``seed * CANDIDATE_SEED_STRIDE + k + 1``: distinct for every (run
+#: seed, candidate) pair with fewer than 1000 candidates, and never a run's own seed (k + 1 >= 1). Pinned
+#: like :data:`ENV_SEED_SALT`.
+CANDIDATE_SEED_STRIDE = 1000
 
-    def validation(policy: NetworkPolicy, c: Candidate, phase: str) -> float:
-        start = int(budget.meter.count)
-        res = validate(policy, budget, val_seeds)
-        for s, r, n in zip(val_seeds, res.returns, res.lengths):
-            val_rows.append({"candidate": c.index, "niche_id": c.niche_id, "phase": phase, "seed": int(s),
-                             "return": float(r), "length": int(n), "env_steps": start})
+
+def candidate_seed(seed: int, index: int) -> int:
+    """The seed of candidate ``index``'s PPO learner (its nets' init and shuffles)."""
+    return int(seed) * CANDIDATE_SEED_STRIDE + int(index) + 1
+
+
+@contextlib.contextmanager
+def _budget_swapped(learner: Any, budget: Budget) -> Iterator[None]:
+    """Run the block with ``learner.budget`` set to ``budget``; the learner's own is restored after, also
+    when the block raises."""
+    own = learner.budget
+    learner.budget = budget
+    try:
+        yield
+    finally:
+        learner.budget = own
+
+
+@dataclasses.dataclass
+class _Candidates:
+    """Step 3 of :func:`run_hybrid`: each candidate's validation, burn-in and PPO on one run's budget,
+    and the rows they log (module doc)."""
+
+    task: Any
+    budget: Budget
+    seed: int
+    cfg: dict
+    plan: Plan
+    log: RunLog
+    spec: Any        # the EA's PolicySpec (the candidates' genome layout)
+    ea_used: int     # the meter count at the end of the EA phase
+    n: int           # K, the number of candidates selected
+    val_seeds: list[int] = dataclasses.field(default_factory=list)
+    rows: list[dict] = dataclasses.field(default_factory=list)
+    val_rows: list[dict] = dataclasses.field(default_factory=list)
+    finals: dict[str, NetworkPolicy] = dataclasses.field(default_factory=dict)
+
+    def validation(self, policy: NetworkPolicy, c: Candidate, phase: str) -> float:
+        """Mean return of ``policy`` on the validation seeds (metered); each episode a ``validation`` row."""
+        start = int(self.budget.meter.count)
+        res = validate(policy, self.budget, self.val_seeds)
+        for s, r, n in zip(self.val_seeds, res.returns, res.lengths):
+            self.val_rows.append({"candidate": c.index, "niche_id": c.niche_id, "phase": phase, "seed": int(s),
+                                  "return": float(r), "length": int(n), "env_steps": start})
         return float(np.mean(res.returns))
 
-    for c in cands:
-        curve = f"candidate-{c.index}"
-        tags = {"niche_id": c.niche_id}
-        start_policy = NetworkPolicy(ea_res.state.spec, c.flat)
-        handoff_val = validation(start_policy, c, "handoff")
-        # the candidate's PPO budget; what is left must still cover its final validation and the later candidates'
-        reserve = p.validation_one * (1 + 2 * (K - c.index - 1))
-        avail = total - int(budget.meter.count) - reserve
-        alloc = min(p.ppo_budget, avail) if p.candidate_budget == "each" else avail // (K - c.index)
-        alloc = max(0, alloc)
-        start = int(budget.meter.count)
-        until = start + alloc
-        log.start_curve(curve, every=p.candidate_every, origin_column="ppo_steps")
-        learner = ppo_mod.PPO(task, _sub_budget(budget, until), int(seed) * 1000 + c.index + 1, pcfg, log,
-                              init_flat=c.flat, curve=curve, env_seed=training_seed(int(seed), 0x4879, c.index),
-                              eval_tags=tags)
+    def allocation(self, c: Candidate) -> int:
+        """Candidate ``c``'s PPO budget; what is left must still cover its final validation and the later
+        candidates' validations."""
+        p = self.plan
+        reserve = p.validation_one * (1 + 2 * (self.n - c.index - 1))
+        avail = int(self.budget.env_steps) - int(self.budget.meter.count) - reserve
+        alloc = min(p.ppo_budget, avail) if p.candidate_budget == "each" else avail // (self.n - c.index)
+        return max(0, alloc)
+
+    def train(self, c: Candidate, start: int, alloc: int) -> tuple[NetworkPolicy, dict]:
+        """Load ``c`` into a PPO learner, burn in the value net, then PPO until ``start + alloc``; the trained
+        policy and the hand-off evaluation."""
+        cfg, budget, log = self.cfg, self.budget, self.log
+        curve, tags, until = f"candidate-{c.index}", {"niche_id": c.niche_id}, start + alloc
+        log.start_curve(curve, every=self.plan.candidate_every, origin_column="ppo_steps")
+        learner = ppo_mod.PPO(self.task, _sub_budget(budget, until), candidate_seed(self.seed, c.index),
+                              _ppo_config(cfg), log, init_flat=c.flat, curve=curve,
+                              env_seed=training_seed(self.seed, ENV_SEED_SALT, c.index), eval_tags=tags)
         try:
             handoff = log.evaluate(learner.deterministic_policy(), curve=curve, phase="handoff", **tags)
             # 3a. burn-in: value net only, raised sigma, capped to a fraction of the candidate's PPO budget
             burn_until = start + int(float(cfg["burn_in_max_fraction"]) * alloc)
             if burn_until > budget.meter.count and int(cfg["burn_in_iterations"]) > 0:
-                sub = learner.budget
-                learner.budget = _sub_budget(budget, burn_until)
-                learner.burn_in(int(cfg["burn_in_iterations"]), float(cfg["burn_in_sigma"]))
-                learner.budget = sub
+                with _budget_swapped(learner, _sub_budget(budget, burn_until)):
+                    learner.burn_in(int(cfg["burn_in_iterations"]), float(cfg["burn_in_sigma"]))
             # 3b. PPO on the rest of the candidate's budget
             policy = learner.learn(until=until) if alloc > 0 else learner.deterministic_policy()
         finally:
             learner.close()
-        final = log.evaluate(policy, curve=curve, phase="final", **tags)
-        ppo_steps = int(budget.meter.count) - start
-        final_val = validation(policy, c, "final")
-        rows.append({"candidate": c.index, "niche_id": c.niche_id, "niche_rank": c.niche_rank,
-                     "ea_fitness": c.ea_fitness, "handoff_return": handoff["return_mean"],
-                     "handoff_validation": handoff_val, "final_return": final["return_mean"],
-                     "final_validation": final_val, "curve": curve, "env_steps_start": start,
-                     "env_steps_end": start + ppo_steps, "ppo_budget": int(alloc), "ppo_steps": ppo_steps,
-                     "ea_steps": ea_used, "selected": False})
-        finals[f"candidate-{c.index}-niche-{c.niche_id}"] = policy
+        return policy, handoff
+
+    def run(self, c: Candidate) -> tuple[NetworkPolicy, float]:
+        """Candidate ``c`` from hand-off to final validation; its row logged; (policy, final validation)."""
+        handoff_val = self.validation(NetworkPolicy(self.spec, c.flat), c, "handoff")
+        alloc = self.allocation(c)
+        start = int(self.budget.meter.count)
+        policy, handoff = self.train(c, start, alloc)
+        curve, tags = f"candidate-{c.index}", {"niche_id": c.niche_id}
+        final = self.log.evaluate(policy, curve=curve, phase="final", **tags)
+        ppo_steps = int(self.budget.meter.count) - start
+        final_val = self.validation(policy, c, "final")
+        self.rows.append({"candidate": c.index, "niche_id": c.niche_id, "niche_rank": c.niche_rank,
+                          "ea_fitness": c.ea_fitness, "handoff_return": handoff["return_mean"],
+                          "handoff_validation": handoff_val, "final_return": final["return_mean"],
+                          "final_validation": final_val, "curve": curve, "env_steps_start": start,
+                          "env_steps_end": start + ppo_steps, "ppo_budget": int(alloc), "ppo_steps": ppo_steps,
+                          "ea_steps": self.ea_used, "selected": False})
+        self.finals[f"candidate-{c.index}-niche-{c.niche_id}"] = policy
+        return policy, final_val
+
+
+def _ea_phase(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: RunLog) -> Any:
+    """Step 1: at most G whole generations of the EA within S - R steps."""
+    ea_cfg = {**_ea_config(cfg), "max_generations": p.generations}
+    return ea_mod.run_ea(task, _sub_budget(budget, int(budget.meter.count) + p.ea_steps), seed, ea_cfg, log)
+
+
+def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> tuple[NetworkPolicy, list[dict]]:
+    """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows."""
+    cfg = resolve_config(task, config)
+    p = plan(task, cfg, int(budget.env_steps), int(budget.eval_every))  # before any compute
+    ea_res = _ea_phase(task, budget, seed, cfg, p, log)
+    # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
+    cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
+    run = _Candidates(task, budget, int(seed), cfg, p, log, ea_res.state.spec, int(budget.meter.count), len(cands),
+                      validation_seeds(int(seed), int(cfg["validation_episodes"])))
+    best_policy: NetworkPolicy = ea_res.policy
+    best_val, best_k = -np.inf, None
+    for c in cands:
+        policy, final_val = run.run(c)
         if final_val > best_val:  # the choice sees validation returns only, never the harness's evaluation
             best_val, best_policy, best_k = final_val, policy, c.index
         log.evaluate(best_policy, curve="main", phase=f"after-candidate-{c.index}")
-    for r in rows:
+    for r in run.rows:
         r["selected"] = r["candidate"] == best_k
-    log.extra("candidates", rows)
-    log.extra("validation", val_rows)
+    log.extra("candidates", run.rows)
+    log.extra("validation", run.val_rows)
     best_policy.meta.update({"method": "hybrid", "candidate": best_k, "validation_return": best_val})
-    best_policy.extra_policies = finals  # saved as policy-candidate-<k>-niche-<id>.npz (filmstrips)
-    return best_policy, rows
+    best_policy.extra_policies = run.finals  # saved as policy-candidate-<k>-niche-<id>.npz (filmstrips)
+    return best_policy, run.rows
 
 
 def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> NetworkPolicy:
-    """Hybrid EA -> PPO (algorithm 3) through the method contract: the candidate best on validation."""
-    return run_hybrid(task, budget, seed, config, log)[0]
+    """Hybrid EA -> PPO (algorithm 3) through the method contract: the candidate best on validation. With
+    one torch thread and torch seeded by ``seed``, both restored afterwards (:func:`torch_scope`)."""
+    with torch_scope(threads=1, seed=seed):
+        return run_hybrid(task, budget, seed, config, log)[0]
 
 
-METHOD = register(Method(name="hybrid", train=train, default_config=default_config, check=resolve_config,
-                         check_budget=check_budget,
+def check_config(task: Any, config: dict | None) -> dict:
+    """``Method.check``: :func:`resolve_config`, and the embedded PPO config's ``backward`` value."""
+    cfg = resolve_config(task, config)
+    check_backward(cfg["ppo"]["backward"], what="config 'ppo.backward'")
+    return cfg
+
+
+def run_id_config(cfg: dict) -> dict:
+    """``Method.run_id_config``: the resolved config with the embedded PPO config's ``backward`` dropped as
+    :func:`algorithms.ppo.run_id_config` drops it (unless 'manual')."""
+    return {**cfg, "ppo": ppo_mod.run_id_config(cfg["ppo"])}
+
+
+METHOD = register(Method(name="hybrid", train=train, default_config=default_config, check=check_config,
+                         check_budget=check_budget, run_id_config=run_id_config,
                          description="thesis hybrid: EA, then PPO seeded from the best individuals of distinct "
                                      "niches after a value-only burn-in (algorithm 3); returns the candidate "
                                      "best on validation episodes",

@@ -38,28 +38,21 @@ Choices this file makes (the thesis leaves them open):
 * Rollout inference runs in numpy (in the learner's ``dtype``) on the flat weights,
   one stacked matrix-vector product per env as the EA's lockstep loop does (each
   env's action is independent of the others); values and old log-probabilities
-  are computed once per batch in torch under ``no_grad``. ``torch.set_num_threads(1)``:
-  the nets are tiny, so threads only add overhead and non-determinism.
-* Learner: per minibatch one forward of each net on contiguous slices of the
-  batch shuffled once per epoch (the same minibatches as gathering them), one
-  backward of the summed losses (the nets share no parameter, so each gets
-  exactly its own loss's gradient) and one fused Adam step over each net's
-  parameters held as one contiguous vector (Adam is elementwise: the same update,
-  up to float rounding). Batch tensors are converted once per update, the stats
-  stay tensors until its end. Measured (``locobench perf ppo --learner-only``,
-  walker2d, 65536 samples, under load): 19-23k samples per CPU second before,
-  36-49k after.
-* Hand-written gradients (the default ``backward="manual"``, FFNN with one sigma
-  per batch: decay mode and burn-in): the minibatch step computes each gradient
-  in closed form with the float operations autograd uses, in its order, so the
-  numbers are autograd's bit for bit (tests compare every parameter and stat, and
-  whole runs; 18 quick-profile PPO and hybrid runs re-made with it equal the
-  shipped reference runs, curves and weights); no graph is recorded, the stats
-  come once per epoch from per-sample buffers, and the fused Adam kernel is called
-  without ``Optimizer.step``'s Python. Measured on an idle 2-core VM
-  (``locobench perf ppo --task thesis/walker2d --learner-only``): 78.6k samples/s
-  with autograd, 211k with it. ``param`` / ``network`` sigma and RNN policies use
-  autograd.
+  are computed once per batch in torch under ``no_grad``. ``train`` runs with one torch thread
+  (:func:`algorithms.torch_private.torch_scope`): the nets are tiny, so threads only add overhead and
+  non-determinism.
+* Learner (:mod:`algorithms.ppo_learner`): per minibatch one forward of each net on contiguous slices of
+  the batch shuffled once per epoch (the same minibatches as gathering them), one backward of the summed
+  losses (the nets share no parameter, so each gets exactly its own loss's gradient) and one fused Adam
+  step over each net's parameters held as one contiguous vector (Adam is elementwise: the same update,
+  up to float rounding). Batch tensors are converted once per update, the stats stay tensors until its end.
+* Hand-written gradients (config ``backward``; FFNN with one sigma per batch: decay mode and burn-in):
+  :class:`algorithms.ppo_learner.ManualFFNNLearner` computes each gradient in closed form with the float
+  operations autograd uses, in its order, so the numbers are autograd's bit for bit; no graph is recorded
+  and the fused Adam kernel is called directly. ``auto`` (the default) takes it only if a start-up
+  self-check on a small batch finds it bit-identical to autograd on this torch build, else autograd;
+  ``log.meta["ppo_backward"]`` records which ran. ``param`` / ``network`` sigma policy steps and RNN
+  policies use autograd.
 * sigma modes (section 2.3.4): ``decay`` -- one sigma for all dimensions,
   exponential from ``sigma_start`` at iteration 0 to ``sigma_end`` at iteration
   ``max_iterations - 1`` (appendix B; with ``max_iterations`` null, over the step
@@ -71,11 +64,6 @@ Choices this file makes (the thesis leaves them open):
 :class:`PPO` is also the hybrid's building block: ``PPO(..., init_flat=...)``
 loads a mean network, :meth:`PPO.burn_in` trains the value net only, and
 :meth:`PPO.learn` runs PPO until a step count.
-
-Version history: 1 -- first version. 2 -- machine-independent (``n_envs`` no
-longer defaults to the host's cores), ``max_iterations``, sigma decayed per
-iteration, whole-trajectory batches with per-episode seeds on thesis tasks, hard
-budget, fused learner step.
 """
 from __future__ import annotations
 
@@ -90,7 +78,12 @@ from algorithms.base import BUDGET_TRUNCATED, Budget, Method, RunLog, TrainingDi
 from algorithms.metering import own_ends
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
 from algorithms.population_eval import episode_seed
+from algorithms.ppo_learner import (AutogradLearner, BatchTensors, check_backward, choose_learner, contiguous,
+                                    make_adam, value_forward)
+from algorithms.ppo_learner import ppo_clip_loss  # noqa: F401  (the loss, as tests and users import it from here)
 from algorithms.registry import register
+from algorithms.torch_private import torch_scope
+
 
 VERSION = "2"
 
@@ -146,6 +139,7 @@ CONFIG_DOC: dict[str, str] = {
     "subprocess_envs": "reference tasks: run the envs in subprocesses (the numbers do not depend on it)",
     "dtype": "torch dtype of the nets and numpy dtype of rollout inference: 'float32' (fast) or 'float64' "
              "(bit-matches the EA's float64 policy)",
+    "backward": "learner gradients: 'auto' (hand-written if a start-up self-check finds them bit-identical to autograd), 'autograd' or 'manual' (unchecked)",
 }
 
 SIGMA_MODES = ("decay", "param", "network")
@@ -170,6 +164,7 @@ def default_config(task: Any) -> dict:
         "sigma_mode": "decay", "sigma_start": 0.5, "sigma_end": 0.2, "sigma_min": 0.05, "sigma_max": 1.0,
         "ent_coef": 0.0, "max_grad_norm": None, "bptt_len": 16,
         "n_envs": None, "workers": None, "subprocess_envs": False, "dtype": "float32",
+        "backward": "auto",
     }
 
 
@@ -296,18 +291,18 @@ class PPO:
     ``env_seed`` seeds the rollout episodes (default ``1000 * seed``); ``eval_tags`` are added
     to every curve point this learner logs (e.g. the hybrid's ``niche_id``). ``rollout_envs`` (thesis
     tasks): "vector" (the batched vector env) or "gym" (one single Gym env per slot, its reference;
-    the same numbers). ``backward``: "manual" (FFNN with one sigma per batch: hand-written gradients,
-    :meth:`_update_ffnn_manual`) or "autograd" (its reference; the same numbers, bit for bit).
+    the same numbers). ``backward`` overrides the config key ``backward`` (tests):
+    :func:`algorithms.ppo_learner.choose_learner` picks the learner, and ``log.meta["ppo_backward"]``
+    records which runs and why. Torch's thread count and global seed are the caller's (``train`` runs in
+    :func:`algorithms.torch_private.torch_scope`); no number here depends on torch's global RNG.
     """
 
     def __init__(self, task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog,
                  init_flat: np.ndarray | None = None, curve: str = "main", env_seed: int | None = None,
-                 eval_tags: dict | None = None, rollout_envs: str = "vector", backward: str = "manual") -> None:
+                 eval_tags: dict | None = None, rollout_envs: str = "vector", backward: str | None = None) -> None:
         import torch
 
         self.torch = torch
-        torch.set_num_threads(1)
-        torch.manual_seed(seed)
         self.task, self.budget, self.seed, self.log, self.curve = task, budget, int(seed), log, curve
         self.cfg = cfg = resolve_config(task, config)
         self.rng = np.random.default_rng(seed)
@@ -338,9 +333,12 @@ class PPO:
         if rollout_envs not in ("vector", "gym"):
             raise ValueError(f"argument 'rollout_envs'={rollout_envs!r} is not allowed; allowed values: ['vector', 'gym']")
         self.rollout_envs = rollout_envs
-        if backward not in ("manual", "autograd"):
-            raise ValueError(f"argument 'backward'={backward!r} is not allowed; allowed values: ['manual', 'autograd']")
-        self.backward = backward
+        self.backward = (check_backward(cfg["backward"]) if backward is None else
+                         check_backward(backward, what="argument 'backward'"))
+        self._autograd = AutogradLearner(self, recurrent=bool(self.spec.recurrent))
+        self._manual, self.backward_used = choose_learner(self.backward, self, tuple(self.net_spec.layers),
+                                                          bool(self.spec.recurrent))
+        log.meta["ppo_backward"] = self.backward_used   # the run's provenance: which learner ran, and why
         self.n_envs = int(cfg["n_envs"] or cfg["traj_per_batch"])
         self.env_seed = 1000 * self.seed if env_seed is None else int(env_seed)
         self.eval_tags = dict(eval_tags or {})
@@ -354,20 +352,14 @@ class PPO:
         """One Adam over two parameter groups, each one contiguous vector (policy [+ log-sigma]; value net),
         fused where torch can: Adam is elementwise, so this is the per-parameter update with less overhead."""
         torch, cfg = self.torch, self.cfg
-        kw = dict(eps=float(cfg["adam_eps"]), betas=tuple(float(b) for b in cfg["adam_betas"]))
         if not hasattr(self, "_pol_flat"):
-            self._pol_flat = _contiguous(torch, list(self.policy.parameters())
-                                         + ([self.log_sigma] if self.sigma_mode == "param" else []))
-            self._val_flat = _contiguous(torch, list(self.value.parameters()))
+            self._pol_flat = contiguous(torch, list(self.policy.parameters())
+                                        + ([self.log_sigma] if self.sigma_mode == "param" else []))
+            self._val_flat = contiguous(torch, list(self.value.parameters()))
         self._pol_params, self._val_params = [self._pol_flat], [self._val_flat]
-        lr, vlr = float(cfg["lr"]), float(cfg["value_lr"] or cfg["lr"])
-        groups = ([{"params": self._pol_params + self._val_params, "lr": lr}] if lr == vlr else
-                  [{"params": self._pol_params, "lr": lr}, {"params": self._val_params, "lr": vlr}])
-        self._fused = None   # the fused kernel's argument lists (:meth:`_adam`), rebuilt with the optimizer
-        try:
-            self.opt = torch.optim.Adam(groups, fused=True, **kw)
-        except (RuntimeError, TypeError, ValueError):  # a torch without fused CPU Adam
-            self.opt = torch.optim.Adam(groups, **kw)
+        self.opt = make_adam(torch, self._pol_flat, self._val_flat, float(cfg["lr"]),
+                             float(cfg["value_lr"] or cfg["lr"]), float(cfg["adam_eps"]),
+                             tuple(float(b) for b in cfg["adam_betas"]))
 
     def _sigma_u0(self) -> float:
         lo, hi = math.log(self.cfg["sigma_min"]), math.log(self.cfg["sigma_max"])
@@ -644,117 +636,23 @@ class PPO:
 
     # -- update -----------------------------------------------------------------
     def _value_forward(self, x):
-        """V(s) (figure 2.9): tanh hidden layers, linear output; (B, in) -> (B,)."""
-        torch, last = self.torch, len(self._vw) - 1
-        for i, (W, b) in enumerate(self._vw):
-            x = torch.addmm(b, x, W.t())
-            if i < last:
-                x = torch.tanh(x)
-        return x.squeeze(-1)
+        """V(s) on (B, in) tensors (:func:`algorithms.ppo_learner.value_forward`)."""
+        return value_forward(self.torch, self._vw, x)
 
-    def _policy_forward(self, x):
-        """The FFNN policy net on (B, in): tanh layers (the output in [-1, 1], so the clip is the identity)."""
-        torch = self.torch
-        for W, b in self._pw:
-            x = torch.tanh(torch.addmm(b, x, W.t()))
-        return x
-
-    def _gauss_log_prob(self, out, a):
-        """Log N(a | mu, sigma) (eq. 2.17) and the entropy, per sample; sigma per the batch / mode."""
-        torch = self.torch
-        mu, log_sig = self._split_out(out)
-        c = 0.5 * math.log(2 * math.pi)
-        if self._batch_sigma is not None:   # decay mode, or a burn-in override: one constant sigma
-            s = float(self._batch_sigma)
-            z = (a - mu) / s
-            logp = -0.5 * (z * z).sum(-1) - self.act_dim * (math.log(s) + c)
-            ent = torch.full_like(logp, self.act_dim * (math.log(s) + c + 0.5))
-            return logp, ent
-        if log_sig is None:
-            log_sig = self.log_sigma.expand_as(mu)
-        z = (a - mu) / torch.exp(log_sig)
-        logp = (-0.5 * z * z - log_sig - c).sum(-1)
-        ent = (log_sig + c + 0.5).sum(-1)
-        return logp, ent
-
-    def _chunks(self, batch: Batch) -> np.ndarray:
-        """RNN: sample indices as (n_chunks, bptt_len) rows within one segment, -1 padded."""
-        L = int(self.cfg["bptt_len"])
-        rows, cur = [], []
-        for t in range(batch.n):
-            cur.append(t)
-            if batch.ends[t] or len(cur) == L:
-                rows.append(cur + [-1] * (L - len(cur)))
-                cur = []
-        return np.asarray(rows, dtype=np.int64)
-
-    def _rnn_log_prob(self, idx: np.ndarray, obs_t, act_t, h_t):
-        """Log-probs (and entropies) of the valid samples of chunk rows ``idx``, with their sample indices."""
-        torch = self.torch
-        valid = idx >= 0
-        safe = np.where(valid, idx, 0)
-        out, _ = self.policy(obs_t[safe.T], h_t[safe[:, 0]])   # (L, B, out)
-        out = out.transpose(0, 1)[torch.as_tensor(valid)]      # (n_valid, out)
-        logp, ent = self._gauss_log_prob(out, act_t[safe[valid]])
-        return logp, ent, safe[valid]
-
-    def _step(self, v_loss, p_loss) -> None:
-        """One backward of the summed losses (no shared parameters) and one Adam step on both nets.
-
-        Gradients accumulate into the contiguous buffers (:func:`_contiguous`); then :meth:`_opt_step`.
-        """
-        self._val_flat.grad.zero_()
-        if p_loss is None:
-            v_loss.backward()
-        else:
-            self._pol_flat.grad.zero_()
-            (v_loss + p_loss).backward()
-        self._opt_step(p_loss is not None)
-
-    def _opt_step(self, policy: bool) -> None:
-        """``max_grad_norm`` clipping and ``Optimizer.step`` on the gradients in the buffers. Without
-        ``policy`` the policy's vector has no gradient for the step, so Adam leaves it and its state untouched."""
-        gn, pol = self.cfg["max_grad_norm"], self._pol_flat
-        g = pol.grad
-        if not policy:
-            pol.grad = None
-        if gn is not None:
-            self.torch.nn.utils.clip_grad_norm_(self._val_params, float(gn))
-            if policy:
-                self.torch.nn.utils.clip_grad_norm_(self._pol_params, float(gn))
-        self.opt.step()
-        pol.grad = g
-
-    def _policy_loss(self, logp, ent, old_logp, adv):
-        """Clipped surrogate minus the entropy bonus, and the stats row (policy loss, entropy, KL, clip frac)."""
-        torch, clip = self.torch, float(self.cfg["clip"])
-        log_ratio = logp - old_logp
-        ratio = torch.exp(log_ratio)
-        ent_m, ent_coef = ent.mean(), float(self.cfg["ent_coef"])
-        pl = ppo_clip_loss(ratio, adv, clip)
-        if ent_coef:   # (the thesis: 0; subtracting 0 * entropy would change nothing)
-            pl = pl - ent_coef * ent_m
-        with torch.no_grad():
-            row = torch.stack([pl, ent_m, ((ratio - 1) - log_ratio).mean(),
-                               ((ratio - 1).abs() > clip).to(ratio.dtype).mean()])
-        return pl, row
+    def _learner(self, sigma: float | None, policy: bool) -> Any:
+        """The learner of one update: the manual fast path where it applies (FFNN, one constant ``sigma``;
+        a policy step also only in decay mode: 'param' / 'network' steps train sigma parameters), else
+        autograd."""
+        if self._manual is not None and sigma is not None and (not policy or self.sigma_mode == "decay"):
+            return self._manual
+        return self._autograd
 
     def update(self, batch: Batch, policy: bool = True) -> dict[str, float]:
-        """Shuffle, then per minibatch one value step and (if ``policy``) one clipped-surrogate step."""
-        torch, cfg = self.torch, self.cfg
-        self._batch_sigma = batch.sigma
-        dt = self.dtype
-        obs_t = torch.as_tensor(batch.obs, dtype=dt)
-        act_t = torch.as_tensor(batch.actions, dtype=dt)
-        adv_t = torch.as_tensor(batch.advantages, dtype=dt)
-        tgt_t = torch.as_tensor(batch.targets, dtype=dt)
-        if self.spec.recurrent:
-            v_rows, p_rows = self._update_rnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
-        elif self.backward == "manual" and self._batch_sigma is not None and (not policy or self.sigma_mode == "decay"):
-            # (a policy step in 'param' / 'network' mode also trains sigma parameters: autograd)
-            v_rows, p_rows = self._update_ffnn_manual(batch, policy, obs_t, act_t, adv_t, tgt_t)
-        else:
-            v_rows, p_rows = self._update_ffnn(batch, policy, obs_t, act_t, adv_t, tgt_t)
+        """Shuffle, then per minibatch one value step and (if ``policy``) one clipped-surrogate step; the
+        batch's mean losses and stats."""
+        torch = self.torch
+        tensors = BatchTensors.of(torch, batch, self.dtype)
+        v_rows, p_rows = self._learner(batch.sigma, policy).update(batch, tensors, batch.sigma, policy)
         out = {"value_loss": float(torch.stack(v_rows).double().mean())}
         if p_rows:
             p = torch.stack(p_rows).double().mean(0).tolist()
@@ -762,157 +660,6 @@ class PPO:
         self._check_finite(out)
         self._sync_numpy()
         return out
-
-    def _update_ffnn(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
-        """Each epoch: one shuffle of the whole batch, then contiguous minibatch slices (no per-minibatch gathers)."""
-        torch, mb = self.torch, int(self.cfg["minibatch"])
-        with torch.no_grad():
-            old_all = self._gauss_log_prob(self._policy_forward(obs_t), act_t)[0] if policy else None
-        v_rows, p_rows = [], []
-        for _ in range(int(self.cfg["epochs"])):
-            perm = torch.as_tensor(self.rng.permutation(batch.n))
-            o, tg = obs_t[perm], tgt_t[perm]
-            if policy:
-                a, ad, old = act_t[perm], adv_t[perm], old_all[perm]
-            for s in range(0, batch.n, mb):
-                e = s + mb
-                # value net: regression on the empirical returns (section 2.3.5)
-                v_loss = (self._value_forward(o[s:e]) - tg[s:e]).square().mean()
-                pl = None
-                if policy:   # policy: clipped surrogate (section 3.2.2)
-                    logp, ent = self._gauss_log_prob(self._policy_forward(o[s:e]), a[s:e])
-                    pl, row = self._policy_loss(logp, ent, old[s:e], ad[s:e])
-                    p_rows.append(row)
-                self._step(v_loss, pl)
-                v_rows.append(v_loss.detach())
-        return v_rows, p_rows
-
-    def _update_ffnn_manual(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
-        """:meth:`_update_ffnn` with the gradients written by hand: the same numbers, bit for bit (tested).
-
-        For an FFNN with one constant sigma per batch (decay mode, or a burn-in's fixed sigma), the entropy
-        is a constant and every gradient has a short closed form. Each is computed with the same float
-        operations, in the same order, as torch's autograd computes it for :meth:`_update_ffnn`'s losses
-        (mean -> 1/B; square -> 2 r; minimum -> ties split in halves, clamp passes inside [1-eps, 1+eps];
-        exp -> times the ratio; z*z -> 2 z g; division by sigma; tanh_backward; addmm -> g^T x, sum_0 g,
-        g W), so one Adam step gets the same gradient vectors. Saved: the autograd graph (about 40
-        recorded nodes per minibatch), the per-minibatch stats (losses, KL and clip fraction are computed
-        once per epoch from buffers the minibatches write into) and ``Optimizer.step``'s Python (the fused
-        Adam kernel is called directly, :meth:`_adam`). Measured 1.65x samples/s before these last two.
-        """
-        torch, cfg = self.torch, self.cfg
-        mb, clip, n = int(cfg["minibatch"]), float(cfg["clip"]), batch.n
-        s = float(self._batch_sigma)
-        c = 0.5 * math.log(2 * math.pi)
-        const = self.act_dim * (math.log(s) + c)   # as _gauss_log_prob
-        lo, hi = 1.0 - clip, 1.0 + clip
-        pw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._pw]
-        vw = [(W, b, W.t(), W.grad, b.grad) for W, b in self._vw]
-        dt = self.dtype
-        # per-sample results the minibatches write into; the stats rows come from them once per epoch
-        res = torch.empty((n, 1), dtype=dt)
-        if policy:
-            log_ratio_b, ratio_b, surr_b = (torch.empty(n, dtype=dt) for _ in range(3))
-        v_rows, p_rows = [], []
-        with torch.no_grad():
-            old_all = self._gauss_log_prob(self._policy_forward(obs_t), act_t)[0] if policy else None
-            for _ in range(int(cfg["epochs"])):
-                perm = torch.as_tensor(self.rng.permutation(n))
-                o, tg = obs_t[perm], tgt_t[perm].unsqueeze(-1)
-                if policy:
-                    a, ad, old = act_t[perm], adv_t[perm], old_all[perm]
-                for st in range(0, n, mb):
-                    e = min(st + mb, n)
-                    x = o[st:e]
-                    two_over_b, minus_one_over_b = _mean_grads(e - st)
-                    # value net: forward, residual r = V - target, dL/dV = 2 r / B, back through the layers
-                    hs = _mlp_forward(torch, vw, x, linear_out=True)
-                    g = torch.sub(hs[-1], tg[st:e], out=res[st:e]) * two_over_b
-                    _mlp_backward(torch, vw, hs, g, linear_out=True)
-                    if policy:   # clipped surrogate, sigma constant
-                        hs = _mlp_forward(torch, pw, x, linear_out=False)
-                        z = (a[st:e] - hs[-1]) / s
-                        logp = -0.5 * (z * z).sum(-1) - const
-                        lr_ = torch.sub(logp, old[st:e], out=log_ratio_b[st:e])
-                        ratio = torch.exp(lr_, out=ratio_b[st:e])
-                        adv = ad[st:e]
-                        cl = torch.clamp(ratio, lo, hi)
-                        s1, s2 = ratio * adv, cl * adv
-                        torch.minimum(s1, s2, out=surr_b[st:e])
-                        # d min(s1, s2) / d ratio = adv * w: w = 1 inside the clip range, else 1 / 0.5 / 0
-                        # for s1 < / == / > s2 (a tie's halves; the clamp passes nothing outside)
-                        w = torch.where(cl == ratio, 1.0, torch.sign(s2 - s1).mul_(0.5).add_(0.5))
-                        g = (adv * minus_one_over_b).mul_(w).mul_(ratio)   # dL/dlog_ratio
-                        g = (g.unsqueeze(-1) * z).div_(s)                   # dL/dmu
-                        _mlp_backward(torch, pw, hs, g, linear_out=False)
-                    self._adam(policy)
-                v_rows.extend(_row_means(torch, res.squeeze(-1).square(), mb))
-                if policy:
-                    ent = torch.full((n,), self.act_dim * (math.log(s) + c + 0.5), dtype=dt)
-                    pl = -torch.stack(_row_means(torch, surr_b, mb))
-                    ent_coef = float(cfg["ent_coef"])
-                    ent_m = torch.stack(_row_means(torch, ent, mb))
-                    if ent_coef:
-                        pl = pl - ent_coef * ent_m
-                    kl = torch.stack(_row_means(torch, (ratio_b - 1) - log_ratio_b, mb))
-                    cf = torch.stack(_row_means(torch, ((ratio_b - 1).abs() > clip).to(dt), mb))
-                    p_rows.extend(torch.stack([pl, ent_m, kl, cf], 1).unbind(0))
-        return v_rows, p_rows
-
-    def _adam(self, policy: bool) -> None:
-        """:meth:`_opt_step` on gradients already in the buffers (``policy`` False: the value net only).
-
-        Calls torch's fused Adam kernel as ``torch.optim.Adam.step`` does (steps + 1, then
-        ``torch._fused_adam_`` per group), without its per-call Python; :meth:`_opt_step` itself while a
-        parameter has no state yet, without the fused kernel, or with gradient clipping.
-        """
-        pol, val = self._pol_flat, self._val_flat
-        if self._fused is None:
-            self._fused = _fused_adam_groups(self.torch, self.opt)
-        fused = self._fused
-        if fused is False or self.cfg["max_grad_norm"] is not None or any(p not in self.opt.state for p in (pol, val)):
-            self._opt_step(policy)
-            return
-        for group, params in fused:
-            keep = [i for i, p in enumerate(params) if policy or p is not pol]
-            if not keep:
-                continue
-            st = [self.opt.state[params[i]] for i in keep]
-            steps = [x["step"] for x in st]
-            self.torch._foreach_add_(steps, 1)
-            self.torch._fused_adam_([params[i] for i in keep], [params[i].grad for i in keep],
-                                    [x["exp_avg"] for x in st], [x["exp_avg_sq"] for x in st], [], steps,
-                                    amsgrad=False, lr=group["lr"], beta1=group["betas"][0],
-                                    beta2=group["betas"][1], weight_decay=group["weight_decay"], eps=group["eps"],
-                                    maximize=False, grad_scale=None, found_inf=None)
-
-    def _update_rnn(self, batch, policy, obs_t, act_t, adv_t, tgt_t):
-        """Truncated BPTT over chunks of one segment, each from its stored rollout hidden state."""
-        torch = self.torch
-        h_t = torch.as_tensor(batch.hidden, dtype=self.dtype)
-        chunks = self._chunks(batch)
-        with torch.no_grad():
-            old_all = torch.zeros(batch.n, dtype=self.dtype)
-            if policy:
-                lp, _, ix = self._rnn_log_prob(chunks, obs_t, act_t, h_t)
-                old_all[torch.as_tensor(ix)] = lp
-        per_mb = max(1, int(self.cfg["minibatch"]) // chunks.shape[1])
-        v_rows, p_rows = [], []
-        for _ in range(int(self.cfg["epochs"])):
-            perm = self.rng.permutation(len(chunks))
-            for s in range(0, len(perm), per_mb):
-                rows = chunks[perm[s:s + per_mb]]
-                ix_t = torch.as_tensor(rows[rows >= 0])
-                v_loss = (self._value_forward(obs_t[ix_t]) - tgt_t[ix_t]).square().mean()
-                pl = None
-                if policy:
-                    logp, ent, ixp = self._rnn_log_prob(rows, obs_t, act_t, h_t)
-                    ixp_t = torch.as_tensor(ixp)
-                    pl, row = self._policy_loss(logp, ent, old_all[ixp_t], adv_t[ixp_t])
-                    p_rows.append(row)
-                self._step(v_loss, pl)
-                v_rows.append(v_loss.detach())
-        return v_rows, p_rows
 
     def _check_finite(self, stats: dict[str, float]) -> None:
         bad = [k for k, v in stats.items() if not math.isfinite(v)]
@@ -983,93 +730,11 @@ class PPO:
                 setattr(self, name, None)
 
 
-def _mlp_forward(torch: Any, layers: list, x: Any, linear_out: bool) -> list:
-    """The activations ``[x, h1, ..., out]`` of tanh layers ``(W, b, W^T, W.grad, b.grad)`` (the last one
-    linear if ``linear_out``), as :meth:`PPO._value_forward` / :meth:`PPO._policy_forward` compute them."""
-    hs, last = [x], len(layers) - 1
-    for i, (_, b, Wt, _, _) in enumerate(layers):
-        h = torch.addmm(b, hs[-1], Wt)
-        hs.append(h if linear_out and i == last else torch.tanh_(h))
-    return hs
-
-
-def _mlp_backward(torch: Any, layers: list, hs: list, g: Any, linear_out: bool) -> None:
-    """Back from ``g`` = dL/d(output) through :func:`_mlp_forward`'s layers, writing each ``W.grad`` and
-    ``b.grad`` in place as autograd's addmm and tanh backward compute them (g^T x, sum_0 g, g W;
-    ``tanh_backward``)."""
-    tb, last = torch.ops.aten.tanh_backward, len(layers) - 1
-    for i in range(last, -1, -1):
-        W, _, _, gW, gb = layers[i]
-        if not (linear_out and i == last):
-            g = tb(g, hs[i + 1])
-        torch.mm(g.t(), hs[i], out=gW)
-        torch.sum(g, 0, out=gb)
-        if i:
-            g = torch.mm(g, W)
-
-
-def _mean_grads(b: int) -> tuple[float, float]:
-    """The gradients autograd gives a mean over ``b`` rows, per row: 2 / b for a squared residual (2 r times
-    1 / b), -1 / b for a negated mean. As Python floats, which torch rounds to float32 when multiplying:
-    the same numbers as float32's own 1 / b and 2 / b for every b up to 4096 (checked, tests)."""
-    return 2.0 / b, -1.0 / b
-
-
-def _row_means(torch: Any, x: Any, mb: int) -> list:
-    """Means of ``x``'s consecutive slices of ``mb`` rows (the last may be shorter), as 0-d tensors; the
-    same numbers as ``x[s:s + mb].mean()`` per slice (tested)."""
-    n = x.shape[0]
-    k = n // mb
-    out = list(x[: k * mb].view(k, mb).mean(1).unbind(0)) if k else []
-    if n > k * mb:
-        out.append(x[k * mb:].mean())
-    return out
-
-
-def _fused_adam_groups(torch: Any, opt: Any) -> Any:
-    """``[(group, params)]`` for calling ``torch._fused_adam_`` as ``opt.step`` would, or False when ``opt``
-    is not a plain fused Adam (no amsgrad, weight decay 0, not maximizing, float lr) of this torch."""
-    if not hasattr(torch, "_fused_adam_"):
-        return False
-    out = []
-    for g in opt.param_groups:
-        if (not g.get("fused") or g.get("amsgrad") or g.get("maximize") or g.get("weight_decay")
-                or g.get("capturable") or g.get("differentiable") or not isinstance(g["lr"], float)):
-            return False
-        out.append((g, list(g["params"])))
-    return out
-
-
-def ppo_clip_loss(ratio, adv, clip: float):
-    """Negative clipped surrogate, -E[min(w A, clip(w, 1-eps, 1+eps) A)] (section 3.2.2)."""
-    import torch
-    return -torch.min(ratio * adv, torch.clamp(ratio, 1.0 - clip, 1.0 + clip) * adv).mean()
-
-
 def _ret_stats(batch: Batch) -> dict[str, float]:
     if not batch.episode_returns:
         return {}
     return {"train_return_mean": float(np.mean(batch.episode_returns)),
             "train_length_mean": float(np.mean(batch.episode_lengths))}
-
-
-def _contiguous(torch: Any, params: list) -> Any:
-    """One Parameter holding ``params`` back to back: each keeps its identity, its data and its ``.grad``
-    become views into the vector's data and gradient buffers (autograd accumulates into them in place)."""
-    n = sum(p.numel() for p in params)
-    data = torch.empty(n, dtype=params[0].dtype)
-    grad = torch.zeros(n, dtype=params[0].dtype)
-    i = 0
-    with torch.no_grad():
-        for p in params:
-            k = p.numel()
-            data[i:i + k].copy_(p.reshape(-1))
-            p.data = data[i:i + k].view_as(p)
-            p.grad = grad[i:i + k].view_as(p)
-            i += k
-    flat = torch.nn.Parameter(data)
-    flat.grad = grad
-    return flat
 
 
 def _make_value_net(torch: Any, layers: list[int], rng: np.random.Generator):
@@ -1088,14 +753,31 @@ def _make_value_net(torch: Any, layers: list[int], rng: np.random.Generator):
 
 
 def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> NetworkPolicy:
-    """PPO (algorithm 2) through the method contract."""
-    ppo = PPO(task, budget, seed, config, log)
-    try:
-        return ppo.learn()
-    finally:
-        ppo.close()
+    """PPO (algorithm 2) through the method contract, with one torch thread and torch seeded by ``seed``,
+    both restored afterwards (:func:`torch_scope`)."""
+    with torch_scope(threads=1, seed=seed):
+        ppo = PPO(task, budget, seed, config, log)
+        try:
+            return ppo.learn()
+        finally:
+            ppo.close()
 
 
-METHOD = register(Method(name="ppo", train=train, default_config=default_config, check=resolve_config,
+def check_config(task: Any, config: dict | None) -> dict:
+    """``Method.check``: :func:`resolve_config`, and the ``backward`` key's value."""
+    cfg = resolve_config(task, config)
+    check_backward(cfg["backward"])
+    return cfg
+
+
+def run_id_config(cfg: dict) -> dict:
+    """``Method.run_id_config``: the resolved config without ``backward`` unless it is 'manual' -- 'auto'
+    and 'autograd' give autograd's numbers by construction, so they keep the run ids of before the key
+    existed; a forced 'manual' skips the self-check and may change numbers."""
+    return {k: v for k, v in cfg.items() if k != "backward" or v == "manual"}
+
+
+METHOD = register(Method(name="ppo", train=train, default_config=default_config, check=check_config,
+                         run_id_config=run_id_config,
                          description="PPO as in the thesis (algorithm 2, appendix B; clip 0.2, MC advantages, "
                                      "sigma decay 0.5 -> 0.2)", version=VERSION))

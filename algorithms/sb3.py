@@ -35,6 +35,7 @@ import numpy as np
 
 from algorithms.base import Budget, BudgetError, Method, RunLog, merge_config
 from algorithms.registry import register
+from algorithms.torch_private import torch_scope
 
 VERSION = "2"  # 2: hard budget (PPO whole rollouts that fit; SAC/TD3 never past it)
 
@@ -138,14 +139,12 @@ def _resolve(kind: str, task: Any, config: dict | None) -> dict:
 
 
 def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
-    import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
-    torch.set_num_threads(1)   # tiny nets: threads only add overhead and non-determinism
     cfg = _resolve(kind, task, config)
     n_envs = int(cfg["n_envs"])
     remaining = int(budget.env_steps) - budget.meter.count
@@ -238,7 +237,10 @@ def _log_scalars(model: Any, log: RunLog) -> None:
 
 def _method(kind: str, desc: str) -> Method:
     def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
-        return _train(kind, task, budget, seed, config, log)
+        # tiny nets: one torch thread (threads only add overhead and non-determinism); SB3 seeds torch's
+        # global RNG itself (``seed=``), and the scope restores the caller's thread count and RNG state
+        with torch_scope(threads=1):
+            return _train(kind, task, budget, seed, config, log)
     train.__doc__ = desc
     return register(Method(name=f"sb3_{kind}", train=train, default_config=_DEFAULTS[kind], description=desc,
                            version=VERSION, check=lambda task, cfg: _resolve(kind, task, cfg)))

@@ -12,11 +12,20 @@ from algorithms import ppo as ppo_mod
 from algorithms.base import (EVAL_SEED_BASE, TRAIN_SEED_LIMIT, Budget, BudgetError, EvalResult, RunLog,
                              eval_seeds, evaluate_policy, validation_seeds)
 from algorithms.ppo import PPO
+from algorithms.torch_private import torch_scope
 from tasks.registry import TaskSpec, get_task
 
 TASK = get_task("thesis/double_pendulum")
 SMALL_EA = {"population": 24, "workers": 1}
 SMALL_PPO = {"n_envs": 1, "traj_per_batch": 2}
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """One torch thread, as ``train`` and the runner give a run: tests that build learners directly get the
+    numbers a run gets (a second thread changes float rounding); restored after each test."""
+    with torch_scope(threads=1):
+        yield
 
 
 def _setup(steps, eval_every=10_000, episodes=1):

@@ -11,6 +11,7 @@ from algorithms.base import EVAL_SEED_BASE, Budget, RunLog, evaluate_policy
 from algorithms.policies import NetworkPolicy
 from algorithms.ppo import PPO, ppo_clip_loss, resolve_config
 from algorithms.registry import get_method
+from algorithms.torch_private import torch_scope
 from tasks.registry import get_task
 
 
@@ -56,6 +57,14 @@ def _run(task, steps, cfg, seed=0, eval_every=None):
 
 
 FAST = {"traj_per_batch": 2, "n_envs": 1}
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """One torch thread, as ``train`` and the runner give a run: tests that build learners directly get the
+    numbers a run gets (a second thread changes float rounding); restored after each test."""
+    with torch_scope(threads=1):
+        yield
 
 
 def test_clip_gradient_zero_outside_trust_region():
@@ -472,7 +481,7 @@ def test_hand_written_gradients_train_the_same_run():
 
 def test_learner_helpers_round_as_torch():
     """1/B and 2/B as Python floats round to float32 as float32 division does; row means equal slice means."""
-    from algorithms.ppo import _mean_grads, _row_means
+    from algorithms.ppo_learner import _mean_grads, _row_means
     for n in range(1, 4097):
         two, minus_one = _mean_grads(n)
         assert np.float32(two) == np.float32(2.0) / np.float32(n)

@@ -213,7 +213,15 @@ def run_reference(args: Any) -> dict:
 
 
 def run(args: Any) -> dict:
-    """Thesis tasks: :func:`run_thesis`; others: :func:`run_reference`. Prints the JSON (``--json``: only it)."""
+    """Thesis tasks: :func:`run_thesis`; others: :func:`run_reference`. Prints the JSON (``--json``: only it).
+    With one torch thread, as a run has it (:func:`algorithms.torch_private.torch_scope`)."""
+    from algorithms.torch_private import torch_scope
+
+    with torch_scope(threads=1):
+        return _run(args)
+
+
+def _run(args: Any) -> dict:
     from tasks.registry import get_task
 
     task = get_task(_opt(args, "task"))

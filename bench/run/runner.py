@@ -125,7 +125,8 @@ def expand(experiment: Experiment | str | Path, profile: str) -> list[RunSpec]:
                 budget = budget_for(prof, t, m.row)
                 vers = versions_for(task_specs[t], method)
                 variant = config.get("policy") if isinstance(config.get("policy"), str) else None
-                rid = run_id(t, m.method, m.row, config, seed, budget, vers)
+                id_cfg = config if method.run_id_config is None else canonical(method.run_id_config(config))
+                rid = run_id(t, m.method, m.row, id_cfg, seed, budget, vers)
                 out.append(RunSpec(run_id=rid, experiment=exp.name, profile=profile, task=t, method=m.method,
                                    label=m.row, variant=variant, seed=seed, config=config, budget=budget,
                                    versions=vers, overrides=canonical(m.config)))
@@ -252,7 +253,10 @@ def compute_record(spec_d: dict) -> dict:
     # fired), "method" (the method returned before either); a failed run: the limit that fired, or None
     status.update(env_steps_used=int(steps),
                   stopped_by=stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
-    files["provenance.json"] = store.json_bytes(collect(clock, steps))
+    prov = collect(clock, steps)
+    if log is not None and log.meta:   # what the method reports about how it ran (e.g. PPO's learner)
+        prov["method"] = dict(log.meta)
+    files["provenance.json"] = store.json_bytes(prov)
     return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
 
 
