@@ -139,10 +139,8 @@ def _resolve(kind: str, task: Any, config: dict | None) -> dict:
 
 
 def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
-    from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import VecNormalize
 
     cfg = _resolve(kind, task, config)
@@ -161,16 +159,7 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     norm = None
     if kind == "ppo" and cfg["normalize"]:
         venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))
-    kwargs = {k: v for k, v in cfg.items() if k not in _SPECIAL}
-    kwargs["policy_kwargs"] = {"net_arch": list(cfg["net_arch"])}
-    if kind in ("sac", "td3"):
-        # small-budget rule: at most 10% of the budget is random warm-up
-        kwargs["learning_starts"] = int(min(int(cfg["learning_starts"]), budget.env_steps // 10))
-    if kind == "td3":
-        act_dim = int(np.prod(venv.action_space.shape))
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(act_dim), float(cfg["action_noise_std"]) * np.ones(act_dim))
-    algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[kind]
-    model = algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    model = _make_model(kind, cfg, venv, budget, seed)
     # SB3's default logger (utils.configure_logger -> logger.configure(None, [""])) makes an empty
     # tempdir/SB3-<date> folder per run; a Logger with no output formats keeps the values
     # (name_to_value, read by _log_scalars) and writes nothing anywhere
@@ -207,6 +196,24 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
     finally:
         venv.close()
     return policy.frozen()
+
+
+def _make_model(kind: str, cfg: dict, venv: Any, budget: Budget, seed: int) -> Any:
+    """The SB3 model of ``kind`` on ``venv``: the config's SB3 keyword arguments, the small-budget rule
+    for ``learning_starts`` and TD3's Gaussian action noise."""
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    kwargs = {k: v for k, v in cfg.items() if k not in _SPECIAL}
+    kwargs["policy_kwargs"] = {"net_arch": list(cfg["net_arch"])}
+    if kind in ("sac", "td3"):
+        # small-budget rule: at most 10% of the budget is random warm-up
+        kwargs["learning_starts"] = int(min(int(cfg["learning_starts"]), budget.env_steps // 10))
+    if kind == "td3":
+        act_dim = int(np.prod(venv.action_space.shape))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(act_dim), float(cfg["action_noise_std"]) * np.ones(act_dim))
+    algo = {"ppo": PPO, "sac": SAC, "td3": TD3}[kind]
+    return algo("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **kwargs)
 
 
 def _planned_ends(venv: Any) -> Any:
