@@ -84,7 +84,6 @@ from algorithms.ppo_learner import ppo_clip_loss  # noqa: F401  (the loss, as te
 from algorithms.registry import register
 from algorithms.torch_private import torch_scope
 
-
 VERSION = "2"
 
 _NOISE_BLOCK = 256  # exploration-noise draws per block (any block size gives the same numbers)
