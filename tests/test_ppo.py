@@ -465,18 +465,20 @@ def test_other_sigma_modes_with_a_fixed_batch_sigma_equal_autograd(mode):
 
 
 def test_hand_written_gradients_train_the_same_run():
-    """Whole runs (rollouts, updates, evaluations) are identical with either backward."""
+    """Whole runs (rollouts, updates, evaluations) are identical with every backward (auto: the manual path
+    after its self-check passed)."""
     task = get_task("thesis/double_pendulum")
     out = []
-    for backward in ("autograd", "manual"):
+    for backward in ("autograd", "manual", "auto"):
         b = Budget(env_steps=6000, eval_every=3000, eval_episodes=1).bind(lambda s: task.make_env(s))
         log = RunLog(b, evaluator=lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, [EVAL_SEED_BASE]))
         ppo = PPO(task, b, 1, {**FAST, "lr": 1e-3}, log, backward=backward)
         pol = ppo.learn()
         ppo.close()
         out.append((pol.flat, [{k: v for k, v in r.items() if k != "wall_s"} for r in log.scalar_rows]))
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    assert out[0][1] == out[1][1] and len(out[0][1]) > 3
+    for other in out[1:]:
+        np.testing.assert_array_equal(out[0][0], other[0])
+        assert out[0][1] == other[1] and len(out[0][1]) > 3
 
 
 def test_learner_helpers_round_as_torch():
