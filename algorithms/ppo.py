@@ -78,8 +78,8 @@ from algorithms.base import BUDGET_TRUNCATED, Budget, Method, RunLog, TrainingDi
 from algorithms.metering import own_ends
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
 from algorithms.population_eval import episode_seed
-from algorithms.ppo_learner import (AutogradLearner, BatchTensors, check_backward, choose_learner, contiguous,
-                                    make_adam, value_forward)
+from algorithms.ppo_learner import (AutogradLearner, BatchTensors, Learner, check_backward, choose_learner,
+                                    contiguous, make_adam, value_forward)
 from algorithms.ppo_learner import ppo_clip_loss  # noqa: F401  (the loss, as tests and users import it from here)
 from algorithms.registry import register
 from algorithms.torch_private import torch_scope
@@ -638,7 +638,7 @@ class PPO:
         """V(s) on (B, in) tensors (:func:`algorithms.ppo_learner.value_forward`)."""
         return value_forward(self.torch, self._vw, x)
 
-    def _learner(self, sigma: float | None, policy: bool) -> Any:
+    def _learner(self, sigma: float | None, policy: bool) -> Learner:
         """The learner of one update: the manual fast path where it applies (FFNN, one constant ``sigma``;
         a policy step also only in decay mode: 'param' / 'network' steps train sigma parameters), else
         autograd."""

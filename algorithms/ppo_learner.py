@@ -61,6 +61,19 @@ class LearnerHost(Protocol):
     def _split_out(self, out: Any) -> tuple[Any, Any]: ...
 
 
+class Learner(Protocol):
+    """What :class:`algorithms.ppo.PPO` calls for one update (:class:`AutogradLearner`,
+    :class:`ManualFFNNLearner`)."""
+
+    name: str
+
+    def update(self, batch: Any, t: "BatchTensors", sigma: float | None, policy: bool) -> tuple[list, list]:
+        """Update the host's nets on ``batch`` (its tensors ``t``; ``sigma`` its one constant sigma or None;
+        ``policy`` False: the value net only); the per-minibatch value losses and (policy steps) stats rows
+        (policy loss, entropy, approximate KL, clip fraction), as tensors."""
+        ...
+
+
 @dataclasses.dataclass(frozen=True)
 class BatchTensors:
     """A batch's arrays as torch tensors in the learner's dtype, converted once per update."""
@@ -211,8 +224,7 @@ class AutogradLearner:
         self.host, self.torch, self.recurrent = host, host.torch, bool(recurrent)
 
     def update(self, batch: Any, t: BatchTensors, sigma: float | None, policy: bool) -> tuple[list, list]:
-        """One update of ``batch`` (``sigma``: its one constant sigma, or None): the value rows and (if
-        ``policy``) the policy stats rows, per minibatch, as tensors."""
+        """:meth:`Learner.update`: RNN policies by truncated BPTT, FFNN policies per minibatch slice."""
         if self.recurrent:
             return self._update_rnn(batch, t, sigma, policy)
         return self._update_ffnn(batch, t, sigma, policy)
