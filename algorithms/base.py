@@ -419,6 +419,11 @@ def merge_config(method: str, defaults: Mapping[str, Any], overrides: Mapping[st
 TrainFn = Callable[[Any, Budget, int, dict, RunLog], TrainedPolicy]
 
 
+def _no_config(task: Any) -> dict:
+    """The default ``Method.default_config``: no config keys."""
+    return {}
+
+
 @dataclasses.dataclass(frozen=True)
 class Method:
     """A registered method: its ``train`` and its defaults.
@@ -427,11 +432,13 @@ class Method:
     experiment overrides are merged on top. Keys not in the defaults are
     rejected (so typos fail before any compute), also when the defaults are
     empty, unless the method opts in with ``accepts_any_config=True``.
+    A method with a ``config_model`` (an :class:`algorithms.config.MethodConfig`
+    subclass) gets its defaults, value checks and docs from that model instead.
     """
 
     name: str
     train: TrainFn
-    default_config: Callable[[Any], dict] = lambda task: {}
+    default_config: Callable[[Any], dict] = _no_config
     description: str = ""
     #: Numbers-changing version of the method implementation (hashed into run ids).
     version: str = "0"
@@ -446,14 +453,24 @@ class Method:
     #: config cannot run within a cell's budget (``budget``: the spec's mapping with ``env_steps``,
     #: ``eval_every``, ...); called when an experiment is validated, for every cell a profile runs.
     check_budget: Callable[[Any, dict, Mapping[str, Any]], Any] | None = None
+    #: A typed config (:class:`algorithms.config.MethodConfig` subclass): its fields are the config keys,
+    #: with types, per-task defaults, bounds and docs. When set, ``default_config`` is the model's
+    #: ``defaults_for`` and every resolved config is validated by the model (then by ``check``, if any);
+    #: ``locobench methods --config NAME`` prints its fields.
+    config_model: Any = None
+
+    def __post_init__(self) -> None:
+        if self.config_model is not None and self.default_config is _no_config:
+            object.__setattr__(self, "default_config", self.config_model.defaults_for)
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
-        """The defaults for ``task`` with ``overrides`` merged on top, checked (``check``)."""
-        defaults = self.default_config(task)
-        if self.accepts_any_config:
-            cfg = {**defaults, **dict(overrides or {})}
+        """The defaults for ``task`` with ``overrides`` merged on top, checked (the model, ``check``)."""
+        if self.config_model is not None:
+            cfg = self.config_model.resolve(task, overrides, label=f"method {self.name!r}")
+        elif self.accepts_any_config:
+            cfg = {**self.default_config(task), **dict(overrides or {})}
         else:
-            cfg = merge_config(f"method {self.name!r}", defaults, overrides)
+            cfg = merge_config(f"method {self.name!r}", self.default_config(task), overrides)
         if self.check is not None:
             out = self.check(task, cfg)
             if isinstance(out, Mapping):  # a composed method fills in its parts' resolved configs

@@ -52,9 +52,10 @@ from typing import Any
 import numpy as np
 
 from algorithms import operators as ops
-from algorithms.base import Budget, BudgetError, Method, RunLog, TaskNotSupported, merge_config
+from algorithms.base import Budget, BudgetError, Method, RunLog
+from algorithms.ea_config import EAConfig
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
-from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
+from algorithms.policies import NetworkPolicy, PolicySpec
 from algorithms.population_eval import ChunkResult, PopulationEvaluator, episode_seed
 from algorithms.registry import register
 
@@ -64,48 +65,9 @@ VERSION = "3"  # 2: float32 inference in the population evaluation (config "prec
 
 
 def default_config(task: Any = None) -> dict:
-    """Appendix B values (identical for all four thesis tasks) plus our documented choices."""
-    return {
-        "population": 128,            # initial population (Xavier nets)
-        "max_niches": 100,
-        "r_merge": 3.0,
-        "r_niche": 4.0,
-        "merge_scale": 1.0,           # merge when d < merge_scale (r_merge_i + r_merge_j): 1 figure 2.4, 0.5 step 3's text
-        "split_size": 64,             # niches larger than this try a split (chosen)
-        "split_merge_factor": 0.5,    # merge radius of the two halves of a split (chosen)
-        "radius_growth": 0.01,        # r_niche, r_merge *= 1.01 per generation (chosen)
-        "p_mutation": 0.01,           # per gene
-        "sigma": 1.0,                 # initial creep mutation std (eq 2.4, appendix B "initial sigma_j")
-        "sigma_decay": 1.0,           # sigma_g = max(sigma * sigma_decay^g, sigma_min) (1.0: constant)
-        "sigma_min": 0.0,
-        "momentum_decay": 0.9,        # gamma of eq 2.5 (chosen)
-        "momentum_gain": 0.1,         # eta of eq 2.5 (chosen)
-        "momentum_max_frac": 0.1,     # |m| < momentum_max_frac * sigma (appendix B: sigma/10)
-        "p_crossover_niche": 0.6,
-        "p_crossover_between": 0.6,   # per (niche, random other niche) pair (chosen)
-        "n_random_niches": 1,         # other niches each niche crosses with per generation (chosen)
-        "p_crossover_global": 0.01,   # multi-parent children per individual
-        "tournament_niche": 8,
-        "tournament_global": 200,
-        "p_tour": 0.6,
-        "elitism": 4,                 # a niche's best never mutated
-        "n_parents": 4,               # multi-parent crossover
-        "replacement_start": 20,
-        "extinction_size": 10000,     # population cap
-        "safe_mutation": False,       # SM-G-SUM (eqs 2.6-2.9)
-        "sm_samples": 32,             # observations kept per individual for the sensitivity
-        "sm_stride": 10,              # FFNN: every sm_stride-th step; RNN: consecutive from the start
-        "sm_floor": 0.01,             # sensitivity floor (eq 2.8 never divides by ~0)
-        "policy": "ffnn",
-        "rnn_units": 16,
-        "precision": "float32",       # forward-pass dtype of the evaluation (genomes stay float64; chosen)
-        "hidden": [64, 64],           # hidden sizes for tasks without appendix B layers
-        "workers": None,              # evaluation processes (None = all cores)
-        "lockstep_batch": 48,         # individuals stepped together per worker (refilled as episodes end)
-        "episodes_per_eval": 1,
-        "reevaluate": True,           # re-evaluate unchanged survivors each generation (False: keep their fitness)
-        "max_generations": None,
-    }
+    """Appendix B values (identical for all four thesis tasks) plus our documented choices
+    (:class:`algorithms.ea_config.EAConfig`)."""
+    return EAConfig.defaults_for(task)
 
 
 # --- state and results ---------------------------------------------------------------
@@ -172,37 +134,8 @@ def best_policy(state: EAState) -> NetworkPolicy:
 # --- config ----------------------------------------------------------------------------
 
 def resolve_config(task: Any, config: dict | None) -> dict:
-    cfg = merge_config("ea", default_config(task), config)
-    checks = {"population": 2, "max_niches": 1, "tournament_niche": 1, "tournament_global": 1, "elitism": 0,
-              "n_parents": 1, "replacement_start": 1, "extinction_size": 2, "episodes_per_eval": 1,
-              "n_random_niches": 0, "split_size": 2, "lockstep_batch": 1, "rnn_units": 1, "sm_samples": 1, "sm_stride": 1}
-    for key, low in checks.items():
-        if int(cfg[key]) != cfg[key] or cfg[key] < low:
-            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be an integer >= {low}")
-    if not 0.0 < float(cfg["sigma_decay"]) <= 1.0 or float(cfg["sigma_min"]) < 0:
-        raise ValueError(f"ea: config 'sigma_decay'={cfg['sigma_decay']!r} must be in (0, 1] and "
-                         f"'sigma_min'={cfg['sigma_min']!r} >= 0")
-    for key in ("p_mutation", "p_crossover_niche", "p_crossover_between", "p_crossover_global", "p_tour",
-                "momentum_decay"):
-        if not 0.0 <= float(cfg[key]) <= 1.0:
-            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be in [0, 1]")
-    if float(cfg["momentum_decay"]) >= 1.0:
-        raise ValueError(f"ea: config 'momentum_decay'={cfg['momentum_decay']!r} must be in [0, 1)")
-    for key in ("r_merge", "r_niche", "sigma", "momentum_gain", "momentum_max_frac", "split_merge_factor", "merge_scale"):
-        if not float(cfg[key]) > 0:
-            raise ValueError(f"ea: config {key!r}={cfg[key]!r} must be > 0")
-    if cfg["population"] > cfg["extinction_size"]:
-        raise ValueError(f"ea: config 'population'={cfg['population']} exceeds 'extinction_size'="
-                         f"{cfg['extinction_size']}")
-    if cfg["policy"] not in ("ffnn", "rnn"):
-        raise ValueError(f"ea: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
-    if cfg["precision"] not in DTYPES:
-        raise ValueError(f"ea: config 'precision'={cfg['precision']!r} is not allowed; allowed values: {list(DTYPES)}")
-    if task is not None and task.body() is None:
-        from tasks.registry import list_tasks
-        raise TaskNotSupported(f"ea: task {task.name!r} has no Body; the EA's lockstep evaluation needs a "
-                               f"thesis task, one of {[t.name for t in list_tasks('thesis')]}")
-    return cfg
+    """Defaults with ``config`` on top; unknown keys, bad values and a task without a Body are refused."""
+    return EAConfig.resolve(task, config)
 
 
 def policy_spec(task: Any, cfg: dict) -> PolicySpec:
@@ -513,7 +446,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     return res.policy
 
 
-METHOD = register(Method(name="ea", train=train, default_config=default_config, check=resolve_config,
+METHOD = register(Method(name="ea", train=train, config_model=EAConfig,
                          check_budget=check_budget,
                          description="thesis EA: dynamic niches, directional/multi-parent crossover, "
                                      "creep mutation with momentum (algorithm 1)",

@@ -71,8 +71,9 @@ import numpy as np
 
 from algorithms import ea as ea_mod
 from algorithms import ppo as ppo_mod
-from algorithms.base import (VALIDATION_EPISODES_MAX, Budget, BudgetError, EvalResult, Method, RunLog,
-                             evaluate_policy, merge_config, training_seed, validation_seeds)
+from algorithms.base import (Budget, BudgetError, EvalResult, Method, RunLog, evaluate_policy, training_seed,
+                             validation_seeds)
+from algorithms.hybrid_config import CANDIDATE_BUDGETS, SELECTIONS, HybridConfig  # noqa: F401 (re-exported)
 from algorithms.policies import NetworkPolicy
 from algorithms.registry import register
 
@@ -80,42 +81,13 @@ VERSION = "2"
 #: The run-id version: the hybrid's own and those of the methods it composes.
 COMPOSED_VERSION = f"hybrid-{VERSION}+ea-{ea_mod.VERSION}+ppo-{ppo_mod.VERSION}"
 
-SELECTIONS = ("best_niches", "spread")
-CANDIDATE_BUDGETS = ("each", "shared")
-
-CONFIG_DOC: dict[str, str] = {
-    "candidate_budget": "'each': every candidate the same PPO budget (1 - ea_fraction) x budget / n_candidates "
-                        "(the thesis protocol); 'shared': candidates split what the EA phase leaves, one after another",
-    "ea_fraction": "share of the step budget for the EA phase and the validation episodes (0 < f < 1)",
-    "n_candidates": "candidates handed to PPO, each from a distinct niche (thesis: 5)",
-    "selection": "candidate rule: 'best_niches' (best individual of each of the K best niches) "
-                 "or 'spread' (K niches evenly spaced over the niche ranking)",
-    "validation_episodes": "deterministic episodes on validation seeds per candidate at hand-off and at the end "
-                           "(metered); the returned candidate is the best final validation return",
-    "burn_in_iterations": "value-only PPO batches before the policy is trained (appendix B: 1000)",
-    "burn_in_max_fraction": "cap on burn-in as a fraction of each candidate's PPO budget",
-    "burn_in_sigma": "exploration sigma during burn-in (raised, section 4.3)",
-    "ea": "EA config overrides (see the ea method); resolved in full into the hybrid's config",
-    "ppo": "PPO config overrides (see the ppo method; sigma_mode must keep sigma outside the network); "
-           "resolved in full into the hybrid's config",
-    "policy": "policy network: 'ffnn' or 'rnn' (applies to both phases)",
-}
+#: One line per config key (from the config model, :class:`algorithms.hybrid_config.HybridConfig`).
+CONFIG_DOC: dict[str, str] = {name: f.description or "" for name, f in HybridConfig.model_fields.items()}
 
 
 def default_config(task: Any) -> dict:
     """The hybrid's own defaults; ``ea`` and ``ppo`` hold overrides until :func:`resolve_config` fills them in."""
-    return {"candidate_budget": "each", "ea_fraction": 0.6, "n_candidates": 5, "selection": "best_niches",
-            "validation_episodes": 3, "burn_in_iterations": 1000, "burn_in_max_fraction": 0.25,
-            "burn_in_sigma": 0.8, "ea": {}, "ppo": {}, "policy": "ffnn"}
-
-
-def _sub_config(cfg: dict, key: str, fixed: dict) -> dict:
-    """The ``ea``/``ppo`` overrides with the hybrid's own settings; a conflicting ``policy`` is refused."""
-    sub = dict(cfg[key])
-    if "policy" in sub and sub["policy"] != cfg["policy"]:
-        raise ValueError(f"config '{key}.policy'={sub['policy']!r} differs from the hybrid's 'policy'="
-                         f"{cfg['policy']!r}; set 'policy' once, it applies to both phases")
-    return {**fixed, **sub, "policy": cfg["policy"]}
+    return HybridConfig.defaults_for(task)
 
 
 def resolve_config(task: Any, config: dict | None) -> dict:
@@ -123,37 +95,7 @@ def resolve_config(task: Any, config: dict | None) -> dict:
 
     Idempotent: resolving a resolved config gives it back (the runner re-resolves in the worker).
     """
-    cfg = merge_config("hybrid", default_config(task), config)
-    if cfg["candidate_budget"] not in CANDIDATE_BUDGETS:
-        raise ValueError(f"config 'candidate_budget'={cfg['candidate_budget']!r} is not allowed; "
-                         f"allowed values: {list(CANDIDATE_BUDGETS)}")
-    if not 0.0 < float(cfg["ea_fraction"]) < 1.0:
-        raise ValueError(f"config 'ea_fraction'={cfg['ea_fraction']!r} must lie in (0, 1)")
-    for key, hi in (("n_candidates", None), ("validation_episodes", VALIDATION_EPISODES_MAX)):
-        v = cfg[key]
-        if isinstance(v, bool) or int(v) != v or v < 1 or (hi is not None and v > hi):
-            raise ValueError(f"config {key!r}={v!r} must be an integer >= 1" + (f" and <= {hi}" if hi else ""))
-    if cfg["selection"] not in SELECTIONS:
-        raise ValueError(f"config 'selection'={cfg['selection']!r} is not allowed; allowed values: {list(SELECTIONS)}")
-    if int(cfg["burn_in_iterations"]) < 0:
-        raise ValueError(f"config 'burn_in_iterations'={cfg['burn_in_iterations']!r} must be >= 0")
-    if not 0.0 <= float(cfg["burn_in_max_fraction"]) < 1.0:
-        raise ValueError(f"config 'burn_in_max_fraction'={cfg['burn_in_max_fraction']!r} must lie in [0, 1)")
-    if not float(cfg["burn_in_sigma"]) > 0:
-        raise ValueError(f"config 'burn_in_sigma'={cfg['burn_in_sigma']!r} must be > 0")
-    for k in ("ea", "ppo"):
-        if not isinstance(cfg[k], Mapping):
-            raise ValueError(f"config {k!r}={cfg[k]!r} must be a mapping of {k} config overrides")
-    if cfg["policy"] not in ("ffnn", "rnn"):
-        raise ValueError(f"config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
-    if cfg["ppo"].get("sigma_mode", "decay") == "network":
-        raise ValueError("config 'ppo.sigma_mode'='network' is not allowed for the hybrid: the EA's networks "
-                         "output only means, sigma is handled outside (figure 2.8); allowed: ['decay', 'param']")
-    # the two phases' own checks (unknown keys, ranges, a task the EA cannot run), before any compute;
-    # float64 by default in both: the elites' measured fitness is exactly what PPO's float64 net starts from
-    cfg["ea"] = ea_mod.resolve_config(task, _sub_config(cfg, "ea", {"precision": "float64"}))
-    cfg["ppo"] = ppo_mod.resolve_config(task, _sub_config(cfg, "ppo", {"dtype": "float64"}))
-    return cfg
+    return HybridConfig.resolve(task, config)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -334,7 +276,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     return run_hybrid(task, budget, seed, config, log)[0]
 
 
-METHOD = register(Method(name="hybrid", train=train, default_config=default_config, check=resolve_config,
+METHOD = register(Method(name="hybrid", train=train, config_model=HybridConfig,
                          check_budget=check_budget,
                          description="thesis hybrid: EA, then PPO seeded from the best individuals of distinct "
                                      "niches after a value-only burn-in (algorithm 3); returns the candidate "

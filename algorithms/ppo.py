@@ -86,9 +86,10 @@ from typing import Any
 import numpy as np
 
 from algorithms.advantages import estimate
-from algorithms.base import BUDGET_TRUNCATED, Budget, Method, RunLog, TrainingDiverged, merge_config
+from algorithms.base import BUDGET_TRUNCATED, Budget, Method, RunLog, TrainingDiverged
 from algorithms.metering import own_ends
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
+from algorithms.ppo_config import SIGMA_MODES, PPOConfig  # noqa: F401 (SIGMA_MODES: re-exported)
 from algorithms.population_eval import episode_seed
 from algorithms.registry import register
 
@@ -112,98 +113,18 @@ def appendix_b_budget(task: str) -> int:
     iterations, trajectories, steps = APPENDIX_B[task]
     return iterations * trajectories * steps
 
-#: One line per config key (the CLI's --help and the docs read this).
-CONFIG_DOC: dict[str, str] = {
-    "policy": "policy network: 'ffnn' or 'rnn' (an Elman layer of rnn_units after the input)",
-    "rnn_units": "Elman recurrent units for policy 'rnn' (figure 6.2: 16)",
-    "layers": "policy layer sizes (inputs, hidden..., outputs); appendix B, or (obs, 64, 64, act) for reference tasks",
-    "lr": "Adam learning rate of policy and value net (appendix B: 1e-4 pendulum, 5e-5 others; 3e-4 reference tasks)",
-    "value_lr": "Adam learning rate of the value net; null = lr",
-    "adam_eps": "Adam epsilon (appendix B: 1e-6)",
-    "adam_betas": "Adam (beta1, beta2) (appendix B: 0.9, 0.999)",
-    "max_iterations": "PPO iterations at most, and the span of the sigma decay (appendix B PPO_max_iterations: "
-                      "5000 pendulum, 15000 walker2d, 12000 quadruped, 40000 humanoid; null = until the budget)",
-    "traj_per_batch": "trajectories per batch (appendix B: 16 pendulum, 32 others)",
-    "max_steps_per_batch": "also end a batch after this many env steps, cutting its episodes (null = no limit)",
-    "minibatch": "samples per minibatch (appendix B: 64)",
-    "epochs": "passes over each batch (appendix B: 1)",
-    "clip": "PPO clip epsilon (section 3.2.2; appendix B: 0.2)",
-    "gamma": "reward discount (appendix B: 0.995)",
-    "advantage": "advantage estimator: 'mc' (return-to-go minus V, section 2.3.3) or 'gae'",
-    "gae_lambda": "GAE lambda (advantage 'gae' only)",
-    "normalize_advantages": "normalise advantages to zero mean, unit variance per batch (section 2.3.3)",
-    "sigma_mode": "exploration sigma (section 2.3.4): 'decay', 'param' (learned, outside the net) or 'network'",
-    "sigma_start": "sigma at the start (decay schedule start; initial sigma for 'param' and 'network')",
-    "sigma_end": "sigma at the last iteration (decay mode)",
-    "sigma_min": "lowest sigma the 'network' mode can output",
-    "sigma_max": "highest sigma the 'network' mode can output",
-    "ent_coef": "entropy bonus weight in the policy loss (thesis: 0)",
-    "max_grad_norm": "clip each net's gradient norm to this (null = no clipping, the thesis)",
-    "bptt_len": "RNN only: truncated-BPTT chunk length in steps",
-    "n_envs": "rollout envs; null = traj_per_batch (one env per trajectory; never the host's core count). "
-              "Thesis tasks: the numbers do not depend on it",
-    "workers": "thesis tasks: processes stepping the vector env (null = its default); the numbers do not depend on it",
-    "subprocess_envs": "reference tasks: run the envs in subprocesses (the numbers do not depend on it)",
-    "dtype": "torch dtype of the nets and numpy dtype of rollout inference: 'float32' (fast) or 'float64' "
-             "(bit-matches the EA's float64 policy)",
-}
-
-SIGMA_MODES = ("decay", "param", "network")
+#: One line per config key (from the config model, :class:`algorithms.ppo_config.PPOConfig`).
+CONFIG_DOC: dict[str, str] = {name: f.description or "" for name, f in PPOConfig.model_fields.items()}
 
 
 def default_config(task: Any) -> dict:
     """Appendix B defaults for thesis tasks; documented choices for reference tasks."""
-    thesis = getattr(task, "layers", None) is not None
-    pendulum = "double_pendulum" in str(getattr(task, "name", ""))
-    layers = list(task.layers) if thesis else [int(task.obs_dim), 64, 64, int(task.act_dim)]
-    return {
-        "policy": "ffnn", "rnn_units": 16, "layers": layers,
-        # Reference tasks: 3e-4 (the common PPO rate for 64x64 nets, RL Zoo / SB3).
-        "lr": 1e-4 if pendulum else (5e-5 if thesis else 3e-4), "value_lr": None,
-        "adam_eps": 1e-6, "adam_betas": [0.9, 0.999],
-        "max_iterations": MAX_ITERATIONS.get(str(getattr(task, "name", ""))),
-        "traj_per_batch": APPENDIX_B[str(task.name)][1] if str(getattr(task, "name", "")) in APPENDIX_B else 32,
-        # Reference tasks: cap a batch at 4096 steps (32 x 1000-step episodes would be 32k).
-        "max_steps_per_batch": None if thesis else 4096,
-        "minibatch": 64, "epochs": 1, "clip": 0.2, "gamma": 0.995,
-        "advantage": "mc", "gae_lambda": 0.95, "normalize_advantages": True,
-        "sigma_mode": "decay", "sigma_start": 0.5, "sigma_end": 0.2, "sigma_min": 0.05, "sigma_max": 1.0,
-        "ent_coef": 0.0, "max_grad_norm": None, "bptt_len": 16,
-        "n_envs": None, "workers": None, "subprocess_envs": False, "dtype": "float32",
-    }
+    return PPOConfig.defaults_for(task)
 
 
 def resolve_config(task: Any, config: dict | None) -> dict:
     """Defaults for ``task`` with ``config`` on top; unknown keys and bad values are refused."""
-    cfg = merge_config("ppo", default_config(task), config)
-    if cfg["sigma_mode"] not in SIGMA_MODES:
-        raise ValueError(f"config 'sigma_mode'={cfg['sigma_mode']!r} is not allowed; allowed values: {list(SIGMA_MODES)}")
-    if cfg["advantage"] not in ("mc", "gae"):
-        raise ValueError(f"config 'advantage'={cfg['advantage']!r} is not allowed; allowed values: ['mc', 'gae']")
-    if cfg["dtype"] not in ("float32", "float64"):
-        raise ValueError(f"config 'dtype'={cfg['dtype']!r} is not allowed; allowed values: ['float32', 'float64']")
-    for k in ("traj_per_batch", "minibatch", "epochs", "bptt_len"):
-        if not _is_int(cfg[k]) or int(cfg[k]) < 1:
-            raise ValueError(f"config {k!r}={cfg[k]!r} must be an integer >= 1")
-    for k in ("n_envs", "workers", "max_iterations", "max_steps_per_batch"):
-        if cfg[k] is not None and (not _is_int(cfg[k]) or int(cfg[k]) < 1):
-            raise ValueError(f"config {k!r}={cfg[k]!r} must be null or an integer >= 1")
-    for k in ("sigma_start", "sigma_end", "sigma_min", "sigma_max"):
-        if not cfg[k] > 0:
-            raise ValueError(f"config {k!r}={cfg[k]!r} must be > 0")
-    if not cfg["sigma_min"] < cfg["sigma_max"]:
-        raise ValueError(f"config 'sigma_min'={cfg['sigma_min']} must be < 'sigma_max'={cfg['sigma_max']}")
-    if cfg["sigma_mode"] == "network" and not cfg["sigma_min"] < cfg["sigma_start"] < cfg["sigma_max"]:
-        raise ValueError(f"config 'sigma_start'={cfg['sigma_start']} must lie in (sigma_min, sigma_max) "
-                         "for sigma_mode 'network'")
-    if int(cfg["layers"][0]) != int(task.obs_dim) or int(cfg["layers"][-1]) != int(task.act_dim):
-        raise ValueError(f"config 'layers'={cfg['layers']!r} must start with obs_dim={task.obs_dim} "
-                         f"and end with act_dim={task.act_dim}")
-    return cfg
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+    return PPOConfig.resolve(task, config)
 
 
 @dataclasses.dataclass
@@ -1096,6 +1017,6 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
         ppo.close()
 
 
-METHOD = register(Method(name="ppo", train=train, default_config=default_config, check=resolve_config,
+METHOD = register(Method(name="ppo", train=train, config_model=PPOConfig,
                          description="PPO as in the thesis (algorithm 2, appendix B; clip 0.2, MC advantages, "
                                      "sigma decay 0.5 -> 0.2)", version=VERSION))

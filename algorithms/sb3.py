@@ -33,63 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from algorithms.base import Budget, BudgetError, Method, RunLog, merge_config
+from algorithms.base import Budget, BudgetError, Method, RunLog
 from algorithms.registry import register
+from algorithms.sb3_config import MODELS
 
 VERSION = "2"  # 2: hard budget (PPO whole rollouts that fit; SAC/TD3 never past it)
 
-CONFIG_DOC: dict[str, str] = {
-    "policy": "network kind; SB3 baselines support 'ffnn' only (MlpPolicy)",
-    "net_arch": "hidden layer sizes of the actor and critic MLPs",
-    "n_envs": "parallel training envs",
-    "subprocess_envs": "run envs in subprocesses (null = when n_envs > 1 and > 1 core)",
-    "normalize": "PPO: VecNormalize observations and rewards (RL Zoo MuJoCo); the policy carries the obs stats",
-    "learning_rate": "Adam learning rate",
-    "gamma": "discount",
-    "batch_size": "minibatch size",
-    "n_steps": "PPO: steps per env per rollout",
-    "n_epochs": "PPO: passes over each rollout",
-    "gae_lambda": "PPO: GAE lambda",
-    "clip_range": "PPO: clip epsilon",
-    "ent_coef": "entropy coefficient (SAC: 'auto' = learned temperature)",
-    "vf_coef": "PPO: value loss weight",
-    "max_grad_norm": "PPO: gradient norm clip",
-    "learning_starts": "SAC/TD3: random steps before learning (capped at 10% of the budget)",
-    "buffer_size": "SAC/TD3: replay buffer size",
-    "tau": "SAC/TD3: target network soft-update rate",
-    "train_freq": "SAC/TD3: env steps between updates",
-    "gradient_steps": "SAC/TD3: gradient steps per update",
-    "action_noise_std": "TD3: std of the Gaussian exploration noise (action units)",
-    "policy_delay": "TD3: critic updates per actor update",
-}
-
-
-def _common(task: Any) -> dict:
-    return {"policy": "ffnn", "n_envs": 1, "subprocess_envs": None}
-
-
-def ppo_defaults(task: Any) -> dict:
-    """RL Zoo / SB3 MuJoCo PPO defaults."""
-    return {**_common(task), "net_arch": [64, 64], "normalize": True, "learning_rate": 3e-4, "gamma": 0.99,
-            "batch_size": 64, "n_steps": 2048, "n_epochs": 10, "gae_lambda": 0.95, "clip_range": 0.2,
-            "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
-
-
-def sac_defaults(task: Any) -> dict:
-    """RL Zoo MuJoCo SAC defaults."""
-    return {**_common(task), "net_arch": [256, 256], "learning_rate": 3e-4, "gamma": 0.99, "batch_size": 256,
-            "learning_starts": 10_000, "buffer_size": 1_000_000, "tau": 0.005, "train_freq": 1,
-            "gradient_steps": 1, "ent_coef": "auto"}
-
-
-def td3_defaults(task: Any) -> dict:
-    """RL Zoo MuJoCo TD3 defaults."""
-    return {**_common(task), "net_arch": [400, 300], "learning_rate": 1e-3, "gamma": 0.99, "batch_size": 256,
-            "learning_starts": 10_000, "buffer_size": 1_000_000, "tau": 0.005, "train_freq": 1,
-            "gradient_steps": 1, "action_noise_std": 0.1, "policy_delay": 2}
-
-
-_DEFAULTS = {"ppo": ppo_defaults, "sac": sac_defaults, "td3": td3_defaults}
+#: One line per config key of any of the three (from the config models, :mod:`algorithms.sb3_config`).
+CONFIG_DOC: dict[str, str] = {name: f.description or "" for model in MODELS.values()
+                              for name, f in model.model_fields.items()}
 _SPECIAL = ("policy", "n_envs", "subprocess_envs", "net_arch", "normalize", "action_noise_std")
 
 
@@ -129,12 +81,8 @@ class SB3Policy:
 
 
 def _resolve(kind: str, task: Any, config: dict | None) -> dict:
-    cfg = merge_config(f"sb3_{kind}", _DEFAULTS[kind](task), config)
-    if cfg["policy"] != "ffnn":
-        raise ValueError(f"config 'policy'={cfg['policy']!r} is not allowed for sb3_{kind}; allowed values: ['ffnn']")
-    if int(cfg["n_envs"]) < 1:
-        raise ValueError(f"config 'n_envs'={cfg['n_envs']!r} must be >= 1")
-    return cfg
+    """``sb3_<kind>``'s defaults with ``config`` on top, checked by its config model."""
+    return MODELS[kind].resolve(task, config)
 
 
 def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
@@ -240,8 +188,8 @@ def _method(kind: str, desc: str) -> Method:
     def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
         return _train(kind, task, budget, seed, config, log)
     train.__doc__ = desc
-    return register(Method(name=f"sb3_{kind}", train=train, default_config=_DEFAULTS[kind], description=desc,
-                           version=VERSION, check=lambda task, cfg: _resolve(kind, task, cfg)))
+    return register(Method(name=f"sb3_{kind}", train=train, config_model=MODELS[kind], description=desc,
+                           version=VERSION))
 
 
 SB3_PPO = _method("ppo", "Stable-Baselines3 PPO, RL Zoo MuJoCo defaults")
