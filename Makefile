@@ -12,7 +12,7 @@ RESULTS ?= results
 JOBS ?=
 export MUJOCO_GL ?= egl
 
-.PHONY: install lock test test-slow reproduce report perf clean-venv web-assets report-assets
+.PHONY: install lock test test-slow reproduce report perf clean-venv web-assets report-assets methods-doc
 
 install: $(STAMP)
 
@@ -55,6 +55,10 @@ report: install report-assets
 perf: install
 	$(VENV)/bin/locobench perf ea --task thesis/walker2d --json
 	$(VENV)/bin/locobench perf ppo --task gym/Walker2d-v5 --json
+
+# docs/METHODS.md: the method-config tables, generated from the config models (tests/test_config.py checks it).
+methods-doc: install
+	$(PY) -m algorithms.config > docs/METHODS.md
 
 clean-venv:
 	rm -rf $(VENV)

@@ -27,7 +27,7 @@ import annotated_types as at
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
 
 __all__ = ["MethodConfig", "Int", "Float", "Bool", "per_task", "field_rows", "markdown_table",
-           "methods_markdown", "PER_TASK"]
+           "methods_markdown", "show", "PER_TASK"]
 
 #: ``json_schema_extra`` key of a field whose default depends on the task (the note says how).
 PER_TASK = "per_task"
@@ -127,10 +127,12 @@ def _union_args(tp: Any) -> tuple[list, bool]:
 
 
 def choices(tp: Any) -> list | None:
-    """The ``Literal`` values of a field type (None when it is not a choice)."""
+    """The values of a field type that is a ``Literal`` (or null or one); None for any other type."""
     args, _ = _union_args(_strip(tp)[0])
-    lits = [v for a in args if typing.get_origin(_strip(a)[0]) is Literal for v in typing.get_args(_strip(a)[0])]
-    return lits or None
+    inner = [_strip(a)[0] for a in args]
+    if not inner or any(typing.get_origin(a) is not Literal for a in inner):
+        return None
+    return [v for a in inner for v in typing.get_args(a)]
 
 
 def _items(tp: Any) -> list:
@@ -140,14 +142,16 @@ def _items(tp: Any) -> list:
 
 def type_name(tp: Any) -> str:
     """A short reader's name of a field type: ``integer``, ``null or number``, ``list of integers``, ``2 numbers``."""
+    if choices(tp) is not None:
+        return "choice"
     args, nullable = _union_args(_strip(tp)[0])
     return " or ".join((["null"] if nullable else []) + [_one_type_name(_strip(a)[0]) for a in args])
 
 
 def _one_type_name(tp: Any) -> str:
     origin = typing.get_origin(tp)
-    if origin is Literal:
-        return "choice"
+    if origin is Literal:  # one member of a union with other types
+        return " or ".join(repr(v) for v in typing.get_args(tp))
     if origin in (list, tuple):
         items = _items(tp)
         what = _one_type_name(_strip(items[0])[0]) if items else "value"
@@ -167,11 +171,11 @@ def _bound_texts(meta: list) -> list[str]:
 
 def bounds(field: Any) -> str:
     """The field's bounds as text: numeric, length, per item (``'> 0 and < 1'``, ``'at least 2 items, each >= 1'``)."""
-    meta = list(field.metadata) + _strip(field.annotation)[1]
+    args, _ = _union_args(_strip(field.annotation)[0])
+    meta = list(field.metadata) + _strip(field.annotation)[1] + [m for a in args for m in _strip(a)[1]]
     parts = [" and ".join(_bound_texts(meta))]
     parts += [f"at least {m.min_length} items" for m in meta if isinstance(m, at.MinLen)]
     parts += [f"at most {m.max_length} items" for m in meta if isinstance(m, at.MaxLen)]
-    args, _ = _union_args(_strip(field.annotation)[0])
     items = [i for a in args if typing.get_origin(a) in (list, tuple) for i in _items(a)]
     each = sorted({b for i in items for b in _bound_texts(_strip(i)[1])}, key=lambda b: b[0] != ">")
     parts.append("each " + " and ".join(each) if each else "")
@@ -186,7 +190,7 @@ def allowed_text(field: Any) -> str:
         return f"one of {lits + [None] if nullable else lits}"
     args, nullable = _union_args(_strip(field.annotation)[0])
     names = [_one_type_name(_strip(a)[0]) for a in args]
-    what = " or ".join(n if n[0].isdigit() else ("an " if n[0] in "aeiou" else "a ") + n for n in names)
+    what = " or ".join(n if n[0] in "0123456789'" else ("an " if n[0] in "aeiou" else "a ") + n for n in names)
     b = bounds(field).replace("at least", "with at least", 1)
     return ("null or " if nullable else "") + what + (" " + b if b else "")
 
@@ -215,7 +219,8 @@ def problems(model: type[MethodConfig], err: ValidationError, label: str, cfg: M
 
 # -- docs: field rows, markdown tables --------------------------------------------------------------
 
-def _show(v: Any) -> str:
+def show(v: Any) -> str:
+    """A value as a config file writes it (null, true, quoted strings)."""
     if v is None:
         return "null"
     if isinstance(v, bool):
@@ -230,13 +235,13 @@ def field_rows(model: type[MethodConfig], task: Any = None) -> list[dict]:
     for name, f in model.model_fields.items():
         note = (f.json_schema_extra or {}).get(PER_TASK) if isinstance(f.json_schema_extra, dict) else None
         if task is not None:
-            default = _show(task_vals[name])
+            default = show(task_vals[name])
         elif note:
             default = f"per task: {note}"
         else:
-            default = _show(f.get_default(call_default_factory=True))
+            default = show(f.get_default(call_default_factory=True))
         lits = choices(f.annotation)
-        allowed = ", ".join(_show(v) for v in lits) if lits is not None else bounds(f)
+        allowed = ", ".join(show(v) for v in lits) if lits is not None else bounds(f)
         rows.append({"key": name, "type": type_name(f.annotation), "default": default,
                      "allowed": allowed, "doc": f.description or ""})
     return rows
