@@ -8,25 +8,42 @@ is an :class:`algorithms.policies.NetworkPolicy` (saved as plain arrays).
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from pydantic import Field
 
 from algorithms.base import Method, TrainingDiverged
+from algorithms.config import Float, Int, MethodConfig
 from algorithms.policies import NetworkPolicy, PolicySpec
 
 __version__ = "0.1.0"
 
 
+class CEMConfig(MethodConfig):
+    """The config keys an experiment's ``config:`` may set (and only these): type, default, bounds, doc.
+
+    locobench validates every experiment against this model before any compute, and
+    ``locobench methods --config cem`` prints it.
+    """
+
+    method = "cem"
+
+    policy: Literal["ffnn", "rnn"] = Field("ffnn", description="policy network: 'ffnn' or 'rnn' (an Elman layer "
+                                           "of rnn_units tanh units)")
+    rnn_units: Int = Field(16, ge=1, description="Elman recurrent units for policy 'rnn'")
+    hidden: list[Int] = Field([32, 16], description="hidden sizes, used only when the task has no appendix B "
+                              "layer sizes")
+    population: Int = Field(16, ge=2, description="candidate parameter vectors per generation")
+    elite_frac: Float = Field(0.25, gt=0, le=1, description="fraction of the population the next distribution "
+                              "is fit to")
+    init_std: Float = Field(0.5, gt=0, description="initial per-parameter standard deviation")
+    extra_std: Float = Field(0.02, ge=0, description="added to the elite std each generation (keeps exploring)")
+
+
 def default_config(task) -> dict:
-    """Defaults; an experiment's ``config:`` may override any of these keys (and only these)."""
-    return {
-        "policy": "ffnn",          # ffnn | rnn (an Elman layer of rnn_units tanh units)
-        "rnn_units": 16,
-        "hidden": [32, 16],        # used only when the task has no appendix B layer sizes
-        "population": 16,          # candidate parameter vectors per generation
-        "elite_frac": 0.25,        # fraction of the population the next distribution is fit to
-        "init_std": 0.5,           # initial per-parameter standard deviation
-        "extra_std": 0.02,         # added to the elite std each generation (keeps exploring)
-    }
+    """The defaults (from :class:`CEMConfig`)."""
+    return CEMConfig.defaults_for(task)
 
 
 def _episode(env, policy: NetworkPolicy, seed: int, budget) -> float:
@@ -76,16 +93,6 @@ def train(task, budget, seed: int, config: dict, log) -> NetworkPolicy:
     return NetworkPolicy(spec, mean, meta={"generations": generation})
 
 
-def check(task, cfg: dict) -> None:
-    """Value ranges, checked when an experiment is validated (before any compute)."""
-    if int(cfg["population"]) != cfg["population"] or cfg["population"] < 2:
-        raise ValueError(f"cem: config 'population'={cfg['population']!r} must be an integer >= 2")
-    if not 0.0 < float(cfg["elite_frac"]) <= 1.0:
-        raise ValueError(f"cem: config 'elite_frac'={cfg['elite_frac']!r} must lie in (0, 1]")
-    if cfg["policy"] not in ("ffnn", "rnn"):
-        raise ValueError(f"cem: config 'policy'={cfg['policy']!r} is not allowed; allowed values: ['ffnn', 'rnn']")
-
-
-METHOD = Method(name="cem", train=train, default_config=default_config, check=check,
+METHOD = Method(name="cem", train=train, config_model=CEMConfig,
                 description="cross-entropy method on the policy's flat parameters (example plugin)",
                 version=__version__)
