@@ -26,6 +26,8 @@ from typing import Annotated, Any, ClassVar, Literal, Mapping
 import annotated_types as at
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
 
+from algorithms.base import merge_config
+
 __all__ = ["MethodConfig", "Int", "Float", "Bool", "per_task", "field_rows", "markdown_table",
            "methods_markdown", "show", "PER_TASK"]
 
@@ -57,10 +59,10 @@ def per_task(note: str, default: Any = None, **kw: Any) -> Any:
 class MethodConfig(BaseModel):
     """Base of a method's config model: fields in the order of the resolved mapping."""
 
-    model_config = ConfigDict(extra="forbid", frozen=False)
+    model_config = ConfigDict(extra="forbid")
 
     #: The method's name in messages ("ppo: config 'lr'=...").
-    method: ClassVar[str] = "method"
+    method_name: ClassVar[str] = "method"
 
     @classmethod
     def task_defaults(cls, task: Any) -> dict:
@@ -71,7 +73,11 @@ class MethodConfig(BaseModel):
     def defaults_for(cls, task: Any) -> dict:
         """Every key's default for ``task`` (a fresh mapping; lists copied)."""
         out = {name: _copy(f.get_default(call_default_factory=True)) for name, f in cls.model_fields.items()}
-        out.update(cls.task_defaults(task))
+        per = cls.task_defaults(task)
+        unknown = set(per) - set(out)
+        if unknown:
+            raise TypeError(f"{cls.__name__}.task_defaults returned keys that are not fields: {sorted(unknown)}")
+        out.update(per)
         return out
 
     @classmethod
@@ -83,20 +89,13 @@ class MethodConfig(BaseModel):
     @classmethod
     def resolve(cls, task: Any, overrides: Mapping[str, Any] | None, label: str | None = None) -> dict:
         """The defaults for ``task`` with ``overrides`` on top, checked; the merged mapping as written."""
-        from algorithms.base import merge_config
-
-        label = label or cls.method
+        label = label or cls.method_name
         cfg = merge_config(label, cls.defaults_for(task), overrides)
         try:
             cls.model_validate(cfg, context={"task": task})
         except ValidationError as e:
             raise ValueError("; ".join(problems(cls, e, label, cfg))) from None
         return cls.finish(task, cfg)
-
-    @classmethod
-    def check(cls, task: Any, cfg: Mapping[str, Any], label: str | None = None) -> dict:
-        """``Method.check`` for a merged config: the same checks as :meth:`resolve`."""
-        return cls.resolve(task, cfg, label)
 
 
 def _copy(v: Any) -> Any:

@@ -14,7 +14,7 @@ _Prob = dict(ge=0, le=1)
 class EAConfig(MethodConfig):
     """The thesis EA (algorithm 1) with dynamic niches; every key the same default on every task."""
 
-    method = "ea"
+    method_name = "ea"
 
     population: Int = Field(128, ge=2, description="initial population (Xavier nets); at most extinction_size")
     max_niches: Int = Field(100, ge=1, description="niches at most (generation 0 clusters into this many)")

@@ -21,7 +21,7 @@ PPO_FIXED = {"dtype": "float64"}
 class HybridConfig(MethodConfig):
     """The hybrid (algorithm 3): EA phase, candidates from distinct niches, PPO on each."""
 
-    method = "hybrid"
+    method_name = "hybrid"
 
     candidate_budget: Literal[CANDIDATE_BUDGETS] = Field(
         "each", description="'each': every candidate the same PPO budget (1 - ea_fraction) x budget / n_candidates "

@@ -25,7 +25,7 @@ _Beta = Annotated[Float, Field(ge=0, lt=1)]
 class PPOConfig(MethodConfig):
     """PPO (algorithm 2, appendix B)."""
 
-    method = "ppo"
+    method_name = "ppo"
 
     policy: Literal["ffnn", "rnn"] = Field("ffnn", description="policy network: 'ffnn' or 'rnn' (an Elman layer of "
                                            "rnn_units after the input)")

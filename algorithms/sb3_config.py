@@ -30,7 +30,7 @@ class SB3Config(MethodConfig):
 class SB3PPOConfig(SB3Config):
     """SB3 PPO: n_steps 2048, batch 64, 10 epochs, gae 0.95, gamma 0.99, lr 3e-4, clip 0.2, VecNormalize."""
 
-    method = "sb3_ppo"
+    method_name = "sb3_ppo"
 
     net_arch: list[_Pos] = Field([64, 64], description="hidden layer sizes of the actor and critic MLPs")
     normalize: Bool = Field(True, description="VecNormalize observations and rewards (RL Zoo MuJoCo); the policy "
@@ -65,7 +65,7 @@ class _OffPolicy(SB3Config):
 class SB3SACConfig(_OffPolicy):
     """SB3 SAC: learning_starts 10000, batch 256, buffer 1e6, auto entropy."""
 
-    method = "sb3_sac"
+    method_name = "sb3_sac"
 
     net_arch: list[_Pos] = Field([256, 256], description="hidden layer sizes of the actor and critic MLPs")
     ent_coef: Literal["auto"] | Annotated[Float, Field(ge=0)] = Field("auto", description="entropy coefficient "
@@ -75,7 +75,7 @@ class SB3SACConfig(_OffPolicy):
 class SB3TD3Config(_OffPolicy):
     """SB3 TD3: learning_starts 10000, Gaussian action noise 0.1, net [400, 300], lr 1e-3, batch 256."""
 
-    method = "sb3_td3"
+    method_name = "sb3_td3"
 
     net_arch: list[_Pos] = Field([400, 300], description="hidden layer sizes of the actor and critic MLPs")
     learning_rate: Float = Field(1e-3, gt=0, description="Adam learning rate")

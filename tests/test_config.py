@@ -184,7 +184,7 @@ def _cases():
         defaults = model.defaults_for(PENDULUM)
         for name in model.model_fields:
             for bad, text in _violations(model, name, defaults[name]):
-                yield pytest.param(model, name, bad, text, id=f"{model.method}.{name}={bad!r}")
+                yield pytest.param(model, name, bad, text, id=f"{model.method_name}.{name}={bad!r}")
 
 
 @pytest.mark.parametrize("model, name, bad, text", list(_cases()))
@@ -197,11 +197,11 @@ def test_every_bound_is_refused_naming_field_value_and_bound(model, name, bad, t
 
 def test_every_numeric_field_has_a_bound_case():
     """The generated cases cover each bounded field (a field whose bounds the generator missed fails here)."""
-    covered = {(m.method, n) for m, n, _, _ in (p.values for p in _cases())}
+    covered = {(m.method_name, n) for m, n, _, _ in (p.values for p in _cases())}
     for model in _models():
         for name, f in model.model_fields.items():
             if C.bounds(f) or C.choices(f.annotation) is not None:
-                assert (model.method, name) in covered
+                assert (model.method_name, name) in covered
 
 
 def test_unknown_key_is_refused_naming_every_allowed_key():
@@ -262,7 +262,7 @@ def test_ea_refuses_a_task_without_a_body():
 class StepConfig(C.MethodConfig):
     """A plugin's typed config."""
 
-    method = "stepper"
+    method_name = "stepper"
     step: C.Float = Field(0.1, gt=0, description="step size")
     width: C.Int = C.per_task("the task's act_dim", 1, ge=1, description="actions per step")
 

@@ -27,7 +27,7 @@ class CEMConfig(MethodConfig):
     ``locobench methods --config cem`` prints it.
     """
 
-    method = "cem"
+    method_name = "cem"
 
     policy: Literal["ffnn", "rnn"] = Field("ffnn", description="policy network: 'ffnn' or 'rnn' (an Elman layer "
                                            "of rnn_units tanh units)")
