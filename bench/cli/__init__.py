@@ -23,7 +23,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("bench.cli.compare_cli", "does a new run agree with a reference folder? claim by claim, cell by cell"),
     "perf": ("bench.perf.perf", "throughput benchmarks against a baseline measured in the same run"),
     "tasks": ("bench.cli.tasks_cli", "list the registered tasks with their sizes"),
-    "methods": ("bench.cli.methods_cli", "list the registered methods, plugins included"),
+    "methods": ("bench.cli.methods_cli",
+                "list the registered methods, plugins included (--config NAME: one method's config keys)"),
 }
 
 
