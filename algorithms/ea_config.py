@@ -8,6 +8,7 @@ from pydantic import Field, model_validator
 from algorithms.config import Bool, Float, Int, MethodConfig
 from algorithms.policies import DTYPES
 
+#: Bounds of a probability.
 _Prob = dict(ge=0, le=1)
 
 
@@ -18,8 +19,8 @@ class EAConfig(MethodConfig):
 
     population: Int = Field(128, ge=2, description="initial population (Xavier nets); at most extinction_size")
     max_niches: Int = Field(100, ge=1, description="niches at most (generation 0 clusters into this many)")
-    r_merge: Float = Field(3.0, gt=0, description="initial merge radius of a niche (appendix B)")
-    r_niche: Float = Field(4.0, gt=0, description="initial niche radius (appendix B)")
+    r_merge: Float = Field(3.0, gt=0, description="initial merge radius of a niche")
+    r_niche: Float = Field(4.0, gt=0, description="initial niche radius")
     merge_scale: Float = Field(1.0, gt=0, description="merge when d < merge_scale (r_merge_i + r_merge_j): 1 as in "
                                "figure 2.4, 0.5 as in step 3's text")
     split_size: Int = Field(64, ge=2, description="niches larger than this try a split (chosen)")
@@ -35,14 +36,15 @@ class EAConfig(MethodConfig):
     momentum_gain: Float = Field(0.1, gt=0, description="eta of eq 2.5 (chosen)")
     momentum_max_frac: Float = Field(0.1, gt=0, description="|m| < momentum_max_frac * sigma (appendix B: sigma/10)")
     p_crossover_niche: Float = Field(0.6, **_Prob, description="probability of a child per crossover trial inside "
-                                     "a niche (appendix B)")
+                                     "a niche")
     p_crossover_between: Float = Field(0.6, **_Prob, description="crossover probability per (niche, random other "
                                        "niche) pair (chosen)")
     n_random_niches: Int = Field(1, ge=0, description="other niches each niche crosses with per generation (chosen)")
     p_crossover_global: Float = Field(0.01, **_Prob, description="multi-parent children per individual")
     tournament_niche: Int = Field(8, ge=1, description="tournament size inside a niche")
     tournament_global: Int = Field(200, ge=1, description="tournament size of the multi-parent crossover")
-    p_tour: Float = Field(0.6, **_Prob, description="tournament selection: the best entrant wins with p_tour, else the next with p_tour, ...")
+    p_tour: Float = Field(0.6, **_Prob, description="tournament selection: the best entrant wins with p_tour, "
+                          "else the next with p_tour, ...")
     elitism: Int = Field(4, ge=0, description="a niche's best that are never mutated")
     n_parents: Int = Field(4, ge=1, description="parents of a multi-parent crossover")
     replacement_start: Int = Field(20, ge=1, description="rank from which rank-linear replacement kills")

@@ -290,7 +290,8 @@ def test_plugin_config_model_gives_defaults_checks_and_docs(capsys):
     with pytest.raises(KeyError, match=r"unknown config key 'stepp'; allowed keys: \['step', 'width'\]"):
         TYPED.resolve_config(walker, {"stepp": 1})
     renamed = load_path("tests.test_config:TYPED", name="other")  # registered under another name: same model
-    assert renamed.config_model.__qualname__ == "StepConfig" and renamed.default_config(walker) == {"step": 0.1, "width": 6}
+    assert renamed.config_model.__qualname__ == "StepConfig"
+    assert renamed.default_config(walker) == {"step": 0.1, "width": 6}
     assert main(["methods", "--config", "tests.test_config:TYPED"]) == 0
     out = capsys.readouterr().out
     assert "step (number) = 0.1  [> 0]" in out and "width (integer) = per task: the task's act_dim  [>= 1]" in out
