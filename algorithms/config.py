@@ -21,15 +21,33 @@ from __future__ import annotations
 
 import types
 import typing
-from typing import Annotated, Any, ClassVar, Literal, Mapping
+from collections.abc import Mapping
+from typing import Annotated, Any, ClassVar, Literal
 
 import annotated_types as at
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+)
 
 from algorithms.base import merge_config
 
-__all__ = ["MethodConfig", "Int", "Float", "Bool", "per_task", "field_rows", "markdown_table",
-           "methods_markdown", "show", "PER_TASK"]
+__all__ = [
+    "PER_TASK",
+    "Bool",
+    "Float",
+    "Int",
+    "MethodConfig",
+    "field_rows",
+    "markdown_table",
+    "methods_markdown",
+    "per_task",
+    "show",
+]
 
 #: ``json_schema_extra`` key of a field whose default depends on the task (the note says how).
 PER_TASK = "per_task"

@@ -9,7 +9,7 @@ from algorithms.config import Bool, Float, Int, MethodConfig
 from algorithms.policies import DTYPES
 
 #: Bounds of a probability.
-_Prob = dict(ge=0, le=1)
+_Prob = {"ge": 0, "le": 1}
 
 
 class EAConfig(MethodConfig):
@@ -70,7 +70,7 @@ class EAConfig(MethodConfig):
     max_generations: Int | None = Field(None, ge=1, description="generations at most (null = until the budget)")
 
     @model_validator(mode="after")
-    def _population_fits(self) -> "EAConfig":
+    def _population_fits(self) -> EAConfig:
         if self.population > self.extinction_size:
             raise ValueError(f"config 'population'={self.population} exceeds 'extinction_size'="
                              f"{self.extinction_size}")

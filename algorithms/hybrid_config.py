@@ -51,14 +51,14 @@ class HybridConfig(MethodConfig):
                                            "phases)")
 
     @model_validator(mode="after")
-    def _sigma_outside_the_network(self) -> "HybridConfig":
+    def _sigma_outside_the_network(self) -> HybridConfig:
         if self.ppo.get("sigma_mode", "decay") == "network":
             raise ValueError("config 'ppo.sigma_mode'='network' is not allowed for the hybrid: the EA's networks "
                              "output only means, sigma is handled outside (figure 2.8); allowed: ['decay', 'param']")
         return self
 
     @model_validator(mode="after")
-    def _one_policy(self) -> "HybridConfig":
+    def _one_policy(self) -> HybridConfig:
         for key, sub in (("ea", self.ea), ("ppo", self.ppo)):
             if "policy" in sub and sub["policy"] != self.policy:
                 raise ValueError(f"config '{key}.policy'={sub['policy']!r} differs from the hybrid's 'policy'="

@@ -96,7 +96,7 @@ class PPOConfig(MethodConfig):
                 "max_steps_per_batch": None if thesis else REFERENCE_MAX_STEPS_PER_BATCH}
 
     @model_validator(mode="after")
-    def _sigma_range(self) -> "PPOConfig":
+    def _sigma_range(self) -> PPOConfig:
         if not self.sigma_min < self.sigma_max:
             raise ValueError(f"config 'sigma_min'={self.sigma_min} must be < 'sigma_max'={self.sigma_max}")
         if self.sigma_mode == "network" and not self.sigma_min < self.sigma_start < self.sigma_max:
@@ -105,7 +105,7 @@ class PPOConfig(MethodConfig):
         return self
 
     @model_validator(mode="after")
-    def _layers_fit_the_task(self, info: ValidationInfo) -> "PPOConfig":
+    def _layers_fit_the_task(self, info: ValidationInfo) -> PPOConfig:
         task = (info.context or {}).get("task")
         if task is not None and (self.layers[0] != int(task.obs_dim) or self.layers[-1] != int(task.act_dim)):
             raise ValueError(f"config 'layers'={self.layers!r} must start with obs_dim={task.obs_dim} "

@@ -221,8 +221,8 @@ def test_unknown_key_is_refused_naming_every_allowed_key():
     ("hybrid", {"ppo": {"policy": "rnn"}}, "'ppo.policy'='rnn' differs from the hybrid's 'policy'='ffnn'"),
     ("hybrid", {"ppo": {"sigma_mode": "network"}}, "'ppo.sigma_mode'='network' is not allowed for the hybrid"),
     ("hybrid", {"ea": {"population": 1}}, "ea: config 'population'=1 must be an integer >= 2"),
-    ("hybrid", {"ppo": {"backward": "numpy"}}, "'backward'='numpy' is not allowed; allowed values: "
-                                               "['auto', 'autograd', 'manual']"),
+    ("hybrid", {"ppo": {"backward": "numpy"}},
+     "'backward'='numpy' is not allowed; allowed values: ['auto', 'autograd', 'manual']"),
 ])
 def test_cross_field_rules(method, bad, text):
     with pytest.raises(ValueError) as e:

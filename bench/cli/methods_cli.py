@@ -41,7 +41,7 @@ def config_rows(method: object, task: object) -> list[dict]:
 
     try:
         defaults = method.default_config(task)
-    except Exception as e:  # a plain default_config may need a task: say so instead of a traceback
+    except (AttributeError, TypeError, KeyError, ValueError) as e:  # it may need a task: say so, with the error
         raise UsageError(f"--config={method.name!r}: default_config({'None' if task is None else task.name!r}) "
                          f"failed ({type(e).__name__}: {e}); pass --task TASK") from None
     return [{"key": k, "type": "", "default": show(v), "allowed": "", "doc": ""} for k, v in defaults.items()]
