@@ -34,8 +34,9 @@ class PPOConfig(MethodConfig):
                                   description="policy layer sizes (inputs, hidden..., outputs); must start with the "
                                               "task's obs_dim and end with its act_dim")
     lr: Float = per_task("appendix B: 1e-4 pendulum, 5e-5 other thesis tasks; 3e-4 reference tasks", REFERENCE_LR,
-                         gt=0, description="Adam learning rate of policy and value net")
-    value_lr: Float | None = Field(None, gt=0, description="Adam learning rate of the value net; null = lr")
+                         ge=0, description="Adam learning rate of policy and value net (0: the nets stay as "
+                                           "initialised)")
+    value_lr: Float | None = Field(None, ge=0, description="Adam learning rate of the value net; null = lr")
     adam_eps: Float = Field(1e-6, gt=0, description="Adam epsilon (appendix B: 1e-6)")
     adam_betas: tuple[_Beta, _Beta] = Field([0.9, 0.999], description="Adam (beta1, beta2) (appendix B: 0.9, 0.999)")
     max_iterations: Int | None = per_task("appendix B PPO_max_iterations: 5000 pendulum, 15000 walker2d, 12000 "

@@ -35,7 +35,7 @@ class SB3PPOConfig(SB3Config):
     net_arch: list[_Pos] = Field([64, 64], description="hidden layer sizes of the actor and critic MLPs")
     normalize: Bool = Field(True, description="VecNormalize observations and rewards (RL Zoo MuJoCo); the policy "
                             "carries the obs stats")
-    learning_rate: Float = Field(3e-4, gt=0, description="Adam learning rate")
+    learning_rate: Float = Field(3e-4, ge=0, description="Adam learning rate")
     gamma: Float = Field(0.99, ge=0, le=1, description="discount")
     batch_size: Int = Field(64, ge=1, description="minibatch size")
     n_steps: Int = Field(2048, ge=1, description="steps per env per rollout")
@@ -50,7 +50,7 @@ class SB3PPOConfig(SB3Config):
 class _OffPolicy(SB3Config):
     """Keys SAC and TD3 share (replay buffer, soft target updates)."""
 
-    learning_rate: Float = Field(3e-4, gt=0, description="Adam learning rate")
+    learning_rate: Float = Field(3e-4, ge=0, description="Adam learning rate")
     gamma: Float = Field(0.99, ge=0, le=1, description="discount")
     batch_size: Int = Field(256, ge=1, description="minibatch size")
     learning_starts: Int = Field(10_000, ge=0, description="random steps before learning (capped at 10% of the "
@@ -78,7 +78,7 @@ class SB3TD3Config(_OffPolicy):
     method_name = "sb3_td3"
 
     net_arch: list[_Pos] = Field([400, 300], description="hidden layer sizes of the actor and critic MLPs")
-    learning_rate: Float = Field(1e-3, gt=0, description="Adam learning rate")
+    learning_rate: Float = Field(1e-3, ge=0, description="Adam learning rate")
     action_noise_std: Float = Field(0.1, ge=0, description="std of the Gaussian exploration noise (action units)")
     policy_delay: Int = Field(2, ge=1, description="critic updates per actor update")
 

@@ -246,7 +246,7 @@ def test_values_stay_as_written():
     assert type(cfg["lr"]) is int and cfg["minibatch"] == 32
     with pytest.raises(ValueError, match="'minibatch'=32.0 must be an integer >= 1"):
         get_method("ppo").resolve_config(PENDULUM, {"minibatch": 32.0})
-    with pytest.raises(ValueError, match="'lr'='1e-4' must be a number > 0"):  # YAML 1.1 reads 1e-4 as a string
+    with pytest.raises(ValueError, match="'lr'='1e-4' must be a number >= 0"):  # YAML 1.1 reads 1e-4 as a string
         get_method("ppo").resolve_config(PENDULUM, {"lr": "1e-4"})
 
 
