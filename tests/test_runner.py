@@ -412,3 +412,45 @@ def test_a_run_stopped_by_wall_s_says_so_in_status(tmp_path):
     assert row["state"] == "done" and row["stopped_by"] is None and row["summary"] == "done"
     out = cli("status", str(exp), "--profile", "smoke", "--results", str(results))
     assert out.returncode == 0 and "stopped by" not in out.stdout
+
+
+def _env_probe(task, budget, seed, config, log):
+    """Records the run process's LOCOBENCH_JOBS and OMP_NUM_THREADS (as extras/env.parquet)."""
+    budget.make_env(seed).reset(seed=seed)
+    log.extra("env", {"jobs": os.environ.get("LOCOBENCH_JOBS", "<unset>"),
+                      "omp": os.environ.get("OMP_NUM_THREADS", "<unset>")})
+    return LinearPolicy(np.zeros(4))
+
+
+env_probe = Method(name="env_probe", train=_env_probe)
+
+
+@pytest.mark.parametrize("backend", ["local", "inline"])
+def test_run_specs_scopes_the_worker_count_and_restores_os_environ(tmp_path, monkeypatch, backend):
+    """The run sees LOCOBENCH_JOBS = --jobs; the caller's os.environ is the same after the call (it was set
+    and never restored: a later vector env in this process divided its cores by a stale job count)."""
+    monkeypatch.delenv("LOCOBENCH_JOBS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")
+    for k in ("MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.delenv(k, raising=False)
+    exp = experiment(tmp_path, seeds=1, methods=[{"method": "tests.test_runner:env_probe", "label": "probe"}])
+    runner.expand(exp, "smoke")  # imports the task and method modules (some libraries set variables on import)
+    before = dict(os.environ)
+    res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=3, backend=backend, progress=False)
+    assert res.ok
+    lib = {"PYGAME_HIDE_SUPPORT_PROMPT", "PYOPENGL_PLATFORM"}  # set by pygame / mujoco when a run imports them
+    assert {k: v for k, v in os.environ.items() if k not in lib} == {k: v for k, v in before.items() if k not in lib}
+    (spec,) = runner.expand(exp, "smoke")
+    env = pd.read_parquet(store.run_dir(tmp_path / "r", "tiny", "smoke", spec.run_id) / "extras" / "env.parquet")
+    assert env["jobs"].tolist() == ["3"] and env["omp"].tolist() == ["7"]
+
+
+def test_scoped_environ_restores_set_and_unset_keys(monkeypatch):
+    monkeypatch.setenv("LOCOBENCH_T_A", "user")
+    monkeypatch.delenv("LOCOBENCH_T_B", raising=False)
+    with runner.scoped_environ({"LOCOBENCH_T_A": "1", "LOCOBENCH_T_B": "2"}, override=("LOCOBENCH_T_B",)):
+        assert os.environ["LOCOBENCH_T_A"] == "user" and os.environ["LOCOBENCH_T_B"] == "2"
+    assert os.environ["LOCOBENCH_T_A"] == "user" and "LOCOBENCH_T_B" not in os.environ
+    with pytest.raises(RuntimeError), runner.scoped_environ({"LOCOBENCH_T_B": "3"}, override=("LOCOBENCH_T_B",)):
+        raise RuntimeError("the block failed")
+    assert "LOCOBENCH_T_B" not in os.environ

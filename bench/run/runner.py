@@ -14,7 +14,10 @@ forkserver that preloaded numpy/torch/mujoco) with
 ``torch.set_num_threads(1)`` and ``OMP_NUM_THREADS=1``. A method that starts its
 own workers (the EA's population evaluation) adds those on top; the
 environment variable ``LOCOBENCH_JOBS`` tells it how many runs share the machine,
-and ``--jobs 1`` gives one run the whole machine.
+and ``--jobs 1`` gives one run the whole machine. The runner sets that variable (and
+:data:`WORKER_ENV`) only in the run processes' environment and, for the time of one
+:func:`run_specs` call, in its own (:func:`scoped_environ`): the caller's ``os.environ`` is
+the same after the call as before.
 """
 from __future__ import annotations
 
@@ -28,8 +31,9 @@ import sys
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator
 
 from bench.run import store
 from bench.run.spec import (
@@ -160,10 +164,42 @@ def _watch_parent(ppid: int) -> None:
             os._exit(3)
 
 
-def worker_init(watch_parent: bool = True) -> None:
-    """Per-process setup: one thread for BLAS/torch, and exit if the parent (driver or forkserver) dies."""
+def run_environ(jobs: int) -> dict[str, str]:
+    """The environment variables a run process needs: one BLAS thread, and ``LOCOBENCH_JOBS`` = the
+    number of runs sharing the machine (read by :func:`tasks.vector.default_workers`)."""
+    return dict(WORKER_ENV, LOCOBENCH_JOBS=str(int(jobs)))
+
+
+@contextmanager
+def scoped_environ(values: dict[str, str], override: Iterable[str] = ()) -> Iterator[None]:
+    """Set ``values`` in ``os.environ`` for the ``with`` block, then restore what was there before.
+
+    Keys in ``override`` are always set; the others only where unset (a user's ``OMP_NUM_THREADS``
+    wins). Spawned processes and a forkserver started inside the block inherit the values.
+    """
+    before = {k: os.environ.get(k) for k in values}
+    for k, v in values.items():
+        if k in override:
+            os.environ[k] = v
+        else:
+            os.environ.setdefault(k, v)
+    try:
+        yield
+    finally:
+        for k, old in before.items():
+            if old is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = old
+
+
+def worker_init(watch_parent: bool = True, jobs: int | None = None) -> None:
+    """Per-process setup: one thread for BLAS/torch, the runs sharing the machine (``jobs``, when given,
+    into this run process's ``LOCOBENCH_JOBS``), and exit if the parent (driver or forkserver) dies."""
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
+    if jobs is not None:  # this process runs one run and exits: setting its environment is scoped to it
+        os.environ["LOCOBENCH_JOBS"] = str(int(jobs))
     if watch_parent:
         threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
@@ -341,6 +377,19 @@ class _Driver:
         self.bar.update(1)
         self._postfix()
 
+    def abandon(self, spec: RunSpec) -> None:
+        """Release a claimed run without writing its record (its worker was lost with a broken pool)."""
+        self.locks.pop(spec.run_id).release()
+        self.started.pop(spec.run_id, None)
+
+    def mark_done(self, run_ids: Iterable[str]) -> None:
+        """Count runs finished by an earlier invocation as done."""
+        self.res.states.update({r: "done" for r in run_ids})
+
+    def refresh(self) -> None:
+        """Redraw the progress bar's list of running runs and their elapsed times."""
+        self._postfix()
+
     def release_all(self) -> None:
         for lock in self.locks.values():
             lock.release()
@@ -352,8 +401,12 @@ class _Driver:
         self.bar.set_postfix_str(("running: " + ", ".join(cur)) if cur else "", refresh=True)
 
 
-def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
-    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone."""
+def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver, share: int | None = None) -> None:
+    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone.
+
+    ``share``: the runs sharing the machine, passed to each run process (``LOCOBENCH_JOBS``); ``jobs``
+    when None.
+    """
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -371,7 +424,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
         inflight: dict[Any, RunSpec] = {}
         broken = False
         pool = ProcessPoolExecutor(max_workers=1 if solo else jobs, mp_context=ctx, max_tasks_per_child=1,
-                                   initializer=worker_init)
+                                   initializer=worker_init, initargs=(True, share or jobs))
         try:
             while (batch or inflight) and not broken:
                 while batch and len(inflight) < (1 if solo else jobs):
@@ -381,7 +434,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                 if not inflight:
                     continue
                 done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
-                drv._postfix()
+                drv.refresh()
                 for fut in done:
                     spec = inflight.pop(fut)
                     try:
@@ -401,8 +454,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
             raise
         pool.shutdown(wait=True)
         for spec in inflight.values():  # lost with a broken pool
-            drv.locks.pop(spec.run_id).release()
-            drv.started.pop(spec.run_id, None)
+            drv.abandon(spec)
             suspects.append(spec)
 
 
@@ -418,7 +470,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
     ray = _import_ray()
     owned = False
     if not ray.is_initialized():
-        env = dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs))
+        env = run_environ(jobs)
         if address is None:
             paths = [str(Path(__file__).resolve().parents[2]), os.getcwd()] + \
                 [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
@@ -439,7 +491,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             if not inflight:
                 continue
             ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
-            drv._postfix()
+            drv.refresh()
             for ref in ready:
                 spec = inflight.pop(ref)
                 try:
@@ -491,22 +543,22 @@ def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str
 
     before = states(specs, results)
     todo = [s for s in specs if before[s.run_id] != "done"]
-    for k, v in dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs)).items():
-        os.environ.setdefault(k, v)  # inherited by spawned workers before they import numpy
-    os.environ["LOCOBENCH_JOBS"] = str(jobs)
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="run",
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     say = log or (lambda m: tqdm.write(m, file=sys.stderr))
     drv = _Driver(results, bar, say)
-    drv.res.states.update({r: s for r, s in before.items() if s == "done"})
+    drv.mark_done(r for r, s in before.items() if s == "done")
     try:
-        if todo:
-            if backend == "local":
-                _run_local(todo, min(jobs, len(todo)), drv)
-            elif backend == "ray":
-                _run_ray(todo, jobs, drv, address)
-            else:
-                _run_inline(todo, drv)
+        # inherited by spawned workers (and the forkserver) before they import numpy; the inline
+        # backend's runs read LOCOBENCH_JOBS here; restored when the runs are done
+        with scoped_environ(run_environ(jobs), override=("LOCOBENCH_JOBS",)):
+            if todo:
+                if backend == "local":
+                    _run_local(todo, min(jobs, len(todo)), drv, share=jobs)
+                elif backend == "ray":
+                    _run_ray(todo, jobs, drv, address)
+                else:
+                    _run_inline(todo, drv)
     finally:
         drv.release_all()
         bar.close()
