@@ -168,3 +168,29 @@ def test_a_folder_under_a_current_id_claiming_another_seed_is_not_pooled(tmp_pat
     why = t.excluded.set_index("run_id").loc[ids[1], "reason"]
     assert why.startswith(aggregate.DUPLICATE) and ids[0] in why
     assert aggregate.completeness(t, t.expected).set_index("label").loc["ea", "missing_seeds"] == [1]
+
+
+CMP_SPEC = ("name: cmp\ndescription: {desc}\ntasks: [thesis/double_pendulum]\nmethods:\n  - {{method: ea, label: ea}}\n"
+            "seeds: 2\nprofiles:\n  smoke:\n    budget: {{env_steps: 40_000, eval_every: 10_000, eval_episodes: 2}}\n")
+
+
+def test_an_experiment_named_by_path_is_not_remembered_across_calls(tmp_path):
+    """The source file travels on the Tables (``source``), not in a process-wide registry: after
+    ``load_for_spec`` of ``a/cmp.yaml``, another ``cmp`` results folder read by path alone is not bound to
+    a/cmp.yaml's expansion (with the registry it was, so the result depended on the order of calls)."""
+    (tmp_path / "a").mkdir()
+    spec_a = tmp_path / "a" / "cmp.yaml"
+    spec_a.write_text(CMP_SPEC.format(desc="from a"))
+    root_a, _ = write_spec_runs(tmp_path / "ra", spec_a, "smoke", {("thesis/double_pendulum", "ea"): 7000.0})
+    t_a = aggregate.load_for_spec(tmp_path / "ra", str(spec_a), "smoke")
+    assert t_a.source == str(spec_a) and len(t_a.runs) == 2 and t_a.expected is not None
+    other, _ = write_spec_runs(tmp_path / "rb", spec_a, "smoke", {("thesis/double_pendulum", "ea"): 5000.0})
+    t_b = aggregate.load_tables(other)  # "cmp" by name: no bench/experiments/cmp.yaml
+    assert t_b.expected is None and t_b.binding.startswith("not bound to a spec") and t_b.source == "cmp"
+    # the path still binds when it is given, and readers get it from the tables
+    t_c = aggregate.load_tables(other, str(spec_a), "smoke")
+    assert t_c.expected is not None and t_c.source == str(spec_a)
+    from bench.report import content
+
+    assert content.experiment_description(t_c.experiment, t_c.source) == "from a"
+    assert content.experiment_description(t_b.experiment, t_b.source) == ""

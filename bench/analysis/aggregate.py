@@ -62,21 +62,22 @@ class Tables:
     expected: pd.DataFrame | None = None
     #: how the tables were bound to the spec (the expansion used, or why every folder was read)
     binding: str = ""
+    #: what the experiment is read from: its YAML path when it was named by path (e.g.
+    #: ``examples/cem-vs-ea.yaml``), else its name; readers that expand or describe the experiment
+    #: again (completeness, the report's description) pass it on
+    source: str | None = None
 
     @property
     def empty(self) -> bool:
         return self.runs.empty
 
 
-#: experiment name -> the file it was read from, for experiments named by path (see resolve_experiment).
-_SOURCES: dict[str, str] = {}
+def experiment_source(arg: str) -> tuple[str, str]:
+    """An experiment given as a name or as a path to its YAML file -> ``(name, source)``.
 
-
-def resolve_experiment(arg: str) -> str:
-    """An experiment given as a name or as a path to its YAML file -> its name.
-
-    A path is remembered, so :func:`expected_matrix` can expand experiments that
-    live outside ``bench/experiments/`` (e.g. ``examples/cem-vs-ea.yaml``).
+    ``source`` is what :func:`bench.run.spec.load_experiment` reads: the path for a YAML file (so
+    experiments outside ``bench/experiments/`` expand), else the name itself. Nothing is remembered
+    between calls: callers carry ``source`` (e.g. :attr:`Tables.source`).
     """
     p = Path(arg)
     if p.suffix in (".yaml", ".yml") and p.is_file():
@@ -84,9 +85,13 @@ def resolve_experiment(arg: str) -> str:
 
         data = yaml.safe_load(p.read_text()) or {}
         name = str(data.get("name") or p.stem) if isinstance(data, dict) else p.stem
-        _SOURCES[name] = str(p)
-        return name
-    return arg
+        return name, str(p)
+    return arg, arg
+
+
+def resolve_experiment(arg: str) -> str:
+    """An experiment given as a name or as a path to its YAML file -> its name (:func:`experiment_source`)."""
+    return experiment_source(arg)[0]
 
 
 def results_dir(results_root: str | Path, experiment: str, profile: str) -> Path:
@@ -264,11 +269,11 @@ def _bind(path: Path, experiment: str | None, profile: str | None) -> tuple[pd.D
                                                                         str | None]:
     """(expected, note, experiment, profile) for ``load_tables``: the experiment's current expansion when
     it is given or read from ``results/<experiment>/<profile>`` and expands, else None (with why)."""
-    name = resolve_experiment(experiment) if experiment else (path.parent.name or None)
+    name, source = experiment_source(experiment) if experiment else (path.parent.name or None,) * 2
     prof = profile or path.name or None
     if not name or not prof:
         return None, "not bound to a spec (no experiment/profile given or in the path): every folder read", name, prof
-    exp, note = expected_matrix(name, prof)
+    exp, note = expected_matrix(name, prof, source=source)
     if exp is None:
         return None, f"not bound to a spec: {note}; every folder read", name, prof
     return exp, note, name, prof
@@ -330,6 +335,7 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
     on disk says which is current, so none is trusted. A missing or empty directory gives empty tables.
     """
     path = Path(path)
+    source = experiment_source(experiment)[1] if experiment else None
     if expected is None and bind:
         expected, binding, experiment, profile = _bind(path, experiment, profile)
     elif expected is None:
@@ -379,7 +385,7 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
         provenance=provs, results_dir=path,
         experiment=experiment or (path.parent.name if path.parent.name else None),
         profile=profile or path.name, stale=pd.DataFrame(stale, columns=EXCLUDED_COLUMNS), expected=expected,
-        binding=binding)
+        binding=binding, source=source or experiment)
 
 
 def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Tables:
@@ -387,10 +393,11 @@ def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Ta
 
     Raises :class:`bench.run.spec.ExperimentError` when the experiment or profile is invalid.
     """
-    name = resolve_experiment(experiment)
-    exp = expansion(name, profile)
+    name, source = experiment_source(experiment)
+    exp = expansion(name, profile, source=source)
     t = load_tables(results_dir(results_root, name, profile), name, profile, expected=exp)
     t.binding = f"expected matrix: the current expansion of {name!r} at {profile!r}"
+    t.source = source
     return t
 
 
@@ -493,21 +500,23 @@ def steps_to_reach(curves: pd.DataFrame, run_id: str, threshold: float, curve: s
 
 
 # -- completeness ----------------------------------------------------------
-def expansion(experiment: str, profile: str) -> pd.DataFrame:
+def expansion(experiment: str, profile: str, source: str | None = None) -> pd.DataFrame:
     """The experiment's runs at ``profile`` from ``bench.run.runner.expand``: run_id, task, label,
-    method, seed, budget_env_steps. Raises ExperimentError on a bad experiment or profile."""
+    method, seed, budget_env_steps. ``source``: the file to expand (:func:`experiment_source`; default
+    ``experiment``, a name or a path). Raises ExperimentError on a bad experiment or profile."""
     from bench.run.runner import expand
 
     rows = [{"run_id": s.run_id, "task": s.task, "label": s.label, "method": s.method, "seed": s.seed,
              "budget_env_steps": s.budget.get("env_steps")}
-            for s in expand(_SOURCES.get(experiment, experiment), profile)]
+            for s in expand(source or experiment, profile)]
     return pd.DataFrame(rows, columns=["run_id", "task", "label", "method", "seed", "budget_env_steps"])
 
 
-def expected_matrix(experiment: str, profile: str) -> tuple[pd.DataFrame | None, str]:
-    """:func:`expansion` and a note, or ``(None, note)`` when the experiment cannot be expanded."""
+def expected_matrix(experiment: str, profile: str, source: str | None = None) -> tuple[pd.DataFrame | None, str]:
+    """:func:`expansion` (of ``source``, default ``experiment``) and a note, or ``(None, note)`` when the
+    experiment cannot be expanded."""
     try:
-        return expansion(experiment, profile), f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
+        return expansion(experiment, profile, source), f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
     except Exception as e:  # an invalid experiment file: completeness is judged from what is on disk
         return None, f"{experiment!r} at {profile!r} cannot be expanded ({e}); completeness is judged from what is on disk"
 

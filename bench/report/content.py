@@ -113,13 +113,13 @@ def is_thesis_study(tables: Tables) -> bool:
     return any(all(s.method in have.get(spec.task, ()) for s in spec.sides) for spec in claims.CLAIMS)
 
 
-def experiment_description(experiment: str) -> str:
-    """The ``description`` of the experiment file (a name or a path), "" when it cannot be read."""
-    from bench.analysis.aggregate import _SOURCES
+def experiment_description(experiment: str, source: str | None = None) -> str:
+    """The ``description`` of the experiment file (``source``, default ``experiment``: a name or a
+    path; :attr:`Tables.source`), "" when it cannot be read."""
     from bench.run.spec import load_experiment
 
     try:
-        return load_experiment(_SOURCES.get(experiment, experiment)).description.strip()
+        return load_experiment(source or experiment).description.strip()
     except Exception:  # noqa: BLE001 -- an unreadable file is said elsewhere (completeness)
         return ""
 
@@ -590,7 +590,7 @@ def completeness_section(tables: Tables, experiment: str, profile: str) -> dict[
     if tables.expected is not None:
         expected, note = tables.expected, f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
     else:
-        expected, note = expected_matrix(experiment, profile)
+        expected, note = expected_matrix(experiment, profile, source=tables.source)
     comp = completeness(tables, expected)
     if comp.empty:
         head = "Nothing on disk and no expected matrix: the whole matrix is missing."

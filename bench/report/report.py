@@ -65,7 +65,7 @@ def completeness_lines(tables: Tables, experiment: str, profile: str) -> list[st
     if tables.expected is not None:
         expected, note = tables.expected, f"expected matrix: the current expansion of {experiment!r} at {profile!r}"
     else:
-        expected, note = expected_matrix(experiment, profile)
+        expected, note = expected_matrix(experiment, profile, source=tables.source)
     comp = completeness(tables, expected)
     lines = [note, ""]
     if comp.empty:
@@ -176,7 +176,8 @@ def build_context(tables: Tables, experiment: str, profile: str, site_dir: Path,
         labels = ", ".join(sorted(set(runs.label))) or "no methods"
         tasks = ", ".join(content.short_task(t) for t in sorted(set(runs.task))) or "no tasks"
         title, subtitle = f"Method comparison: {experiment}", f"{labels} on {tasks}"
-    return {"title": title, "subtitle": subtitle, "description": content.experiment_description(experiment),
+    return {"title": title, "subtitle": subtitle, "description":
+            content.experiment_description(experiment, tables.source),
             "experiment": experiment, "profile": profile, "date": now_iso(), "thesis": thesis,
             "sections": sections, "summary": content.summary_section(tables, claims_df, board[0]),
             "claims": claims_ctx, "forest": forest, "board": board_ctx, "figure_sections": figure_sections,
