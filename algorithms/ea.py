@@ -58,9 +58,12 @@ from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
 from algorithms.population_eval import ChunkResult, PopulationEvaluator, episode_seed
 from algorithms.registry import register
 
-VERSION = "3"  # 2: float32 inference in the population evaluation (config "precision")
-# 3: niches per figure 2.4 (merge when merge circles intersect), the cap applied after clustering
-#    (generation 0 ends with max_niches niches; splits at the cap), hard budget in the last generation
+#: Bumped whenever the EA's numbers change for a given config (it is part of every run id); what each
+#: version changed is in docs/HISTORY.md.
+VERSION = "3"
+#: Second word of the EA's seed sequence (``default_rng([seed, EA_STREAM])``): keeps its random stream
+#: apart from any other consumer of the same run seed. Pinned: changing it changes every EA number.
+EA_STREAM = 0xEA
 
 
 def default_config(task: Any = None) -> dict:
@@ -237,13 +240,24 @@ class Offspring:
     counts: dict[str, int]
 
 
-def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
-    """Replacement, crossovers and mutation of algorithm 1 on an evaluated, niched population."""
-    X, M, f, labels = state.X, state.M, state.fitness, state.labels
-    P = len(X)
-    p_tour = float(cfg["p_tour"])
-    # sort each niche (best first) and apply rank-linear replacement per niche
-    killed = np.zeros(P, dtype=bool)
+@dataclasses.dataclass
+class _Children:
+    """Children bred in one generation, in the order they were made (genome, momentum, first parent)."""
+
+    x: list[np.ndarray] = dataclasses.field(default_factory=list)
+    m: list[np.ndarray] = dataclasses.field(default_factory=list)
+    parent: list[int] = dataclasses.field(default_factory=list)
+
+    def add(self, x: np.ndarray, m: np.ndarray, first_parent: int) -> None:
+        self.x.append(x)
+        self.m.append(m)
+        self.parent.append(first_parent)
+
+
+def _replace_in_niches(f: np.ndarray, labels: np.ndarray, cfg: dict,
+                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
+    """Rank-linear replacement per niche: (killed mask, survivors, niche id -> survivors best first)."""
+    killed = np.zeros(len(f), dtype=bool)
     for nid in np.unique(labels):
         idx = np.flatnonzero(labels == nid)
         killed[idx] = ops.replacement_kills(f[idx], int(cfg["replacement_start"]), rng)
@@ -252,20 +266,16 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
     for nid in np.unique(labels[alive]):
         idx = alive[labels[alive] == nid]
         groups[int(nid)] = idx[np.argsort(-f[idx], kind="stable")]
+    return killed, alive, groups
 
-    kids_x, kids_m, kids_parent = [], [], []
-    counts = {"killed": int(killed.sum()), "cross_niche": 0, "cross_between": 0, "cross_global": 0}
 
-    def pick(idx: np.ndarray, size: int) -> int:
-        return int(idx[ops.tournament_select(f[idx], size, p_tour, rng)])
-
-    def add_child(x: np.ndarray, m: np.ndarray, first_parent: int) -> None:
-        kids_x.append(x)
-        kids_m.append(m)
-        kids_parent.append(first_parent)
-
-    # directional crossover inside each niche (eq 2.2): floor(n/2) trials with p_crossover_niche
-    for nid, idx in groups.items():
+def _cross_within_niches(state: EAState, groups: dict[int, np.ndarray], cfg: dict, rng: np.random.Generator,
+                         kids: _Children) -> int:
+    """Directional crossover inside each niche (eq 2.2): floor(n/2) trials with ``p_crossover_niche``."""
+    X, M, f = state.X, state.M, state.fitness
+    p_tour = float(cfg["p_tour"])
+    made = 0
+    for idx in groups.values():
         if idx.size < 2:
             continue
         for _ in range(idx.size // 2):
@@ -274,22 +284,41 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
             i = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng)
             j = ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng, exclude=[i])
             a, b = int(idx[i]), int(idx[j])
-            add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
-            counts["cross_niche"] += 1
-    # directional crossover with random other niches
+            kids.add(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
+            made += 1
+    return made
+
+
+def _cross_between_niches(state: EAState, groups: dict[int, np.ndarray], cfg: dict, rng: np.random.Generator,
+                          kids: _Children) -> int:
+    """Directional crossover of each niche with ``n_random_niches`` random other niches (tournament in each)."""
+    X, M, f = state.X, state.M, state.fitness
+    p_tour = float(cfg["p_tour"])
+
+    def pick(idx: np.ndarray) -> int:
+        return int(idx[ops.tournament_select(f[idx], cfg["tournament_niche"], p_tour, rng)])
+
     ids = list(groups)
-    if len(ids) > 1 and cfg["n_random_niches"] > 0:
-        for nid in ids:
-            others = [o for o in ids if o != nid]
-            chosen = rng.choice(len(others), size=min(int(cfg["n_random_niches"]), len(others)), replace=False)
-            for c in chosen:
-                if rng.uniform() >= cfg["p_crossover_between"]:
-                    continue
-                a = pick(groups[nid], cfg["tournament_niche"])
-                b = pick(groups[others[int(c)]], cfg["tournament_niche"])
-                add_child(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
-                counts["cross_between"] += 1
-    # weighted multi-parent crossover over the whole population (eq 2.3), global tournament
+    if len(ids) <= 1 or cfg["n_random_niches"] <= 0:
+        return 0
+    made = 0
+    for nid in ids:
+        others = [o for o in ids if o != nid]
+        chosen = rng.choice(len(others), size=min(int(cfg["n_random_niches"]), len(others)), replace=False)
+        for c in chosen:
+            if rng.uniform() >= cfg["p_crossover_between"]:
+                continue
+            a = pick(groups[nid])
+            b = pick(groups[others[int(c)]])
+            kids.add(*ops.directional_crossover(X[a], X[b], rng, M[a], M[b])[:2], a)
+            made += 1
+    return made
+
+
+def _cross_global(state: EAState, alive: np.ndarray, cfg: dict, rng: np.random.Generator, kids: _Children) -> int:
+    """Weighted multi-parent crossover over the whole population (eq 2.3), parents by global tournament."""
+    X, M, f = state.X, state.M, state.fitness
+    p_tour = float(cfg["p_tour"])
     n_global = int(rng.binomial(alive.size, cfg["p_crossover_global"]))
     k_par = min(int(cfg["n_parents"]), alive.size)
     for _ in range(n_global):
@@ -298,48 +327,75 @@ def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
             chosen.append(ops.tournament_select(f[alive], cfg["tournament_global"], p_tour, rng, exclude=chosen))
         par = alive[chosen]
         alpha = ops.simplex_weights(k_par, rng)
-        add_child(ops.multi_parent_crossover(X[par], alpha), alpha @ M[par], int(par[0]))
-        counts["cross_global"] += 1
+        kids.add(ops.multi_parent_crossover(X[par], alpha), alpha @ M[par], int(par[0]))
+    return n_global
 
-    # population cap: drop random children beyond extinction_size
-    n_kids = len(kids_x)
-    room = int(cfg["extinction_size"]) - alive.size
-    keep_kids = np.arange(n_kids)
+
+def _kids_kept(n_kids: int, n_alive: int, cfg: dict, rng: np.random.Generator) -> np.ndarray:
+    """Population cap: indices of the children kept, random ones dropped beyond ``extinction_size``."""
+    room = int(cfg["extinction_size"]) - n_alive
     if n_kids > room:
-        keep_kids = np.sort(rng.choice(n_kids, size=max(room, 0), replace=False))
-    counts["dropped"] = int(n_kids - keep_kids.size)
+        return np.sort(rng.choice(n_kids, size=max(room, 0), replace=False))
+    return np.arange(n_kids)
 
+
+def _next_population(state: EAState, alive: np.ndarray, kids: _Children, keep_kids: np.ndarray) -> Offspring:
+    """Survivors then kept children (not yet mutated): genomes, momenta, niche labels (-1: none yet), origins."""
+    X, M, labels = state.X, state.M, state.labels
     n_par = state.spec.n_params
-    newX = np.concatenate([X[alive], np.asarray(kids_x).reshape(-1, n_par)[keep_kids]])
-    newM = np.concatenate([M[alive], np.asarray(kids_m).reshape(-1, n_par)[keep_kids]])
+    newX = np.concatenate([X[alive], np.asarray(kids.x).reshape(-1, n_par)[keep_kids]])
+    newM = np.concatenate([M[alive], np.asarray(kids.m).reshape(-1, n_par)[keep_kids]])
     origin = np.concatenate([alive, -np.ones(keep_kids.size, dtype=np.int64)])
-    parent = np.concatenate([alive, np.asarray(kids_parent, dtype=np.int64).reshape(-1)[keep_kids]])
+    parent = np.concatenate([alive, np.asarray(kids.parent, dtype=np.int64).reshape(-1)[keep_kids]])
     new_labels = np.concatenate([labels[alive], -np.ones(keep_kids.size, dtype=np.int64)])
+    return Offspring(newX, newM, new_labels, origin, parent, origin < 0, {})
 
-    # creep mutation with momentum (eqs 2.4, 2.5), never on a niche's elitism best
-    elite = np.zeros(P, dtype=bool)
+
+def _mutate(state: EAState, groups: dict[int, np.ndarray], off: Offspring, cfg: dict,
+            rng: np.random.Generator) -> int:
+    """Creep mutation with momentum (eqs 2.4, 2.5) in place, never on a niche's ``elitism`` best; returns
+    how many rows changed (and marks them in ``off.changed``)."""
+    elite = np.zeros(len(state.X), dtype=bool)
     for idx in groups.values():
         elite[idx[:int(cfg["elitism"])]] = True
     sigma = current_sigma(cfg, state.generation)
     m_max = ops.momentum_bound(sigma, float(cfg["momentum_max_frac"]))
     n_mut = 0
-    changed = origin < 0
-    for row in range(len(newX)):
-        if origin[row] >= 0 and elite[origin[row]]:
+    for row in range(len(off.X)):
+        if off.origin[row] >= 0 and elite[off.origin[row]]:
             continue
         s = None
         if cfg["safe_mutation"] and state.observations is not None:
-            obs = state.observations[parent[row]]
+            obs = state.observations[off.parent[row]]
             if obs is not None and len(obs):
-                s = ops.sm_g_sum_sensitivity(state.spec, newX[row], obs, float(cfg["sm_floor"]))
-        newX[row], newM[row], mask = ops.creep_mutation(
-            newX[row], newM[row], rng, p_mutation=float(cfg["p_mutation"]), sigma=sigma,
+                s = ops.sm_g_sum_sensitivity(state.spec, off.X[row], obs, float(cfg["sm_floor"]))
+        off.X[row], off.M[row], mask = ops.creep_mutation(
+            off.X[row], off.M[row], rng, p_mutation=float(cfg["p_mutation"]), sigma=sigma,
             decay=float(cfg["momentum_decay"]), gain=float(cfg["momentum_gain"]), m_max=m_max, sensitivity=s)
         n_mut += bool(mask.any())
-        changed[row] |= bool(mask.any())
-    counts["mutated"] = n_mut
+        off.changed[row] |= bool(mask.any())
+    return n_mut
+
+
+def breed(state: EAState, cfg: dict, rng: np.random.Generator) -> Offspring:
+    """Replacement, crossovers and mutation of algorithm 1 on an evaluated, niched population.
+
+    The steps draw from ``rng`` in this order (it fixes the numbers): replacement, crossover inside
+    niches, between niches, multi-parent, the population cap, mutation.
+    """
+    killed, alive, groups = _replace_in_niches(state.fitness, state.labels, cfg, rng)
+    kids = _Children()
+    counts = {"killed": int(killed.sum()),
+              "cross_niche": _cross_within_niches(state, groups, cfg, rng, kids),
+              "cross_between": _cross_between_niches(state, groups, cfg, rng, kids),
+              "cross_global": _cross_global(state, alive, cfg, rng, kids)}
+    keep_kids = _kids_kept(len(kids.x), alive.size, cfg, rng)
+    counts["dropped"] = int(len(kids.x) - keep_kids.size)
+    off = _next_population(state, alive, kids, keep_kids)
+    counts["mutated"] = _mutate(state, groups, off, cfg, rng)
     counts["children"] = int(keep_kids.size)
-    return Offspring(newX, newM, new_labels, origin, parent, changed, counts)
+    off.counts.update(counts)
+    return off
 
 
 # --- records ---------------------------------------------------------------------------
@@ -419,12 +475,91 @@ def check_budget(task: Any, config: dict, budget: Any) -> None:
     _refuse_below_one_evaluation(task, n, n, int(task.horizon) * episodes, episodes)
 
 
+@dataclasses.dataclass
+class _Evaluation:
+    """One generation's evaluation, per individual of the population it was made for."""
+
+    fitness: np.ndarray                      # (P,) mean episode return (kept or measured)
+    lengths: np.ndarray                      # (P,) env steps of each individual's last evaluation
+    observations: list | None                # recorded inputs for safe mutation, or None
+    result: ChunkResult                      # what the evaluator returned, in evaluation order
+    evaluated: np.ndarray                    # individuals evaluated now
+    kept: np.ndarray                         # unchanged survivors that kept their fitness (reevaluate off)
+    skipped: int                             # individuals the budget had no room for
+
+    def live(self) -> np.ndarray:
+        """Individuals that go on when some were skipped: the evaluated and the kept, in population order."""
+        return np.sort(np.concatenate([self.kept, self.evaluated]))
+
+
+def _episode_seeds(seed: int, generation: int, todo: np.ndarray, episodes: int) -> np.ndarray:
+    """(len(todo), episodes) fresh episode seeds of ``todo`` in ``generation``."""
+    seeds = np.array([[episode_seed(seed, generation, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
+    return seeds.reshape(len(todo), episodes)
+
+
+def _evaluate_generation(evaluator: PopulationEvaluator, X: np.ndarray, prev: EAState | None, off: Offspring | None,
+                         g: int, seed: int, cfg: dict, worst: int, budget: Budget,
+                         record: tuple[int, int] | None) -> _Evaluation:
+    """Evaluate population ``X`` (bred from ``prev`` as ``off``; both None in generation 0) within the budget,
+    in order of the parent's fitness, best first; unchanged survivors keep their fitness without
+    ``reevaluate``."""
+    episodes = int(cfg["episodes_per_eval"])
+    todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
+    seeds = _episode_seeds(seed, g, todo, episodes)
+    first = np.arange(len(todo)) if off is None else np.argsort(-prev.fitness[off.parent[todo]], kind="stable")
+    # longest expected episodes first (the parent's last length; the hand-out order, not the results)
+    priority = None if off is None else prev.lengths[off.parent[todo]]
+    rows, res = evaluate_within_budget(evaluator, X[todo], seeds, first, worst, budget, record, priority)
+    fitness = np.empty(len(X))
+    observations = [None] * len(X) if record is not None else None
+    lengths = np.zeros(len(X), dtype=np.int64)
+    keep = np.zeros(0, dtype=np.int64)
+    if off is not None and not cfg["reevaluate"]:  # unchanged survivors keep their fitness
+        keep = np.flatnonzero(~off.changed)
+        fitness[keep] = prev.fitness[off.origin[keep]]
+        if observations is not None:
+            for i in keep:
+                observations[i] = prev.observations[off.origin[i]]
+    evaluated = todo[rows]
+    fitness[evaluated] = _fitness_from(res.returns, episodes)
+    lengths[evaluated] = res.lengths
+    if len(keep):
+        lengths[keep] = prev.lengths[off.origin[keep]]
+    if observations is not None:
+        for j, i in enumerate(evaluated):
+            observations[i] = res.observations[j]
+    return _Evaluation(fitness, lengths, observations, res, evaluated, keep, len(todo) - len(rows))
+
+
+def _log_generation(log: RunLog, state: EAState, ev: _Evaluation, counts: dict[str, int],
+                    niche_counts: dict[str, int], cfg: dict, budget: Budget) -> None:
+    """The generation's scalars, its niche table rows, and the harness evaluation of its best."""
+    episodes = int(cfg["episodes_per_eval"])
+    fitness, res, n_eval = state.fitness, ev.result, len(ev.evaluated)
+    log.scalars(generation=state.generation, population=len(state.X), n_niches=len(state.niches.niches),
+                best=float(fitness.max()), mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
+                evaluated=n_eval, n_unevaluated=ev.skipped,
+                mean_length=float(res.lengths.mean() / episodes) if n_eval else 0.0,
+                sigma=current_sigma(cfg, state.generation), eval_steps=int(res.lengths.sum()),
+                **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
+    log.extra("niches", niche_rows(state, budget.meter.count))
+    log.maybe_evaluate(best_policy(state), generation=state.generation)
+
+
+def _is_last_generation(ev: _Evaluation, budget: Budget, worst: int, cfg: dict, g: int) -> bool:
+    """The budget's last generation (some skipped, spent, or no room for one more worst case) or
+    ``max_generations`` reached."""
+    return bool(ev.skipped or budget.spent() or budget.remaining < worst
+                or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"])))
+
+
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
     """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
     cfg = resolve_config(task, config)  # refuses a task without a Body
     body = task.body()
     spec = policy_spec(task, cfg)
-    rng = np.random.default_rng([int(seed), 0xEA])
+    rng = np.random.default_rng([int(seed), EA_STREAM])
     episodes = int(cfg["episodes_per_eval"])
     worst = int(task.horizon) * episodes  # an individual's most expensive evaluation
     _refuse_below_one_evaluation(task, budget.env_steps, budget.remaining, worst, episodes)
@@ -437,64 +572,28 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     labels = np.full(len(X), -1, dtype=np.int64)
     counts: dict[str, int] = {}
     off: Offspring | None = None
+    state: EAState | None = None
     g = 0
     with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
         while True:
-            # evaluate (within the budget: in order of the parent's fitness, best first)
-            todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)
-            seeds = np.array([[episode_seed(seed, g, i, e) for e in range(episodes)] for i in todo], dtype=np.int64)
-            seeds = seeds.reshape(len(todo), episodes)
-            first = np.arange(len(todo)) if off is None else \
-                np.argsort(-state.fitness[off.parent[todo]], kind="stable")
-            # longest expected episodes first (the parent's last length; the hand-out order, not the results)
-            priority = None if off is None else state.lengths[off.parent[todo]]
-            rows, res = evaluate_within_budget(evaluator, X[todo], seeds, first, worst, budget, record, priority)
-            skipped = len(todo) - len(rows)
-            fitness = np.empty(len(X))
-            observations = [None] * len(X) if record is not None else None
-            keep = np.zeros(0, dtype=np.int64)
-            if off is not None and not cfg["reevaluate"]:  # unchanged survivors keep their fitness
-                keep = np.flatnonzero(~off.changed)
-                fitness[keep] = state.fitness[off.origin[keep]]
-                if observations is not None:
-                    for i in keep:
-                        observations[i] = state.observations[off.origin[i]]
-            evaluated = todo[rows]
-            fitness[evaluated] = _fitness_from(res.returns, episodes)
-            lengths = np.zeros(len(X), dtype=np.int64)  # steps of each individual's last evaluation
-            lengths[evaluated] = res.lengths
-            if len(keep):
-                lengths[keep] = state.lengths[off.origin[keep]]
-            if observations is not None:
-                for j, i in enumerate(evaluated):
-                    observations[i] = res.observations[j]
-            if skipped:  # the budget's last generation: only the evaluated individuals go on
-                live = np.sort(np.concatenate([keep, evaluated]))
+            ev = _evaluate_generation(evaluator, X, state, off, g, seed, cfg, worst, budget, record)
+            fitness, lengths, observations = ev.fitness, ev.lengths, ev.observations
+            if ev.skipped:  # the budget's last generation: only the evaluated individuals go on
+                live = ev.live()
                 if live.size == 0:
                     g -= 1
                     break  # not one more evaluation fits: the last full generation stands
                 X, M, labels, fitness, lengths = X[live], M[live], labels[live], fitness[live], lengths[live]
                 if observations is not None:
                     observations = [observations[i] for i in live]
-            # update niches
             if g == 0:
                 labels, niche_counts = niches.initial(X, fitness)
             else:
                 labels, niche_counts = niches.update(X, fitness, labels, rng)
             state = EAState(spec, X, M, fitness, labels, niches, g, observations, lengths=lengths)
-            # records
-            log.scalars(generation=g, population=len(X), n_niches=len(niches.niches), best=float(fitness.max()),
-                        mean_fitness=float(fitness.mean()), median_fitness=float(np.median(fitness)),
-                        evaluated=len(rows), n_unevaluated=skipped,
-                        mean_length=float(res.lengths.mean() / episodes) if len(rows) else 0.0,
-                        sigma=current_sigma(cfg, g), eval_steps=int(res.lengths.sum()),
-                        **{f"n_{k}": v for k, v in {**counts, **niche_counts}.items()})
-            log.extra("niches", niche_rows(state, budget.meter.count))
-            log.maybe_evaluate(best_policy(state), generation=g)
-            if (skipped or budget.spent() or budget.remaining < worst
-                    or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"]))):
+            _log_generation(log, state, ev, counts, niche_counts, cfg, budget)
+            if _is_last_generation(ev, budget, worst, cfg, g):
                 break
-            # breed the next generation
             off = breed(state, cfg, rng)
             X, M, labels, counts = off.X, off.M, off.labels, off.counts
             g += 1
