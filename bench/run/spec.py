@@ -265,11 +265,26 @@ def _task_or_problem(name: str, field: str, problems: list[str]):
 
 
 def check_experiment(exp: Experiment) -> list[str]:
-    """Everything the schema cannot see; returns one message per problem."""
-    from algorithms.base import TaskNotSupported
-    from algorithms.registry import get_method
+    """Everything the schema cannot see; returns one message per problem.
 
+    In this order: the experiment's tasks, labels and seeds; each method row (registry name, its tasks,
+    its config resolved on each task); each profile (references to tasks and labels, seed subsets,
+    budgets, the method's own budget check).
+    """
     problems: list[str] = []
+    tasks = _top_level_problems(exp, problems)
+    labels = [m.row for m in exp.methods]
+    resolved: dict[tuple[str, str], tuple[Any, dict]] = {}  # (label, task) -> (method, resolved config)
+    for i, m in enumerate(exp.methods):
+        _method_row_problems(exp, i, m, tasks, resolved, problems)
+    for pname, prof in exp.profiles.items():
+        _profile_problems(exp, pname, prof, labels, tasks, resolved, problems)
+    return problems
+
+
+def _top_level_problems(exp: Experiment, problems: list[str]) -> dict[str, Any]:
+    """Duplicate or unknown tasks, duplicate labels, duplicate or out-of-range seeds; returns the
+    known tasks' specs by name."""
     for d in _dupes(exp.tasks):
         problems.append(f"field 'tasks': duplicate task {d!r}")
     tasks = {}
@@ -277,8 +292,7 @@ def check_experiment(exp: Experiment) -> list[str]:
         spec = _task_or_problem(t, f"tasks[{i}]", problems)
         if spec is not None:
             tasks[t] = spec
-    labels = [m.row for m in exp.methods]
-    for d in _dupes(labels):
+    for d in _dupes([m.row for m in exp.methods]):
         problems.append(f"field 'methods': duplicate label {d!r} (give each entry a distinct 'label')")
     seeds = exp.seed_list
     for d in _dupes(seeds):
@@ -286,84 +300,107 @@ def check_experiment(exp: Experiment) -> list[str]:
     for s in seeds:
         if not 0 <= s < MAX_SEED:
             problems.append(f"field 'seeds': seed {s!r} out of range; allowed: 0 <= seed < {MAX_SEED}")
-    resolved: dict[tuple[str, str], tuple[Any, dict]] = {}  # (label, task) -> (method, resolved config)
-    for i, m in enumerate(exp.methods):
-        try:
-            method = get_method(m.method)
-        except Exception as e:
-            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-            problems.append(f"field 'methods[{i}].method'={m.method!r}: {msg}")
+    return tasks
+
+
+def _method_row_problems(exp: Experiment, i: int, m: Any, tasks: dict[str, Any],
+                         resolved: dict[tuple[str, str], tuple[Any, dict]], problems: list[str]) -> None:
+    """Row ``i`` of ``methods``: the registry name, its ``tasks``, and its config resolved on each known
+    task (into ``resolved``); the first config error per row is reported, not one per task."""
+    from algorithms.base import TaskNotSupported
+    from algorithms.registry import get_method
+
+    try:
+        method = get_method(m.method)
+    except Exception as e:  # reported: the registry's message names the allowed methods
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        problems.append(f"field 'methods[{i}].method'={m.method!r}: {msg}")
+        return
+    sub = m.tasks if m.tasks is not None else exp.tasks
+    for d in _dupes(m.tasks or []):
+        problems.append(f"field 'methods[{i}].tasks': duplicate task {d!r}")
+    for t in sub:
+        if t not in exp.tasks:
+            problems.append(f"field 'methods[{i}].tasks': task {t!r} is not in the experiment's "
+                            f"tasks {exp.tasks}")
+    for t in sub:
+        if t not in tasks:
             continue
-        sub = m.tasks if m.tasks is not None else exp.tasks
-        for d in _dupes(m.tasks or []):
-            problems.append(f"field 'methods[{i}].tasks': duplicate task {d!r}")
-        for t in sub:
-            if t not in exp.tasks:
-                problems.append(f"field 'methods[{i}].tasks': task {t!r} is not in the experiment's "
-                                f"tasks {exp.tasks}")
-        for t in sub:
-            if t not in tasks:
-                continue
-            try:
-                resolved[(m.row, t)] = (method, method.resolve_config(tasks[t], m.config))
-            except TaskNotSupported as e:
-                problems.append(f"field 'methods[{i}].tasks' (method {m.method!r}): task {t!r} is not "
-                                f"supported: {e.args[0] if e.args else e}")
-                continue
-            except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges)
-                problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
-                                f"{e.args[0] if e.args else e}")
-                break
-            except Exception as e:
-                problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
-                                f"default_config failed: {type(e).__name__}: {e}")
-                break
-    for pname, prof in exp.profiles.items():
-        pre = f"profiles.{pname}"
-        for t in prof.task_budgets:
-            if t not in exp.tasks:
-                problems.append(f"field '{pre}.task_budgets'={t!r}: not one of the experiment's tasks {exp.tasks}")
-        for lab in prof.method_scale:
+        try:
+            resolved[(m.row, t)] = (method, method.resolve_config(tasks[t], m.config))
+        except TaskNotSupported as e:
+            problems.append(f"field 'methods[{i}].tasks' (method {m.method!r}): task {t!r} is not "
+                            f"supported: {e.args[0] if e.args else e}")
+            continue
+        except (KeyError, ValueError) as e:  # unknown keys; the method's own check (ranges)
+            problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
+                            f"{e.args[0] if e.args else e}")
+            break
+        except Exception as e:  # reported: a plugin's default_config raising is a problem of the experiment
+            problems.append(f"field 'methods[{i}].config' (method {m.method!r}, task {t!r}): "
+                            f"default_config failed: {type(e).__name__}: {e}")
+            break
+
+
+def _profile_problems(exp: Experiment, pname: str, prof: Any, labels: list[str], tasks: dict[str, Any],
+                      resolved: dict[tuple[str, str], tuple[Any, dict]], problems: list[str]) -> None:
+    """Profile ``pname``: its references to tasks and labels, its cells, seed subsets, and budgets."""
+    pre = f"profiles.{pname}"
+    seeds = exp.seed_list
+    for t in prof.task_budgets:
+        if t not in exp.tasks:
+            problems.append(f"field '{pre}.task_budgets'={t!r}: not one of the experiment's tasks {exp.tasks}")
+    for lab in prof.method_scale:
+        if lab not in labels:
+            problems.append(f"field '{pre}.method_scale'={lab!r}: not one of the method labels {labels}")
+    _cell_problems(exp, pre, prof, labels, problems)
+    for key, allowed in (("tasks", exp.tasks), ("methods", labels)):
+        sub = getattr(prof, key)
+        if sub is None:
+            continue
+        for d in _dupes(sub):
+            problems.append(f"field '{pre}.{key}': duplicate entry {d!r}")
+        for x in sub:
+            if x not in allowed:
+                problems.append(f"field '{pre}.{key}'={x!r}: not allowed; allowed: {allowed}")
+    problems += _seed_subset_problems(f"{pre}.seeds", prof.seeds, seeds)
+    _budget_problems(exp, pre, prof, labels, tasks, resolved, problems)
+
+
+def _cell_problems(exp: Experiment, pre: str, prof: Any, labels: list[str], problems: list[str]) -> None:
+    """A profile's ``cells``: known task and labels, each (task, label) overridden once, seed subsets."""
+    covered: set[tuple[str, str]] = set()
+    for j, c in enumerate(prof.cells):
+        cp = f"{pre}.cells[{j}]"
+        if c.task not in exp.tasks:
+            problems.append(f"field '{cp}.task'={c.task!r}: not one of the experiment's tasks {exp.tasks}")
+        for lab in c.methods:
             if lab not in labels:
-                problems.append(f"field '{pre}.method_scale'={lab!r}: not one of the method labels {labels}")
-        covered: set[tuple[str, str]] = set()
-        for j, c in enumerate(prof.cells):
-            cp = f"{pre}.cells[{j}]"
-            if c.task not in exp.tasks:
-                problems.append(f"field '{cp}.task'={c.task!r}: not one of the experiment's tasks {exp.tasks}")
-            for lab in c.methods:
-                if lab not in labels:
-                    problems.append(f"field '{cp}.methods'={lab!r}: not one of the method labels {labels}")
-                elif (c.task, lab) in covered:
-                    problems.append(f"field '{cp}.methods'={lab!r}: cell ({c.task!r}, {lab!r}) is already "
-                                    "overridden by an earlier entry of 'cells'")
-                covered.add((c.task, lab))
-            problems += _seed_subset_problems(f"{cp}.seeds", c.seeds, seeds)
-        for key, allowed in (("tasks", exp.tasks), ("methods", labels)):
-            sub = getattr(prof, key)
-            if sub is None:
+                problems.append(f"field '{cp}.methods'={lab!r}: not one of the method labels {labels}")
+            elif (c.task, lab) in covered:
+                problems.append(f"field '{cp}.methods'={lab!r}: cell ({c.task!r}, {lab!r}) is already "
+                                "overridden by an earlier entry of 'cells'")
+            covered.add((c.task, lab))
+        problems += _seed_subset_problems(f"{cp}.seeds", c.seeds, exp.seed_list)
+
+
+def _budget_problems(exp: Experiment, pre: str, prof: Any, labels: list[str], tasks: dict[str, Any],
+                     resolved: dict[tuple[str, str], tuple[Any, dict]], problems: list[str]) -> None:
+    """Every (task, label)'s budget at this profile, and the method's own budget check where it runs."""
+    for t in exp.tasks:
+        for lab in labels:
+            try:
+                budget = budget_for(prof, t, lab)
+            except ValueError as e:
+                problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
                 continue
-            for d in _dupes(sub):
-                problems.append(f"field '{pre}.{key}': duplicate entry {d!r}")
-            for x in sub:
-                if x not in allowed:
-                    problems.append(f"field '{pre}.{key}'={x!r}: not allowed; allowed: {allowed}")
-        problems += _seed_subset_problems(f"{pre}.seeds", prof.seeds, seeds)
-        for t in exp.tasks:
-            for lab in labels:
+            runs = (prof.tasks is None or t in prof.tasks) and (prof.methods is None or lab in prof.methods)
+            if runs and (lab, t) in resolved:  # the method's own budget check (the hybrid's EA generations)
+                method, cfg = resolved[(lab, t)]
                 try:
-                    budget = budget_for(prof, t, lab)
+                    method.validate_budget(tasks[t], cfg, budget)
                 except ValueError as e:
                     problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
-                    continue
-                runs = (prof.tasks is None or t in prof.tasks) and (prof.methods is None or lab in prof.methods)
-                if runs and (lab, t) in resolved:  # the method's own budget check (the hybrid's EA generations)
-                    method, cfg = resolved[(lab, t)]
-                    try:
-                        method.validate_budget(tasks[t], cfg, budget)
-                    except ValueError as e:
-                        problems.append(f"field '{pre}' (task {t!r}, label {lab!r}): {e}")
-    return problems
 
 
 def _seed_subset_problems(field: str, want: list[int] | int | None, seeds: list[int]) -> list[str]:
