@@ -155,6 +155,13 @@ def _common_budget(runs: pd.DataFrame, task: str) -> float:
     return float(max(counts[counts == counts.max()].index))
 
 
+#: Sort-key offsets of the budget blocks (:func:`_order_blocks`): larger than any budget ratio, so rows
+#: sort first by kind (the common budget, then other budgets, then rows with a wall_s stop) and only
+#: then by ratio (larger budgets before smaller).
+_OTHER_BUDGET_KEY = 1e9
+_SHORT_STOP_KEY = 1e10
+
+
 def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int = stats.DEFAULT_SEED,
                       norm_version: str = stats.DEFAULT_VERSION) -> tuple[pd.DataFrame, list[str]]:
     """(leaderboard, notes). Columns: ``block, rank, label, method, <task> IQM/lo/hi/n/metric/budget/used/
@@ -173,6 +180,22 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
                                      "aggregate_ci_high"]), []
     norm = stats.load_normalization(norm_version)
     tasks = sorted(runs.task.unique())
+    agg_tasks = _aggregate_tasks(tasks, norm, norm_version, notes)
+    full_budget = {t: _common_budget(runs, t) for t in tasks}
+    rows = []
+    for lab in sorted(runs.label.unique()):
+        lr = runs[runs.label == lab]
+        row = {"label": lab, "method": ",".join(sorted(lr.method.unique())), "seeds": int(lr.seed.nunique())}
+        ratios, budgets = _task_cells(row, lr, tasks, full_budget, reps, seed, notes)
+        _set_block(row, lr, ratios, budgets, notes)
+        _set_aggregate(row, lr, agg_tasks, len(ratios) == 1, norm, reps, seed, notes)
+        rows.append(row)
+    _add_matched(rows, tables, tasks, reps, seed)
+    return _order_blocks(pd.DataFrame(rows)), notes
+
+
+def _aggregate_tasks(tasks: list[str], norm: dict, norm_version: str, notes: list[str]) -> list[str]:
+    """The tasks that enter the aggregate: those with a valid normalization entry (the others noted)."""
     agg_tasks = [t for t in tasks if t in norm]
     if len(agg_tasks) < len(tasks):
         notes.append(f"not in the aggregate (no normalization entry in {norm_version}): "
@@ -182,57 +205,75 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
         if problem:
             agg_tasks.remove(t)
             notes.append(f"not in the aggregate: {problem}")
-    full_budget = {t: _common_budget(runs, t) for t in tasks}
-    rows = []
-    for lab in sorted(runs.label.unique()):
-        lr = runs[runs.label == lab]
-        row = {"label": lab, "method": ",".join(sorted(lr.method.unique())), "seeds": int(lr.seed.nunique())}
-        ratios, budgets = set(), {}
-        for t in tasks:
-            tr = lr[lr.task == t].sort_values("seed")
-            v = tr["final_return_mean"].to_numpy(float)
-            row[f"{t} n"] = int(v.size)
-            if v.size == 0:
-                for k in ("IQM", "lo", "hi", "budget", "used"):
-                    row[f"{t} {k}"] = np.nan
-                row[f"{t} metric"], row[f"{t} short"] = "", 0
-                continue
-            e = stats.interval_estimates({lab: v[:, None]}, ("iqm",), reps=reps, seed=seed).iloc[0]
-            lo, hi = (e.ci_low, e.ci_high) if v.size >= 2 else (np.nan, np.nan)
-            row[f"{t} IQM"], row[f"{t} lo"], row[f"{t} hi"] = e.value, lo, hi
-            row[f"{t} metric"] = stats.metric_name(v.size)
-            b = pd.to_numeric(tr.budget_env_steps, errors="coerce")
-            if b.nunique() > 1:
-                notes.append(f"{lab} on {t}: seeds with different budgets {sorted(b.unique())}")
-            row[f"{t} budget"], row[f"{t} used"] = float(b.max()), budget_used(tr)
-            row[f"{t} short"] = int(len(short_stops(tr)))
-            budgets[t] = float(b.max())
-            ratios.add(round(float(b.max()) / full_budget[t], 6))
-        row["short"] = int(len(short_stops(lr)))
-        row["budget_ratio"] = min(ratios) if len(ratios) == 1 and not row["short"] else np.nan
-        row["block"] = SHORT_BLOCK if row["short"] else _block_name(row["budget_ratio"], budgets) \
-            if len(ratios) == 1 else \
-            "mixed budgets across tasks (" + ", ".join(f"{t.split('/')[-1]} {b:,.0f}" for t, b in budgets.items()) + \
-            "): not ranked"
-        if row["short"]:
-            notes.append(f"{lab}: {row['short']} run(s) stopped by the wall-clock limit before the env-step "
-                         f"budget, so the row is not ranked as a {'/'.join(f'{b:,.0f}' for b in budgets.values())}"
-                         f"-step row: {short_stop_text(lr)}")
-        have = [t for t in agg_tasks if (lr.task == t).any()]
-        row["tasks"] = f"{len(have)}/{len(agg_tasks)}"
-        row["full"] = bool(agg_tasks) and have == agg_tasks and len(ratios) == 1 and not row["short"]
-        if have:
-            per = [stats.normalize(lr[lr.task == t]["final_return_mean"].to_numpy(float), t, norm) for t in have]
-            v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
-            row["aggregate_iqm"], row["aggregate_ci_low"], row["aggregate_ci_high"] = v, lo, hi
-            row["aggregate_n"], row["aggregate_metric"] = n, "iqm"  # weighted: the trim cuts weight, never nothing
-        else:
-            row["aggregate_iqm"] = row["aggregate_ci_low"] = row["aggregate_ci_high"] = np.nan
-            row["aggregate_n"], row["aggregate_metric"] = 0, ""
-        if have != agg_tasks and agg_tasks:
-            notes.append(f"{lab}: aggregate over {len(have)} of {len(agg_tasks)} tasks (missing "
-                         f"{[t for t in agg_tasks if t not in have]}), not ranked")
-        rows.append(row)
+    return agg_tasks
+
+
+def _task_cells(row: dict, lr: pd.DataFrame, tasks: list[str], full_budget: dict[str, float], reps: int,
+                seed: int, notes: list[str]) -> tuple[set[float], dict[str, float]]:
+    """Fill ``row``'s per-task columns (final-return IQM and CI, budget, used, short) for label runs ``lr``;
+    returns the budget ratios against each task's common budget and the budget per task."""
+    lab = row["label"]
+    ratios, budgets = set(), {}
+    for t in tasks:
+        tr = lr[lr.task == t].sort_values("seed")
+        v = tr["final_return_mean"].to_numpy(float)
+        row[f"{t} n"] = int(v.size)
+        if v.size == 0:
+            for k in ("IQM", "lo", "hi", "budget", "used"):
+                row[f"{t} {k}"] = np.nan
+            row[f"{t} metric"], row[f"{t} short"] = "", 0
+            continue
+        e = stats.interval_estimates({lab: v[:, None]}, ("iqm",), reps=reps, seed=seed).iloc[0]
+        lo, hi = (e.ci_low, e.ci_high) if v.size >= 2 else (np.nan, np.nan)
+        row[f"{t} IQM"], row[f"{t} lo"], row[f"{t} hi"] = e.value, lo, hi
+        row[f"{t} metric"] = stats.metric_name(v.size)
+        b = pd.to_numeric(tr.budget_env_steps, errors="coerce")
+        if b.nunique() > 1:
+            notes.append(f"{lab} on {t}: seeds with different budgets {sorted(b.unique())}")
+        row[f"{t} budget"], row[f"{t} used"] = float(b.max()), budget_used(tr)
+        row[f"{t} short"] = int(len(short_stops(tr)))
+        budgets[t] = float(b.max())
+        ratios.add(round(float(b.max()) / full_budget[t], 6))
+    return ratios, budgets
+
+
+def _set_block(row: dict, lr: pd.DataFrame, ratios: set[float], budgets: dict[str, float],
+               notes: list[str]) -> None:
+    """``row``'s ``short``, ``budget_ratio`` and ``block``: its budget block, or why it is not ranked."""
+    row["short"] = int(len(short_stops(lr)))
+    row["budget_ratio"] = min(ratios) if len(ratios) == 1 and not row["short"] else np.nan
+    row["block"] = SHORT_BLOCK if row["short"] else _block_name(row["budget_ratio"], budgets) \
+        if len(ratios) == 1 else \
+        "mixed budgets across tasks (" + ", ".join(f"{t.split('/')[-1]} {b:,.0f}" for t, b in budgets.items()) + \
+        "): not ranked"
+    if row["short"]:
+        notes.append(f"{row['label']}: {row['short']} run(s) stopped by the wall-clock limit before the env-step "
+                     f"budget, so the row is not ranked as a {'/'.join(f'{b:,.0f}' for b in budgets.values())}"
+                     f"-step row: {short_stop_text(lr)}")
+
+
+def _set_aggregate(row: dict, lr: pd.DataFrame, agg_tasks: list[str], one_budget: bool, norm: dict, reps: int,
+                   seed: int, notes: list[str]) -> None:
+    """``row``'s ``tasks``, ``full`` and normalized aggregate columns over the aggregate tasks it has."""
+    lab = row["label"]
+    have = [t for t in agg_tasks if (lr.task == t).any()]
+    row["tasks"] = f"{len(have)}/{len(agg_tasks)}"
+    row["full"] = bool(agg_tasks) and have == agg_tasks and one_budget and not row["short"]
+    if have:
+        per = [stats.normalize(lr[lr.task == t]["final_return_mean"].to_numpy(float), t, norm) for t in have]
+        v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
+        row["aggregate_iqm"], row["aggregate_ci_low"], row["aggregate_ci_high"] = v, lo, hi
+        row["aggregate_n"], row["aggregate_metric"] = n, "iqm"  # weighted: the trim cuts weight, never nothing
+    else:
+        row["aggregate_iqm"] = row["aggregate_ci_low"] = row["aggregate_ci_high"] = np.nan
+        row["aggregate_n"], row["aggregate_metric"] = 0, ""
+    if have != agg_tasks and agg_tasks:
+        notes.append(f"{lab}: aggregate over {len(have)} of {len(agg_tasks)} tasks (missing "
+                     f"{[t for t in agg_tasks if t not in have]}), not ranked")
+
+
+def _add_matched(rows: list[dict], tables: Tables, tasks: list[str], reps: int, seed: int) -> None:
+    """Each row's matched-budget columns per task (:func:`_matched`; empty where the label has none)."""
     for t in tasks:
         mt = _matched(tables, t, reps, seed)
         for row in rows:
@@ -240,15 +281,19 @@ def leaderboard_table(tables: Tables, reps: int = stats.DEFAULT_REPS, seed: int 
                                       "metric": "", "rank": pd.NA, "vs_leader": ""})
             for k in _MATCHED:
                 row[f"{t} {'' if k == 'vs_leader' else 'matched_'}{k}"] = r[k]
-    df = pd.DataFrame(rows)
-    df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * 1e9 - df["budget_ratio"].fillna(-1.0) \
-        + (df["short"] > 0).astype(int) * 1e10
+
+
+def _order_blocks(df: pd.DataFrame) -> pd.DataFrame:
+    """Sort rows into budget blocks (common, larger, smaller, wall_s stops), by aggregate IQM within a
+    block, and rank the full rows of each block; ``block`` and ``rank`` become the first columns."""
+    df["_order"] = (df["budget_ratio"] != 1.0).astype(int) * _OTHER_BUDGET_KEY - df["budget_ratio"].fillna(-1.0) \
+        + (df["short"] > 0).astype(int) * _SHORT_STOP_KEY
     df = df.sort_values(["_order", "block", "full", "aggregate_iqm"], ascending=[True, True, False, False],
                         na_position="last").drop(columns="_order")
     ranked = df["aggregate_iqm"].where(df["full"])
     df.insert(0, "rank", ranked.groupby(df["block"]).rank(ascending=False, method="min").astype("Int64"))
     df.insert(0, "block", df.pop("block"))
-    return df.reset_index(drop=True), notes
+    return df.reset_index(drop=True)
 
 
 def per_task(board: pd.DataFrame) -> dict[str, pd.DataFrame]:
