@@ -442,7 +442,9 @@ def test_run_specs_scopes_the_worker_count_and_restores_os_environ(tmp_path, mon
     assert {k: v for k, v in os.environ.items() if k not in lib} == {k: v for k, v in before.items() if k not in lib}
     (spec,) = runner.expand(exp, "smoke")
     env = pd.read_parquet(store.run_dir(tmp_path / "r", "tiny", "smoke", spec.run_id) / "extras" / "env.parquet")
-    assert env["jobs"].tolist() == ["3"] and env["omp"].tolist() == ["7"]
+    assert env["jobs"].tolist() == ["3"]  # passed to the run process even by a forkserver started earlier
+    if backend == "inline":  # a user's OMP_NUM_THREADS is kept (a forkserver keeps the value it started with)
+        assert env["omp"].tolist() == ["7"]
 
 
 def test_scoped_environ_restores_set_and_unset_keys(monkeypatch):

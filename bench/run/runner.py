@@ -217,79 +217,113 @@ def _seed_everything(seed: int) -> None:
     torch.set_num_threads(1)
 
 
+@dataclasses.dataclass
+class _Attempt:
+    """One run's record while it is made: the files and status so far, and what training left behind
+    (the log, the metered budget, what stopped it) for the parts written even when training failed."""
+
+    files: dict[str, bytes]
+    status: dict[str, Any]
+    log: Any = None
+    budget: Any = None
+    stopped_by: str | None = None
+
+
 def compute_record(spec_d: dict) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
-    from algorithms.base import (
-        EVAL_SEED_BASE,
-        VALIDATION_EPISODES_MAX,
-        Budget,
-        RunLog,
-        TrainingDiverged,
-        evaluate_policy,
-        validation_seeds,
-    )
+    from algorithms.base import TrainingDiverged
     from bench.run.provenance import Clock, collect
 
     spec = RunSpec.from_dict(spec_d)
     clock = Clock()
-    status: dict[str, Any] = {"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
-                              "diverged": False}
-    files: dict[str, bytes] = {"spec.json": store.json_bytes(spec.to_dict())}
-    log = budget = stopped_by = None
+    run = _Attempt(files={"spec.json": store.json_bytes(spec.to_dict())},
+                   status={"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
+                           "diverged": False})
     try:
-        _seed_everything(spec.seed)
-        from algorithms.registry import get_method
-        from tasks.registry import get_task
-
-        task = get_task(spec.task)
-        method = get_method(spec.method)
-        config = method.resolve_config(task, spec.overrides)
-        here = canonical(config)
-        if here != spec.config:
-            diff = sorted(k for k in set(here) | set(spec.config)
-                          if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
-            raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
-                               f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
-        budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
-        eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
-        log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
-        policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
-        stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
-        final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
-        # the final policy on validation seeds too (disjoint from the evaluation seeds): what a selection
-        # among runs may look at, e.g. the best of K PPO runs (bench.analysis.claims.candidate_scores)
-        n_val = min(int(spec.budget["eval_episodes"]), VALIDATION_EPISODES_MAX)
-        val = evaluate_policy(lambda s: task.make_env(s), policy, validation_seeds(spec.seed, n_val))
-        status["final_validation_mean"] = float(val.summary()["return_mean"])
-        files["policy.npz"] = store.npz_bytes(policy.to_arrays())
-        # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
-        for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
-            files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
-        status.update(state="done", final_return_mean=float(final["return_mean"]))
-    except Exception as e:  # a failed run is recorded, the matrix goes on
-        status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
-                      diverged=isinstance(e, TrainingDiverged))
-        for k in [k for k in files if k.endswith(".npz")]:
-            files.pop(k)
+        _train_and_evaluate(spec, run)
+    except Exception as e:  # a failed run is recorded (error and traceback in status.json), the matrix goes on
+        run.status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
+                          diverged=isinstance(e, TrainingDiverged))
+        _drop(run.files, ".npz")
     clock.stop()
-    if log is not None:
-        try:
-            files["curve.parquet"] = store.parquet_bytes(log.curve, CURVE_COLUMNS)
-            files["scalars.parquet"] = store.parquet_bytes(log.scalar_rows, SCALAR_COLUMNS)
-            for name, rows in log.extras.items():
-                files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
-        except Exception as e:
-            for k in [k for k in files if k.endswith(".parquet") or k.endswith(".npz")]:
-                files.pop(k)
-            status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
-                          traceback=traceback.format_exc(), final_return_mean=None)
+    if run.log is not None:
+        _add_tables(run)
+    budget, status = run.budget, run.status
     steps = budget.meter.count if budget is not None else 0
     # what ended training: "env_steps" (the meter reached the budget), "wall_s" (the wall-clock limit
     # fired), "method" (the method returned before either); a failed run: the limit that fired, or None
     status.update(env_steps_used=int(steps),
-                  stopped_by=stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
-    files["provenance.json"] = store.json_bytes(collect(clock, steps))
-    return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
+                  stopped_by=run.stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
+    run.files["provenance.json"] = store.json_bytes(collect(clock, steps))
+    return {"files": run.files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
+
+
+def _checked_config(spec: RunSpec, task: Any, method: Any) -> dict:
+    """The method's config resolved here; RuntimeError if it differs from the one the spec was expanded with."""
+    config = method.resolve_config(task, spec.overrides)
+    here = canonical(config)
+    if here != spec.config:
+        diff = sorted(k for k in set(here) | set(spec.config)
+                      if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
+        raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
+                           f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
+    return config
+
+
+def _train_and_evaluate(spec: RunSpec, run: _Attempt) -> None:
+    """Train, then the harness's final evaluation and the validation episodes; the policies into ``run``."""
+    from algorithms.base import (
+        VALIDATION_EPISODES_MAX,
+        Budget,
+        RunLog,
+        eval_seeds,
+        evaluate_policy,
+        validation_seeds,
+    )
+    from algorithms.registry import get_method
+    from tasks.registry import get_task
+
+    _seed_everything(spec.seed)
+    task = get_task(spec.task)
+    method = get_method(spec.method)
+    config = _checked_config(spec, task, method)
+    budget = run.budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
+    seeds = eval_seeds(spec.seed, int(spec.budget["eval_episodes"]))
+    log = run.log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, seeds))
+    policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
+    run.stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
+    final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
+    # the final policy on validation seeds too (disjoint from the evaluation seeds): what a selection
+    # among runs may look at, e.g. the best of K PPO runs (bench.analysis.claims.candidate_scores)
+    n_val = min(int(spec.budget["eval_episodes"]), VALIDATION_EPISODES_MAX)
+    val = evaluate_policy(lambda s: task.make_env(s), policy, validation_seeds(spec.seed, n_val))
+    run.status["final_validation_mean"] = float(val.summary()["return_mean"])
+    run.files["policy.npz"] = store.npz_bytes(policy.to_arrays())
+    # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
+    for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
+        run.files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
+    run.status.update(state="done", final_return_mean=float(final["return_mean"]))
+
+
+def _add_tables(run: _Attempt) -> None:
+    """The curve, scalars and extras tables of the run's log; if one cannot be written the run fails
+    (with the reason) and no table or policy file is kept."""
+    log = run.log
+    try:
+        run.files["curve.parquet"] = store.parquet_bytes(log.curve, CURVE_COLUMNS)
+        run.files["scalars.parquet"] = store.parquet_bytes(log.scalar_rows, SCALAR_COLUMNS)
+        for name, rows in log.extras.items():
+            run.files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
+    except Exception as e:  # recorded as the run's failure, with the traceback
+        _drop(run.files, ".parquet", ".npz")
+        run.status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
+                          traceback=traceback.format_exc(), final_return_mean=None)
+
+
+def _drop(files: dict[str, bytes], *suffixes: str) -> None:
+    """Remove the files whose name ends with one of ``suffixes``."""
+    for k in [k for k in files if k.endswith(suffixes)]:
+        files.pop(k)
 
 
 def _safe(name: str) -> str:
