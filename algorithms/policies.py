@@ -215,6 +215,19 @@ def _torch():
     return torch
 
 
+def _torch_step(torch: Any, spec: PolicySpec, param: Callable[[str], Any], obs: Any, h: Any = None):
+    """One control step of the torch network: (B, in) -> ((B, out) in [-1, 1], new recurrent state or None)."""
+    x = obs
+    h_new = None
+    if spec.recurrent:
+        if h is None:
+            h = torch.zeros(obs.shape[0], spec.recurrent, dtype=obs.dtype)
+        x = h_new = torch.tanh(x @ param("rnn.Wx").T + h @ param("rnn.Wh").T + param("rnn.b"))
+    for i in range(len(spec.layers) - 1):
+        x = torch.tanh(x @ param(f"l{i}.W").T + param(f"l{i}.b"))
+    return torch.clamp(x, -1.0, 1.0), h_new
+
+
 def make_torch_policy(spec: PolicySpec, flat: np.ndarray | None = None, dtype: Any = None):
     """A :class:`TorchPolicy` (built lazily so numpy-only users never import torch)."""
     torch = _torch()
@@ -252,15 +265,7 @@ def make_torch_policy(spec: PolicySpec, flat: np.ndarray | None = None, dtype: A
 
         def step(self, obs, h=None):
             """(B, in) -> ((B, out) in [-1, 1], new state)."""
-            x = obs
-            h_new = None
-            if spec.recurrent:
-                if h is None:
-                    h = torch.zeros(obs.shape[0], spec.recurrent, dtype=obs.dtype)
-                x = h_new = torch.tanh(x @ self.param("rnn.Wx").T + h @ self.param("rnn.Wh").T + self.param("rnn.b"))
-            for i in range(len(spec.layers) - 1):
-                x = torch.tanh(x @ self.param(f"l{i}.W").T + self.param(f"l{i}.b"))
-            return torch.clamp(x, -1.0, 1.0), h_new
+            return _torch_step(torch, spec, self.param, obs, h)
 
         def forward(self, obs, h=None):
             """FFNN: (B, in) -> (B, out). RNN: (T, B, in) sequence from state h -> ((T, B, out), h_T)."""

@@ -107,6 +107,46 @@ def _read_json(path: Path) -> dict:
     return obj
 
 
+def _read_spec(d: Path) -> dict:
+    """spec.json of run folder ``d``; ValueError when it is missing, does not parse or lacks a key field."""
+    try:
+        spec = _read_json(d / "spec.json")
+    except (OSError, ValueError) as e:
+        raise ValueError(f"spec.json missing or does not parse: {e}") from e
+    for key in ("task", "method", "seed"):
+        if key not in spec:
+            raise ValueError(f"spec.json has no field {key!r}")
+    return spec
+
+
+def _read_curve(d: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(curve.parquet, its 'main' curve) of run folder ``d``; ValueError naming what is wrong with it."""
+    try:
+        curve = pd.read_parquet(d / "curve.parquet")
+    except Exception as e:  # pyarrow raises several types for a truncated/corrupt file; reported as the reason
+        raise ValueError(f"curve.parquet missing or does not parse: {type(e).__name__}") from e
+    missing = {"curve", "env_steps", "return_mean"} - set(curve.columns)
+    if missing:
+        raise ValueError(f"curve.parquet lacks columns {sorted(missing)}")
+    main = curve[curve["curve"] == "main"]
+    if main.empty:
+        raise ValueError("curve.parquet has no 'main' curve")
+    return curve, main
+
+
+def _read_extras(d: Path) -> dict[str, pd.DataFrame]:
+    """The niche and candidate tables of run folder ``d`` that exist; ValueError if one does not parse."""
+    extras: dict[str, pd.DataFrame] = {}
+    for name in ("niches", "candidates"):
+        p = d / "extras" / f"{name}.parquet"
+        if p.exists():
+            try:
+                extras[name] = pd.read_parquet(p)
+            except Exception as e:  # as for curve.parquet: reported as the reason the run is excluded
+                raise ValueError(f"extras/{name}.parquet does not parse: {type(e).__name__}") from e
+    return extras
+
+
 def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dict]:
     """(run row, curve, extras, provenance) of one finished run; raises ValueError naming the problem.
 
@@ -116,31 +156,9 @@ def _load_run(d: Path) -> tuple[dict, pd.DataFrame, dict[str, pd.DataFrame], dic
     why = store.unfinished_reason(d)
     if why is not None:
         raise ValueError(why)
-    try:
-        spec = _read_json(d / "spec.json")
-    except (OSError, ValueError) as e:
-        raise ValueError(f"spec.json missing or does not parse: {e}") from e
-    for key in ("task", "method", "seed"):
-        if key not in spec:
-            raise ValueError(f"spec.json has no field {key!r}")
-    try:
-        curve = pd.read_parquet(d / "curve.parquet")
-    except Exception as e:  # pyarrow raises several types for a truncated/corrupt file
-        raise ValueError(f"curve.parquet missing or does not parse: {type(e).__name__}") from e
-    missing = {"curve", "env_steps", "return_mean"} - set(curve.columns)
-    if missing:
-        raise ValueError(f"curve.parquet lacks columns {sorted(missing)}")
-    main = curve[curve["curve"] == "main"]
-    if main.empty:
-        raise ValueError("curve.parquet has no 'main' curve")
-    extras: dict[str, pd.DataFrame] = {}
-    for name in ("niches", "candidates"):
-        p = d / "extras" / f"{name}.parquet"
-        if p.exists():
-            try:
-                extras[name] = pd.read_parquet(p)
-            except Exception as e:
-                raise ValueError(f"extras/{name}.parquet does not parse: {type(e).__name__}") from e
+    spec = _read_spec(d)
+    curve, main = _read_curve(d)
+    extras = _read_extras(d)
     try:
         prov = _read_json(d / "provenance.json")
     except (OSError, ValueError):
@@ -342,9 +360,25 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
         binding = "not bound to a spec (bind=False): every folder read"
     else:
         binding = "expected matrix given by the caller"
-    runs, loaded, excluded, stale, provs = [], [], [], [], []
+    runs, loaded, excluded, stale = _scan(path, None if expected is None else set(expected["run_id"]))
+    drop, dups = _dedup(runs, expected)
+    excluded += dups
+    t = _assemble(runs, loaded, excluded, drop)
+    t.results_dir, t.expected, t.binding, t.source = path, expected, binding, source or experiment
+    t.experiment = experiment or (path.parent.name if path.parent.name else None)
+    t.profile = profile or path.name
+    t.stale = pd.DataFrame(stale, columns=EXCLUDED_COLUMNS)
+    return t
+
+
+def _scan(path: Path, want: set[str] | None) -> tuple[list[dict], list[tuple], list[dict], list[dict]]:
+    """Read every run folder under ``path/runs``: (run rows, their loaded parts, excluded rows, stale rows).
+
+    A folder whose id is not in ``want`` (when given) is stale; one that does not load is excluded with
+    the reason.
+    """
+    runs, loaded, excluded, stale = [], [], [], []
     run_dirs = sorted(p for p in (path / "runs").glob("*") if p.is_dir()) if (path / "runs").is_dir() else []
-    want = None if expected is None else set(expected["run_id"])
     for d in run_dirs:
         if want is not None and d.name not in want:
             stale.append({"run_id": d.name, "run_dir": str(d), **_spec_info(d),
@@ -357,9 +391,12 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
             continue
         runs.append(row)
         loaded.append((row, curve, extras, prov))
-    drop, dups = _dedup(runs, expected)
-    excluded += dups
-    curves, niches, cands = [], [], []
+    return runs, loaded, excluded, stale
+
+
+def _assemble(runs: list[dict], loaded: list[tuple], excluded: list[dict], drop: set[str]) -> Tables:
+    """The tables of the loaded runs not in ``drop`` (sorted by task, label, seed; excluded by run id)."""
+    curves, niches, cands, provs = [], [], [], []
     runs = [r for r in runs if r["run_id"] not in drop]
     for row, curve, extras, prov in loaded:
         if row["run_id"] in drop:
@@ -382,10 +419,7 @@ def load_tables(path: str | Path, experiment: str | None = None, profile: str | 
         runs=runs_df, curves=curves_df, excluded=excl_df,
         niches=pd.concat(niches, ignore_index=True) if niches else pd.DataFrame(columns=RUN_KEYS),
         candidates=pd.concat(cands, ignore_index=True) if cands else pd.DataFrame(columns=RUN_KEYS),
-        provenance=provs, results_dir=path,
-        experiment=experiment or (path.parent.name if path.parent.name else None),
-        profile=profile or path.name, stale=pd.DataFrame(stale, columns=EXCLUDED_COLUMNS), expected=expected,
-        binding=binding, source=source or experiment)
+        provenance=provs)
 
 
 def load_for_spec(results_root: str | Path, experiment: str, profile: str) -> Tables:

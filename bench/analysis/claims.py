@@ -37,6 +37,7 @@ import json
 import textwrap
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -748,36 +749,63 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
                      f"return: the {which} of K PPO runs cannot be chosen the way the hybrid's candidate is")
     main = tables.curves[tables.curves.run_id.isin(ppo_runs.run_id) & (tables.curves.curve == "main")]
     if "ppo_steps" in cur.columns and cur.ppo_steps.notna().all():
-        cand_end = cur.groupby(["run_id", "curve"]).ppo_steps.max()
-        ppo_end = main.groupby("run_id").env_steps.max()
-        s_cap = min(float(cand_end.min()), float(ppo_end.min()))
-        last = max(float(cand_end.max()), float(ppo_end.max()))
-        if s_cap < (1 - SELECTION_TOLERANCE) * last:
-            return empty(f"the candidates ran {cand_end.min():,.0f}-{cand_end.max():,.0f} PPO steps and plain PPO "
-                         f"{ppo_end.min():,.0f}-{ppo_end.max():,.0f} env steps: both are chosen on validation at "
-                         f"their ends, so reading them at {s_cap:,.0f} would not compare like with like (every "
-                         f"end within {SELECTION_TOLERANCE:.0%} of the others is needed; candidate_budget: each "
-                         "gives every candidate plain PPO's budget)")
-
-        def at_cap(g: pd.DataFrame, x: str) -> float:
-            g = g.sort_values(x)
-            return float(np.interp(s_cap, g[x], g.return_mean))
-
-        per_hy = {rid: at_cap(g[g.curve == chosen[rid]], "ppo_steps") for rid, g in cur.groupby("run_id")}
-        per_ppo = {rid: at_cap(g, "env_steps") for rid, g in main.groupby("run_id")}
-        how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
-        ca = tables.candidates
-        if not ca.empty and "ea_steps" in ca.columns:
-            ea = pd.to_numeric(ca[ca.run_id.isin(hy_runs.run_id)].groupby("run_id").ea_steps.first(), errors="coerce")
-            if ea.notna().any():
-                how += f"; the hybrid's EA phase cost a median {ea.median():,.0f} env steps before hand-off"
+        per_hy, per_ppo, how = _at_equal_ppo_steps(tables, cur, main, chosen, hy_runs)
+        if per_hy is None:
+            return empty(how)
     else:
         per_hy = {rid: float(g[g.curve == chosen[rid]].sort_values("env_steps").return_mean.iloc[-1])
                   for rid, g in cur.groupby("run_id")}
         per_ppo = dict(zip(ppo_runs.run_id, ppo_runs.final_return_mean.astype(float)))
         how = ("no ppo_steps column on the candidate curves: final returns compared on the env-step meter "
                "(each candidate had a share of the hybrid's budget)")
-    ids, xs, ys, sizes, pos = list(ppo_runs.run_id), [], [], [], 0
+    xs, ys, sizes = _pair_with_ppo_groups(hy_runs, per_hy, list(ppo_runs.run_id), per_ppo, ppo_val, ks, choose)
+    k_list = ", ".join(str(k) for k in sizes) if len(set(sizes)) > 1 else (str(sizes[0]) if sizes else "-")
+    how += (f"; per hybrid run the {which} of its K candidates chosen on validation episodes, against the {which} "
+            f"of the next K plain PPO runs (seed order) chosen on their validation episodes (K = {k_list}): "
+            f"{len(xs)} pair(s) of {len(per_hy)} hybrid runs from {len(ppo_runs)} PPO runs (>= {MIN_SEEDS} hybrid "
+            f"runs and {MIN_SEEDS} x K PPO runs are needed)")
+    return (Side(name, np.asarray(xs, float), hy_b, wall_stops(hy_runs)),
+            Side(ppo_name, np.asarray(ys, float), ppo_b, wall_stops(ppo_runs)), how)
+
+
+def _at_equal_ppo_steps(tables: Tables, cur: pd.DataFrame, main: pd.DataFrame, chosen: dict[str, str],
+                        hy_runs: pd.DataFrame) -> tuple[dict | None, dict | None, str]:
+    """(per hybrid run its chosen candidate's return, per PPO run its return, how) read at the largest PPO
+    step count every candidate and PPO run reached; ``(None, None, why)`` when the ends lie further apart
+    than :data:`SELECTION_TOLERANCE`."""
+    cand_end = cur.groupby(["run_id", "curve"]).ppo_steps.max()
+    ppo_end = main.groupby("run_id").env_steps.max()
+    s_cap = min(float(cand_end.min()), float(ppo_end.min()))
+    last = max(float(cand_end.max()), float(ppo_end.max()))
+    if s_cap < (1 - SELECTION_TOLERANCE) * last:
+        return None, None, (
+            f"the candidates ran {cand_end.min():,.0f}-{cand_end.max():,.0f} PPO steps and plain PPO "
+            f"{ppo_end.min():,.0f}-{ppo_end.max():,.0f} env steps: both are chosen on validation at "
+            f"their ends, so reading them at {s_cap:,.0f} would not compare like with like (every "
+            f"end within {SELECTION_TOLERANCE:.0%} of the others is needed; candidate_budget: each "
+            "gives every candidate plain PPO's budget)")
+
+    def at_cap(g: pd.DataFrame, x: str) -> float:
+        g = g.sort_values(x)
+        return float(np.interp(s_cap, g[x], g.return_mean))
+
+    per_hy = {rid: at_cap(g[g.curve == chosen[rid]], "ppo_steps") for rid, g in cur.groupby("run_id")}
+    per_ppo = {rid: at_cap(g, "env_steps") for rid, g in main.groupby("run_id")}
+    how = f"compared at equal PPO steps ({s_cap:,.0f} since hand-off; PPO at the same env steps)"
+    ca = tables.candidates
+    if not ca.empty and "ea_steps" in ca.columns:
+        ea = pd.to_numeric(ca[ca.run_id.isin(hy_runs.run_id)].groupby("run_id").ea_steps.first(), errors="coerce")
+        if ea.notna().any():
+            how += f"; the hybrid's EA phase cost a median {ea.median():,.0f} env steps before hand-off"
+    return per_hy, per_ppo, how
+
+
+def _pair_with_ppo_groups(hy_runs: pd.DataFrame, per_hy: dict[str, float], ids: list[str],
+                          per_ppo: dict[str, float], ppo_val: np.ndarray, ks: pd.Series,
+                          choose: Callable[[np.ndarray], Any]) -> tuple[list[float], list[float], list[int]]:
+    """Per hybrid run (seed order) with K candidates, the next K PPO runs of ``ids`` form its group and the
+    run ``choose`` picks on validation (``ppo_val``) is its pair: (hybrid returns, PPO returns, group sizes)."""
+    xs, ys, sizes, pos = [], [], [], 0
     for rid in [r for r in hy_runs.run_id if r in per_hy]:  # seed order
         k = int(ks[rid])
         if pos + k > len(ids):
@@ -787,13 +815,7 @@ def candidate_scores(tables: Tables, task: str, which: str = "best") -> tuple[Si
         xs.append(per_hy[rid])
         ys.append(per_ppo[ids[group[int(choose(ppo_val[group]))]]])
         sizes.append(k)
-    k_list = ", ".join(str(k) for k in sizes) if len(set(sizes)) > 1 else (str(sizes[0]) if sizes else "-")
-    how += (f"; per hybrid run the {which} of its K candidates chosen on validation episodes, against the {which} "
-            f"of the next K plain PPO runs (seed order) chosen on their validation episodes (K = {k_list}): "
-            f"{len(xs)} pair(s) of {len(per_hy)} hybrid runs from {len(ids)} PPO runs (>= {MIN_SEEDS} hybrid runs "
-            f"and {MIN_SEEDS} x K PPO runs are needed)")
-    return (Side(name, np.asarray(xs, float), hy_b, wall_stops(hy_runs)),
-            Side(ppo_name, np.asarray(ys, float), ppo_b, wall_stops(ppo_runs)), how)
+    return xs, ys, sizes
 
 
 def _best_of_k(spec: ClaimSpec, tables: Tables, reps: int, seed: int, budgets: Mapping[str, float] | None) -> Claim:

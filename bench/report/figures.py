@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -27,7 +29,14 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 from scipy.stats import trim_mean
 
 from bench.analysis.aggregate import Tables, interpolate, mean_std_curve, pick_label
-from bench.analysis.thesis import DP, HUMANOID, QUAD, THESIS_TASKS, WALKER, max_return_of
+from bench.analysis.thesis import (
+    DP,
+    HUMANOID,
+    QUAD,
+    THESIS_TASKS,
+    WALKER,
+    max_return_of,
+)
 
 COLORS = {"ea": "tab:green", "ppo": "tab:blue", "hybrid": "tab:red", "rnn": "tab:purple", "ffnn": "tab:green"}
 #: colours for rows that are not a built-in method (plugins, variants), in label order
@@ -407,16 +416,22 @@ def checkpoints(tables: Tables, task: str) -> list[tuple[int, str]]:
 
 
 def _normalizer(task: str):
-    """(function score -> normalised score, y label) for ``task``; raw return when it has no entry."""
+    """(function score -> normalised score, y label) for ``task``; raw return when it has no entry.
+
+    An entry computed for another version of the task is not used, and that is said (a warning, which
+    the report keeps as a note, and the y label); a missing or unreadable normalisation file raises.
+    """
     from bench.analysis import stats
 
-    try:
-        norm = stats.load_normalization()
-        if stats.check_normalization(task, norm) is None:
-            return (lambda v: stats.normalize(v, task, norm)), "normalised return (IQM over seeds)"
-    except (FileNotFoundError, KeyError, ValueError):
-        pass
-    return (lambda v: np.asarray(v, dtype=float)), "return (IQM over seeds; no normalisation entry)"
+    norm = stats.load_normalization()
+    if task not in norm:
+        return (lambda v: np.asarray(v, dtype=float)), "return (IQM over seeds; no normalisation entry)"
+    problem = stats.check_normalization(task, norm)
+    if problem is not None:
+        warnings.warn(f"{task}: returns not normalised: {problem}", stacklevel=2)
+        return (lambda v: np.asarray(v, dtype=float)), \
+            "return (IQM over seeds; normalisation entry of another task version)"
+    return (lambda v: stats.normalize(v, task, norm)), "normalised return (IQM over seeds)"
 
 
 def efficiency_table(tables: Tables, task: str, reps: int = BOOT_REPS, seed: int = BOOT_SEED) -> pd.DataFrame:
@@ -823,6 +838,68 @@ def aggregate_curves(tables: Tables, labels: Sequence[str], tasks: Sequence[str]
     return frac, out
 
 
+def _draw_aggregate_iqm(ax: Any, runs: pd.DataFrame, tasks: list[str], labels: list[str], norm: dict,
+                        colors: dict[str, Any], reps: int, seed: int) -> dict[str, list[np.ndarray]]:
+    """Left panel: each row's weighted IQM of normalised final return with its CI; returns the
+    normalised final returns per row and task (the other panels' input)."""
+    from bench.analysis import stats
+
+    est, pooled = [], {}
+    for lab in labels:
+        per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
+               for t in tasks]
+        pooled[lab] = per
+        v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
+        est.append((f"{lab} (n={n})", v, lo, hi))
+    y = np.arange(len(est))
+    for i, (lab, e) in enumerate(zip(labels, est)):
+        ax.errorbar([e[1]], [i], xerr=[[np.nan_to_num(e[1] - e[2])], [np.nan_to_num(e[3] - e[1])]], fmt="o",
+                    capsize=3, color=colors[lab])
+    ax.set_yticks(y, [e[0] for e in est], fontsize=7)
+    ax.set_xlabel("weighted IQM of normalised final return")
+    ax.set_title(f"{len(tasks)} tasks, each weighing 1/{len(tasks)}" if len(tasks) > 1 else f"1 task ({tasks[0]})",
+                 fontsize=9)
+    return pooled
+
+
+def _draw_aggregate_profiles(ax: Any, pooled: dict[str, list[np.ndarray]], colors: dict[str, Any], reps: int,
+                             seed: int) -> None:
+    """Middle panel: performance profiles (mean over tasks of the fraction above tau) with CI bands."""
+    from bench.analysis import stats
+
+    allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
+    taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
+    for lab, per in pooled.items():
+        prof, band = stats.stratified_profile(per, taus, reps=reps, seed=seed)
+        ax.plot(taus, prof, label=lab, color=colors[lab])
+        ax.fill_between(taus, band[0], band[1], alpha=0.2, lw=0, color=colors[lab])
+    ax.set_xlabel(r"normalised score $\tau$")
+    ax.set_ylabel(r"fraction of runs with score > $\tau$ (mean over tasks)")
+    ax.set_title("performance profiles", fontsize=9)
+
+
+def _draw_aggregate_efficiency(ax: Any, tables: Tables, labels: list[str], tasks: list[str], norm: dict,
+                               colors: dict[str, Any], reps: int, seed: int) -> None:
+    """Right panel: weighted IQM at each fraction of each run's own budget (one point where only one fraction
+    has every run evaluated)."""
+    frac, curves = aggregate_curves(tables, labels, tasks, norm)
+    for lab, per in curves.items():
+        ok = np.all([np.isfinite(p).all(axis=0) for p in per], axis=0)
+        if not ok.any():
+            continue
+        m, lo, hi = stratified_iqm_curve([p[:, ok] for p in per], reps=max(200, reps // 4), seed=seed)
+        x = frac[ok]
+        if x.size == 1:
+            ax.errorbar(x, m, yerr=[np.nan_to_num(m - lo), np.nan_to_num(hi - m)], fmt="o", capsize=3,
+                        color=colors[lab], label=f"{lab} (one point)")
+        else:
+            ax.plot(x, m, label=lab, color=colors[lab])
+            ax.fill_between(x, lo, hi, alpha=0.2, lw=0, color=colors[lab])
+    ax.set_xlabel("fraction of each run's own env-step budget")
+    ax.set_ylabel("weighted IQM of normalised return")
+    ax.set_title("sample efficiency", fontsize=9)
+
+
 def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     """IQM with 95% CIs across tasks, performance profiles, sample efficiency, one rule on all three.
 
@@ -832,8 +909,6 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
     fraction of each run's own budget (:func:`stratified_iqm_curve`), so its value at 1.0 is the left
     panel's. A row is drawn only where all its runs have been evaluated; a row on only some tasks is
     left out of all three panels (noted)."""
-    from bench.analysis import stats
-
     fig, (a, b, c) = _new(3, "Aggregate statistics over tasks with normalisation (rliable, 95% stratified-bootstrap "
                              "CIs; tasks weighted equally, every seed, each row at its own budget)",
                           width=4.6, height=4.6)
@@ -843,49 +918,10 @@ def draw_aggregates(tables: Tables, reps: int = 2000, seed: int = 0) -> Figure:
             placeholder(ax, "no finished runs on every task with a normalisation entry"
                         + (f" ({'; '.join(notes)})" if notes else ""))
         return _finish(fig, (a, b, c))
-    est, pooled = [], {}
-    for lab in labels:
-        per = [stats.normalize(runs[(runs.task == t) & (runs.label == lab)].final_return_mean.to_numpy(float), t, norm)
-               for t in tasks]
-        pooled[lab] = per
-        v, lo, hi, n = stats.stratified_aggregate(per, "iqm", reps=reps, seed=seed)
-        est.append((f"{lab} (n={n})", v, lo, hi))
     colors = {lab: _color(lab, str(runs[runs.label == lab].method.iloc[0]), labels) for lab in labels}
-    y = np.arange(len(est))
-    for i, (lab, e) in enumerate(zip(labels, est)):
-        a.errorbar([e[1]], [i], xerr=[[np.nan_to_num(e[1] - e[2])], [np.nan_to_num(e[3] - e[1])]], fmt="o",
-                   capsize=3, color=colors[lab])
-    a.set_yticks(y, [e[0] for e in est], fontsize=7)
-    a.set_xlabel("weighted IQM of normalised final return")
-    a.set_title(f"{len(tasks)} tasks, each weighing 1/{len(tasks)}" if len(tasks) > 1 else f"1 task ({tasks[0]})",
-                fontsize=9)
-    allv = np.concatenate([np.concatenate(p) for p in pooled.values()])
-    taus = np.linspace(min(-0.1, allv.min()), max(1.2, allv.max()), 60)
-    for lab, per in pooled.items():
-        prof, band = stats.stratified_profile(per, taus, reps=reps, seed=seed)
-        b.plot(taus, prof, label=lab, color=colors[lab])
-        b.fill_between(taus, band[0], band[1], alpha=0.2, lw=0, color=colors[lab])
-    b.set_xlabel(r"normalised score $\tau$")
-    b.set_ylabel(r"fraction of runs with score > $\tau$ (mean over tasks)")
-    b.set_title("performance profiles", fontsize=9)
-    frac, curves = aggregate_curves(tables, labels, tasks, norm)
-    drawn = 0
-    for lab, per in curves.items():
-        ok = np.all([np.isfinite(p).all(axis=0) for p in per], axis=0)
-        if not ok.any():
-            continue
-        m, lo, hi = stratified_iqm_curve([p[:, ok] for p in per], reps=max(200, reps // 4), seed=seed)
-        x = frac[ok]
-        if x.size == 1:
-            c.errorbar(x, m, yerr=[np.nan_to_num(m - lo), np.nan_to_num(hi - m)], fmt="o", capsize=3,
-                       color=colors[lab], label=f"{lab} (one point)")
-        else:
-            c.plot(x, m, label=lab, color=colors[lab])
-            c.fill_between(x, lo, hi, alpha=0.2, lw=0, color=colors[lab])
-        drawn += 1
-    c.set_xlabel("fraction of each run's own env-step budget")
-    c.set_ylabel("weighted IQM of normalised return")
-    c.set_title("sample efficiency", fontsize=9)
+    pooled = _draw_aggregate_iqm(a, runs, tasks, labels, norm, colors, reps, seed)
+    _draw_aggregate_profiles(b, pooled, colors, reps, seed)
+    _draw_aggregate_efficiency(c, tables, labels, tasks, norm, colors, reps, seed)
     for ax in (b, c):
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=6, loc="best")

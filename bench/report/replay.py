@@ -209,6 +209,11 @@ def _frame_indices(n_states: int, control_dt: float, fps: float, max_frames: int
     return idx
 
 
+#: A geom whose position and orientation components vary by no more than this over the episode is
+#: static: stored once in ``geoms`` rather than in every frame (far below the stored ``decimals``).
+STATIC_TOLERANCE = 1e-9
+
+
 def record(run_dir: str | Path | None, task: str, policy_file: str | Path = "policy.npz",
            seed: int | None = None, max_frames: int = 600, *, fps: float = 30.0, max_steps: int | None = None,
            decimals: int = 4, policy: Any = None, eval_seed: int | None = None) -> dict:
@@ -220,81 +225,120 @@ def record(run_dir: str | Path | None, task: str, policy_file: str | Path = "pol
     ``policy`` (an object with ``initial_state``/``act``) replaces the file. ``max_steps`` cuts
     the episode (``cut_at_max_steps`` then true; the return is that of the cut episode).
     """
-    from algorithms.base import eval_seeds
-    from tasks.registry import get_task
-
     run_dir = Path(run_dir) if run_dir is not None else None
-    if seed is None and eval_seed is None:
-        if run_dir is None or not (run_dir / "spec.json").is_file():
-            raise ValueError("record() needs the run seed: pass seed= or a run_dir with spec.json")
-        seed = int(json.loads((run_dir / "spec.json").read_text())["seed"])
-    s = int(eval_seed) if eval_seed is not None else eval_seeds(int(seed), 1)[0]
+    seed, s = _replay_seeds(run_dir, seed, eval_seed)
     pfile = Path(policy_file)
     if policy is None:
-        from bench.report.filmstrip import load_policy
-
-        if not pfile.is_absolute() and run_dir is not None:
-            pfile = run_dir / pfile
-        if not pfile.is_file():
-            raise FileNotFoundError(f"no policy file {pfile}")
-        policy = load_policy(pfile, task)
+        policy, pfile = _load_replay_policy(run_dir, pfile, task)
     if max_frames < 2:
         raise ValueError(f"max_frames={max_frames!r} must be >= 2")
-    spec = get_task(task)
-    env = spec.make_env(s)
-    try:
-        obs, _ = env.reset(seed=s)
-        model, data = _model_data(env)
-        control_dt = float(getattr(env.unwrapped, "dt", model.opt.timestep))
-        geoms, skipped, ids = geom_description(model, decimals)
-        ids_arr = np.asarray(ids, dtype=int)
-        track_body = 1 if model.nbody > 1 else 0
-        xpos, xquat, qpos, track = [], [], [], []
-
-        def grab() -> None:
-            xpos.append(np.array(data.geom_xpos[ids_arr]))
-            xquat.append(_quats(np.array(data.geom_xmat[ids_arr])))
-            qpos.append(np.array(data.qpos))
-            track.append(np.array(data.subtree_com[track_body]))
-
-        grab()
-        state = policy.initial_state()
-        total, steps, term, trunc, cut = 0.0, 0, False, False, False
-        while True:
-            action, state = policy.act(obs, state)
-            obs, r, term, trunc, _ = env.step(action)
-            total += float(r)
-            steps += 1
-            grab()
-            if term or trunc:
-                break
-            if max_steps is not None and steps >= int(max_steps):
-                cut = True
-                break
-    finally:
-        env.close()
-    P, Q = np.stack(xpos), np.stack(xquat)  # (T+1, G, 3), (T+1, G, 4)
-    moving = (np.ptp(P, axis=0).max(axis=1) > 1e-9) | (np.ptp(Q, axis=0).max(axis=1) > 1e-9) if len(ids) else \
-        np.zeros(0, bool)
-    dynamic = [j for j in range(len(ids)) if moving[j]]
-    for j in range(len(ids)):
+    ep = _roll_out(task, policy, s, max_steps, decimals)
+    P, Q = np.stack(ep.xpos), np.stack(ep.xquat)  # (T+1, G, 3), (T+1, G, 4)
+    n_ids, geoms = len(ep.ids), ep.geoms
+    moving = (np.ptp(P, axis=0).max(axis=1) > STATIC_TOLERANCE) | \
+        (np.ptp(Q, axis=0).max(axis=1) > STATIC_TOLERANCE) if n_ids else np.zeros(0, bool)
+    dynamic = [j for j in range(n_ids) if moving[j]]
+    for j in range(n_ids):
         if not moving[j]:
             geoms[j]["pos"], geoms[j]["quat"] = _r(P[0, j], decimals), _r(Q[0, j], decimals)
+    control_dt = ep.control_dt
     idx = _frame_indices(len(P), control_dt, fps, max_frames)
     frames = np.concatenate([P[idx][:, dynamic], Q[idx][:, dynamic]], axis=2).reshape(len(idx), -1)
     return {
         "format": FORMAT, "task": task, "run_id": run_dir.name if run_dir is not None else "",
         "seed": None if seed is None else int(seed), "eval_seed": s,
         "policy_file": pfile.name if isinstance(pfile, Path) else str(pfile),
-        "return": round(total, 6), "length": steps, "terminated": bool(term), "truncated": bool(trunc),
-        "cut_at_max_steps": cut, "control_dt": control_dt,
+        "return": round(ep.total, 6), "length": ep.steps, "terminated": bool(ep.term), "truncated": bool(ep.trunc),
+        "cut_at_max_steps": ep.cut, "control_dt": control_dt,
         "stride": int(idx[1] - idx[0]) if len(idx) > 1 else 1,
         "frame_dt": round(float((idx[1] - idx[0]) * control_dt), 9) if len(idx) > 1 else control_dt,
-        "frame_steps": [int(i) for i in idx], "extent": round(float(model.stat.extent), 4),
-        "geoms": geoms, "dynamic": dynamic, "skipped": skipped,
-        "frames": _r(frames, decimals), "track": _r(np.stack(track)[idx], decimals),
-        "qpos": _r(np.stack(qpos)[idx], decimals), "ngeom": int(model.ngeom),
+        "frame_steps": [int(i) for i in idx], "extent": ep.extent,
+        "geoms": geoms, "dynamic": dynamic, "skipped": ep.skipped,
+        "frames": _r(frames, decimals), "track": _r(np.stack(ep.track)[idx], decimals),
+        "qpos": _r(np.stack(ep.qpos)[idx], decimals), "ngeom": ep.ngeom,
     }
+
+
+def _replay_seeds(run_dir: Path | None, seed: int | None, eval_seed: int | None) -> tuple[int | None, int]:
+    """(run seed, episode seed): the run seed from ``run_dir/spec.json`` when not given; the episode seed
+    ``eval_seed``, else the harness's first evaluation seed of the run seed."""
+    from algorithms.base import eval_seeds
+
+    if seed is None and eval_seed is None:
+        if run_dir is None or not (run_dir / "spec.json").is_file():
+            raise ValueError("record() needs the run seed: pass seed= or a run_dir with spec.json")
+        seed = int(json.loads((run_dir / "spec.json").read_text())["seed"])
+    return seed, int(eval_seed) if eval_seed is not None else eval_seeds(int(seed), 1)[0]
+
+
+def _load_replay_policy(run_dir: Path | None, pfile: Path, task: str) -> tuple[Any, Path]:
+    """The policy saved in ``pfile`` (relative to ``run_dir`` unless absolute), and its path."""
+    from bench.report.filmstrip import load_policy
+
+    if not pfile.is_absolute() and run_dir is not None:
+        pfile = run_dir / pfile
+    if not pfile.is_file():
+        raise FileNotFoundError(f"no policy file {pfile}")
+    return load_policy(pfile, task), pfile
+
+
+@dataclasses.dataclass
+class _Episode:
+    """One recorded episode: per state (reset first) the tracked geoms' poses, qpos and the tracked COM."""
+
+    control_dt: float
+    geoms: list[dict]
+    skipped: Any
+    ids: list[int]
+    extent: float
+    ngeom: int
+    xpos: list[np.ndarray] = dataclasses.field(default_factory=list)
+    xquat: list[np.ndarray] = dataclasses.field(default_factory=list)
+    qpos: list[np.ndarray] = dataclasses.field(default_factory=list)
+    track: list[np.ndarray] = dataclasses.field(default_factory=list)
+    total: float = 0.0
+    steps: int = 0
+    term: bool = False
+    trunc: bool = False
+    cut: bool = False
+
+
+def _roll_out(task: str, policy: Any, s: int, max_steps: int | None, decimals: int) -> _Episode:
+    """Run ``policy`` for one episode of ``task`` from seed ``s`` (cut at ``max_steps``), recording every state."""
+    from tasks.registry import get_task
+
+    env = get_task(task).make_env(s)
+    try:
+        obs, _ = env.reset(seed=s)
+        model, data = _model_data(env)
+        geoms, skipped, ids = geom_description(model, decimals)
+        ep = _Episode(float(getattr(env.unwrapped, "dt", model.opt.timestep)), geoms, skipped, ids,
+                      round(float(model.stat.extent), 4), int(model.ngeom))
+        ids_arr = np.asarray(ids, dtype=int)
+        track_body = 1 if model.nbody > 1 else 0
+
+        def grab() -> None:
+            ep.xpos.append(np.array(data.geom_xpos[ids_arr]))
+            ep.xquat.append(_quats(np.array(data.geom_xmat[ids_arr])))
+            ep.qpos.append(np.array(data.qpos))
+            ep.track.append(np.array(data.subtree_com[track_body]))
+
+        grab()
+        state = policy.initial_state()
+        while True:
+            action, state = policy.act(obs, state)
+            obs, r, ep.term, ep.trunc, _ = env.step(action)
+            ep.total += float(r)
+            ep.steps += 1
+            grab()
+            if ep.term or ep.trunc:
+                break
+            if max_steps is not None and ep.steps >= int(max_steps):
+                ep.cut = True
+                break
+    finally:
+        env.close()
+    return ep
 
 
 def _js_wrapper(name: str, text: str) -> str:
