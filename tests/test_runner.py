@@ -456,3 +456,29 @@ def test_scoped_environ_restores_set_and_unset_keys(monkeypatch):
     with pytest.raises(RuntimeError), runner.scoped_environ({"LOCOBENCH_T_B": "3"}, override=("LOCOBENCH_T_B",)):
         raise RuntimeError("the block failed")
     assert "LOCOBENCH_T_B" not in os.environ
+
+
+def test_an_inline_run_restores_the_global_generators_and_torch_threads(tmp_path):
+    """The runner seeds random, numpy and torch and sets one torch thread for the run only: the caller's
+    generator states and thread count are the same afterwards (they were left seeded and at 1 thread)."""
+    import random
+
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2 if threads != 2 else 3)
+    want_threads = torch.get_num_threads()
+    random.seed(123)
+    np.random.seed(123)
+    torch.manual_seed(123)
+    before = random.random(), np.random.random(), float(torch.rand(1))
+    random.seed(123)
+    np.random.seed(123)
+    torch.manual_seed(123)
+    try:
+        exp = experiment(tmp_path, seeds=1, methods=[{"method": "tests.test_runner:tiny", "label": "tiny"}])
+        assert runner.run_matrix(exp, "smoke", results=tmp_path / "r", backend="inline", progress=False).ok
+        assert torch.get_num_threads() == want_threads
+        assert (random.random(), np.random.random(), float(torch.rand(1))) == before
+    finally:
+        torch.set_num_threads(threads)

@@ -36,9 +36,11 @@ def locobench_version() -> str:
         return v
     try:
         import tomllib
-
+    except ImportError:  # Python 3.10 has no tomllib: the version is unknown
+        return "unknown"
+    try:
         return tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
-    except Exception:
+    except (OSError, KeyError, tomllib.TOMLDecodeError):  # not installed and no readable pyproject.toml
         return "unknown"
 
 
@@ -48,7 +50,7 @@ def mujoco_version() -> str:
         import mujoco
 
         return str(mujoco.__version__)
-    except Exception:
+    except (ImportError, AttributeError):  # not importable here: the installed distribution's metadata
         return package_version("mujoco") or "unknown"
 
 
@@ -72,11 +74,11 @@ def git_state() -> dict[str, Any]:
                               timeout=10, check=True).stdout.strip()
     try:
         commit = git("rev-parse", "HEAD")
-    except Exception:
+    except (OSError, subprocess.SubprocessError):  # no git, or not a checkout: recorded as unknown (None)
         commit = None
     try:
         dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
-    except Exception:
+    except (OSError, subprocess.SubprocessError):
         dirty = None
     return {"commit": commit, "dirty": dirty}
 

@@ -157,11 +157,20 @@ PRELOAD = ["numpy", "torch", "pandas", "pyarrow.parquet", "gymnasium", "mujoco",
            "tasks.registry", "algorithms.registry", "bench.run.runner"]
 
 
+#: Seconds between a run process's checks that its parent is alive (how late an orphan exits).
+PARENT_POLL_S = 0.5
+#: Exit status of a run process whose parent died (distinct from a failed run, which exits normally).
+ORPHAN_EXIT = 3
+#: Seconds the driver waits for a finished run before it redraws the progress bar's running list.
+PROGRESS_POLL_S = 2.0
+
+
 def _watch_parent(ppid: int) -> None:
+    """Exit this run process once its parent (driver or forkserver) is gone."""
     while True:
-        time.sleep(0.5)
+        time.sleep(PARENT_POLL_S)
         if os.getppid() != ppid:  # the driver died (kill -9): its record will be redone
-            os._exit(3)
+            os._exit(ORPHAN_EXIT)
 
 
 def run_environ(jobs: int) -> dict[str, str]:
@@ -204,7 +213,35 @@ def worker_init(watch_parent: bool = True, jobs: int | None = None) -> None:
         threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
 
+@contextmanager
+def seeded_run(seed: int) -> Iterator[None]:
+    """Seed Python's, numpy's and torch's global generators and give torch one thread for the ``with``
+    block (:func:`_seed_everything`), then restore the states and thread count found before.
+
+    Run processes are fresh and exit after one run; the restore matters for the inline backend,
+    whose runs execute in the caller's process.
+    """
+    import numpy as np
+
+    saved = random.getstate(), np.random.get_state()
+    try:
+        import torch
+    except ImportError:
+        torch = None
+    torch_saved = (torch.get_rng_state(), torch.get_num_threads()) if torch is not None else None
+    _seed_everything(seed)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])
+        if torch_saved is not None:
+            torch.set_rng_state(torch_saved[0])
+            torch.set_num_threads(torch_saved[1])
+
+
 def _seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's and torch's global generators with ``seed``; one torch thread."""
     import numpy as np
 
     random.seed(seed)
@@ -240,7 +277,8 @@ def compute_record(spec_d: dict) -> dict:
                    status={"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
                            "diverged": False})
     try:
-        _train_and_evaluate(spec, run)
+        with seeded_run(spec.seed):
+            _train_and_evaluate(spec, run)
     except Exception as e:  # a failed run is recorded (error and traceback in status.json), the matrix goes on
         run.status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
                           diverged=isinstance(e, TrainingDiverged))
@@ -283,7 +321,6 @@ def _train_and_evaluate(spec: RunSpec, run: _Attempt) -> None:
     from algorithms.registry import get_method
     from tasks.registry import get_task
 
-    _seed_everything(spec.seed)
     task = get_task(spec.task)
     method = get_method(spec.method)
     config = _checked_config(spec, task, method)
@@ -467,7 +504,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver, share: int | None =
                         inflight[pool.submit(compute_record, spec.to_dict())] = spec
                 if not inflight:
                     continue
-                done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
+                done, _ = wait(list(inflight), timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
                 drv.refresh()
                 for fut in done:
                     spec = inflight.pop(fut)
@@ -524,7 +561,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
                     inflight[remote.remote(spec.to_dict())] = spec
             if not inflight:
                 continue
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=PROGRESS_POLL_S)
             drv.refresh()
             for ref in ready:
                 spec = inflight.pop(ref)
