@@ -346,3 +346,23 @@ def test_a_row_whose_seeds_were_each_evaluated_once_at_different_steps_is_drawn(
     ys = [y for c in fig.axes[0].containers if c.get_label().startswith("ea")
           for y in np.atleast_1d(c.lines[0].get_ydata())]
     assert ys and np.isfinite(ys).all() and 590 < ys[0] < 630  # the IQM of the three final returns
+
+
+def test_efficiency_figure_says_when_an_entry_is_of_another_task_version(monkeypatch):
+    """A normalisation entry for another version of the task is not used, and the figure says so (a
+    warning and its y label); it used to fall back to raw returns without a word."""
+    good = stats.load_normalization()
+    bad = {**good, DP: {**good[DP], "task_version": f"{DP}@9"}}
+    monkeypatch.setattr(stats, "load_normalization", lambda version=stats.DEFAULT_VERSION: bad)
+    with pytest.warns(UserWarning, match=r"returns not normalised: .*computed for 'thesis/double_pendulum@9'"):
+        f, label = figures._normalizer(DP)
+    assert "another task version" in label and f(np.array([5.0]))[0] == 5.0
+    monkeypatch.setattr(stats, "load_normalization", lambda version=stats.DEFAULT_VERSION: good)
+    f, label = figures._normalizer(DP)
+    assert label.startswith("normalised") and f(np.array([5.0]))[0] == pytest.approx(stats.normalize(5.0, DP, good))
+
+
+def test_a_missing_normalisation_file_is_an_error_not_raw_returns(monkeypatch, tmp_path):
+    monkeypatch.setattr(stats, "NORMALIZATION_DIR", tmp_path)
+    with pytest.raises(FileNotFoundError, match="normalization version 'v1' not found"):
+        figures._normalizer(DP)

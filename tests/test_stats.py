@@ -142,3 +142,24 @@ def test_stratified_profile_equals_rliable_on_equal_seeds_and_keeps_uneven_ones(
     # uneven seeds: task 0 has 1 of 2 above 0, task 1 has 3 of 3 -> (0.5 + 1) / 2
     p, band = stats.stratified_profile([np.array([-1.0, 1.0]), np.array([1.0, 2.0, 3.0])], np.array([0.0]), reps=REPS)
     assert p[0] == pytest.approx(0.75) and band[0, 0] <= 0.75 <= band[1, 0]
+
+
+def test_a_broken_task_registry_does_not_turn_off_the_version_check(monkeypatch):
+    """Only an unknown task skips the version test; a registry that fails otherwise is an error (it
+    used to give None, and None passed every entry)."""
+    import tasks.registry
+
+    table = {"thesis/walker2d": {**stats.load_normalization()["thesis/walker2d"], "task_version": "thesis/walker2d@9"}}
+
+    def broken(name):
+        raise RuntimeError("registry import failed")
+
+    monkeypatch.setattr(tasks.registry, "get_task", broken)
+    with pytest.raises(RuntimeError, match="registry import failed"):
+        stats.check_normalization("thesis/walker2d", table)
+
+
+def test_an_entry_of_an_unregistered_task_is_reported_unchecked():
+    table = {"gym/NoSuchTask-v0": {"random": 0.0, "reference": 1.0, "task_version": "gym/NoSuchTask-v0@1"}}
+    with pytest.warns(stats.NormalizationUnchecked, match="not checked: the task is not registered"):
+        assert stats.check_normalization("gym/NoSuchTask-v0", table) is None

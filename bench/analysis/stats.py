@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import warnings
 from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence
 
@@ -79,14 +80,23 @@ class NormalizationMismatch(ValueError):
     """A normalisation entry computed for another version of its task."""
 
 
-def current_task_version(task: str) -> str | None:
-    """``tasks.registry``'s version string of ``task`` (None if the task is not registered)."""
-    try:
-        from tasks.registry import get_task
+class NormalizationUnchecked(UserWarning):
+    """A normalisation entry whose task version could not be compared (the task is not registered here)."""
 
-        return str(get_task(task).version)
-    except Exception:
+
+def current_task_version(task: str) -> str | None:
+    """``tasks.registry``'s version string of ``task`` (None if the task is not registered here).
+
+    Only an unknown task gives None; any other failure of the registry propagates, since a None
+    turns off :func:`check_normalization`'s version test.
+    """
+    from tasks.registry import TaskArgumentError, get_task
+
+    try:
+        spec = get_task(task)
+    except TaskArgumentError:  # not a task of this installation: nothing to compare the entry with
         return None
+    return str(spec.version)
 
 
 def check_normalization(task: str, table: Mapping[str, dict]) -> str | None:
@@ -98,6 +108,9 @@ def check_normalization(task: str, table: Mapping[str, dict]) -> str | None:
     if entry is None:
         return f"task {task!r} has no normalization entry; tasks with one: {sorted(table)}"
     want, have = entry.get("task_version"), current_task_version(task)
+    if want is not None and have is None:
+        warnings.warn(f"normalization entry of {task!r} ({want!r}) not checked: the task is not registered "
+                      "in this installation", NormalizationUnchecked, stacklevel=2)
     if want is not None and have is not None and want != have:
         return (f"normalization entry of {task!r} was computed for {want!r}, the registered task is {have!r}; "
                 "add a new normalization version for it")
@@ -215,13 +228,18 @@ def weighted_trimmed_mean(x: np.ndarray, w: np.ndarray, cut: float = 0.25) -> fl
     return float(np.dot(x, inside) / inside.sum())
 
 
+#: Cumulative weight within this of 1/2 counts as exactly half (normalised float sums of equal weights miss
+#: 0.5 by an ulp, e.g. 3 of 6 weights of 1/6): the median is then the mean of the two scores either side.
+HALF_TOL = 1e-12
+
+
 def weighted_median(x: np.ndarray, w: np.ndarray) -> float:
     """The point with half the weight mass on either side (the mean of the two scores a split falls between)."""
     x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
     order = np.argsort(x, kind="stable")
     x, c = x[order], np.cumsum(w[order]) / w.sum()
-    i = int(np.searchsorted(c, 0.5 - 1e-12))
-    if abs(c[i] - 0.5) <= 1e-12 and i + 1 < x.size:
+    i = int(np.searchsorted(c, 0.5 - HALF_TOL))
+    if abs(c[i] - 0.5) <= HALF_TOL and i + 1 < x.size:
         return float((x[i] + x[i + 1]) / 2)
     return float(x[i])
 
