@@ -12,13 +12,9 @@ circle's radius is its radius, so we follow the figure: niches i and j merge whe
 ``|c_i - c_j| < r_merge_i + r_merge_j`` (twice the text's reach for equal radii; the
 text's rule is the figure's with dashed circles of radius r_merge / 2). ``merge_scale`` (default 1)
 multiplies the reach: ``d < merge_scale (r_merge_i + r_merge_j)``, so 0.5 is the text's rule.
-Measured (EA, double pendulum, horizon 600, seed 0, 12 generations): with 1, generation 1 merges
-100 niches into 4 (97 merges), splits and openings then grow them to 9 by generation 11; with 0.5
-the count stays at the cap, 100, one split and one cap merge per generation (most rejoining the
-split's own halves). On walker2d (seed 0, initial genome distances ~15): generation 0 ends at 100
-by 28 cap merges; generations 1-19 make one split and one cap merge each (6 of them rejoin the
-split's halves) and no circle merges; the radii's growth (1.01^g) lets circles meet from
-generation 73, and generation 75 merges 100 niches into 28 (74 merges); 28-31 niches after that.
+The figure's rule (1) merges far more readily than the text's (0.5): with 1 the niche count
+falls well below the cap once circles meet, with 0.5 it stays at the cap; the counts measured on
+the double pendulum and walker2d are in docs/HISTORY.md.
 
 The cap. ``max_niches`` bounds how many niches exist *after* a generation's clustering,
 not whether clustering happens: merges and splits proceed whatever the count, and if
@@ -72,13 +68,18 @@ class NicheConfig:
     merge_scale: float = 1.0
 
 
+#: The worst member's eq-2.10 weight after the shift, as a fraction of the niche's fitness spread:
+#: small, so it barely moves the centre, but not 0, so every member counts (module doc).
+WEIGHT_FLOOR = 1e-3
+
+
 def positive_weights(fitness: np.ndarray) -> np.ndarray:
     """Fitness as eq-2.10 weights: unchanged when all > 0, else shifted (see module doc)."""
     f = np.asarray(fitness, dtype=np.float64)
     if f.size == 0 or f.min() > 0:
         return f
     spread = f.max() - f.min()
-    eps = 1e-3 * spread if spread > 0 else 1.0
+    eps = WEIGHT_FLOOR * spread if spread > 0 else 1.0
     return f - f.min() + eps
 
 

@@ -25,6 +25,9 @@ import numpy as np
 #: Enumerate every split up to this many; above it, Monte Carlo with :data:`MC_DRAWS` draws.
 EXACT_LIMIT = 1_000_000
 MC_DRAWS = 200_000
+#: Relative tolerance when comparing a split's distance from the null mean with the observed one, so
+#: sums equal in exact arithmetic (mid-ranks of ties) but different in float rounding count as equal.
+SUM_TOL = 1e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +57,7 @@ def permutation_p(scores: np.ndarray, n_first: int, seed: int = 0) -> TestResult
         raise ValueError(f"permutation_p needs >= 1 observation per side, got {n} and {m}")
     mean = n * s.mean()
     observed = abs(s[:n].sum() - mean)
-    tol = 1e-9 * max(1.0, float(np.abs(s).sum()))
+    tol = SUM_TOL * max(1.0, float(np.abs(s).sum()))
     total = comb(n + m, n)
     if total <= EXACT_LIMIT:
         idx = np.fromiter(itertools.chain.from_iterable(itertools.combinations(range(n + m), n)),

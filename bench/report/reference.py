@@ -37,7 +37,7 @@ from scipy import stats as sps
 from bench.analysis import claims, leaderboard, stats
 from bench.analysis.aggregate import Tables
 
-#: meta.json's layout version (bumped when a field changes meaning): 2 added seeds.json.
+#: meta.json's layout version, bumped when a field changes meaning (what each changed: docs/HISTORY.md).
 FORMAT = 2
 CELL_COLUMNS = ["task", "label", "method", "block", "rank", "budget_env_steps", "env_steps_used", "n",
                 "statistic", "value", "ci_low", "ci_high"]
