@@ -120,7 +120,7 @@ def experiment_description(experiment: str, source: str | None = None) -> str:
 
     try:
         return load_experiment(source or experiment).description.strip()
-    except Exception:  # noqa: BLE001 -- an unreadable file is said elsewhere (completeness)
+    except (ValueError, OSError):  # ExperimentError, or unreadable: said elsewhere (completeness)
         return ""
 
 

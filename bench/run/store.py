@@ -254,11 +254,11 @@ def check_record(rd: Path) -> str | None:
     for rel in files:
         try:
             _check_file(rd / rel)
-        except Exception as e:
+        except Exception as e:  # pyarrow, numpy and json raise several types for a damaged file: the reason
             return f"{rel} does not parse: {type(e).__name__}: {e}"
     try:
         spec = json.loads((rd / "spec.json").read_text())
-    except Exception as e:  # already parsed above; defensive
+    except (OSError, ValueError) as e:  # checked above; changed on disk since: the reason
         return f"spec.json: {e}"
     if spec.get("run_id") != rd.name:
         return f"spec.json run_id={spec.get('run_id')!r} does not match the directory {rd.name!r}"
