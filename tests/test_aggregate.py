@@ -181,7 +181,7 @@ def test_an_experiment_named_by_path_is_not_remembered_across_calls(tmp_path):
     (tmp_path / "a").mkdir()
     spec_a = tmp_path / "a" / "cmp.yaml"
     spec_a.write_text(CMP_SPEC.format(desc="from a"))
-    root_a, _ = write_spec_runs(tmp_path / "ra", spec_a, "smoke", {("thesis/double_pendulum", "ea"): 7000.0})
+    write_spec_runs(tmp_path / "ra", spec_a, "smoke", {("thesis/double_pendulum", "ea"): 7000.0})
     t_a = aggregate.load_for_spec(tmp_path / "ra", str(spec_a), "smoke")
     assert t_a.source == str(spec_a) and len(t_a.runs) == 2 and t_a.expected is not None
     other, _ = write_spec_runs(tmp_path / "rb", spec_a, "smoke", {("thesis/double_pendulum", "ea"): 5000.0})
