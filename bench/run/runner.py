@@ -14,7 +14,10 @@ forkserver that preloaded numpy/torch/mujoco) with
 ``torch.set_num_threads(1)`` and ``OMP_NUM_THREADS=1``. A method that starts its
 own workers (the EA's population evaluation) adds those on top; the
 environment variable ``LOCOBENCH_JOBS`` tells it how many runs share the machine,
-and ``--jobs 1`` gives one run the whole machine.
+and ``--jobs 1`` gives one run the whole machine. The runner sets that variable (and
+:data:`WORKER_ENV`) only in the run processes' environment and, for the time of one
+:func:`run_specs` call, in its own (:func:`scoped_environ`): the caller's ``os.environ`` is
+the same after the call as before.
 """
 from __future__ import annotations
 
@@ -28,8 +31,9 @@ import sys
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator
 
 from bench.run import store
 from bench.run.spec import (
@@ -154,22 +158,91 @@ PRELOAD = ["numpy", "torch", "pandas", "pyarrow.parquet", "gymnasium", "mujoco",
            "tasks.registry", "algorithms.registry", "bench.run.runner"]
 
 
+#: Seconds between a run process's checks that its parent is alive (how late an orphan exits).
+PARENT_POLL_S = 0.5
+#: Exit status of a run process whose parent died (distinct from a failed run, which exits normally).
+ORPHAN_EXIT = 3
+#: Seconds the driver waits for a finished run before it redraws the progress bar's running list.
+PROGRESS_POLL_S = 2.0
+
+
 def _watch_parent(ppid: int) -> None:
+    """Exit this run process once its parent (driver or forkserver) is gone."""
     while True:
-        time.sleep(0.5)
+        time.sleep(PARENT_POLL_S)
         if os.getppid() != ppid:  # the driver died (kill -9): its record will be redone
-            os._exit(3)
+            os._exit(ORPHAN_EXIT)
 
 
-def worker_init(watch_parent: bool = True) -> None:
-    """Per-process setup: one thread for BLAS/torch, and exit if the parent (driver or forkserver) dies."""
+def run_environ(jobs: int) -> dict[str, str]:
+    """The environment variables a run process needs: one BLAS thread, and ``LOCOBENCH_JOBS`` = the
+    number of runs sharing the machine (read by :func:`tasks.vector.default_workers`)."""
+    return dict(WORKER_ENV, LOCOBENCH_JOBS=str(int(jobs)))
+
+
+@contextmanager
+def scoped_environ(values: dict[str, str], override: Iterable[str] = ()) -> Iterator[None]:
+    """Set ``values`` in ``os.environ`` for the ``with`` block, then restore what was there before.
+
+    Keys in ``override`` are always set; the others only where unset (a user's ``OMP_NUM_THREADS``
+    wins). Spawned processes and a forkserver started inside the block inherit the values.
+    """
+    before = {k: os.environ.get(k) for k in values}
+    for k, v in values.items():
+        if k in override:
+            os.environ[k] = v
+        else:
+            os.environ.setdefault(k, v)
+    try:
+        yield
+    finally:
+        for k, old in before.items():
+            if old is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = old
+
+
+def worker_init(watch_parent: bool = True, jobs: int | None = None) -> None:
+    """Per-process setup: one thread for BLAS/torch, the runs sharing the machine (``jobs``, when given,
+    into this run process's ``LOCOBENCH_JOBS``), and exit if the parent (driver or forkserver) dies."""
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)
+    if jobs is not None:  # this process runs one run and exits: setting its environment is scoped to it
+        os.environ["LOCOBENCH_JOBS"] = str(int(jobs))
     if watch_parent:
         threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
 
+@contextmanager
+def seeded_run(seed: int) -> Iterator[None]:
+    """Seed Python's, numpy's and torch's global generators and give torch one thread for the ``with``
+    block (:func:`_seed_everything`), then restore the states and thread count found before.
+
+    Run processes are fresh and exit after one run; the restore matters for the inline backend,
+    whose runs execute in the caller's process.
+    """
+    import numpy as np
+
+    saved = random.getstate(), np.random.get_state()
+    try:
+        import torch
+    except ImportError:
+        torch = None
+    torch_saved = (torch.get_rng_state(), torch.get_num_threads()) if torch is not None else None
+    _seed_everything(seed)
+    try:
+        yield
+    finally:
+        random.setstate(saved[0])
+        np.random.set_state(saved[1])
+        if torch_saved is not None:
+            torch.set_rng_state(torch_saved[0])
+            torch.set_num_threads(torch_saved[1])
+
+
 def _seed_everything(seed: int) -> None:
+    """Seed Python's, numpy's and torch's global generators with ``seed``; one torch thread."""
     import numpy as np
 
     random.seed(seed)
@@ -182,82 +255,116 @@ def _seed_everything(seed: int) -> None:
     torch.set_num_threads(1)
 
 
+@dataclasses.dataclass
+class _Attempt:
+    """One run's record while it is made: the files and status so far, and what training left behind
+    (the log, the metered budget, what stopped it) for the parts written even when training failed."""
+
+    files: dict[str, bytes]
+    status: dict[str, Any]
+    log: Any = None
+    budget: Any = None
+    stopped_by: str | None = None
+
+
 def compute_record(spec_d: dict) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
-    from algorithms.base import (
-        EVAL_SEED_BASE,
-        VALIDATION_EPISODES_MAX,
-        Budget,
-        RunLog,
-        TrainingDiverged,
-        evaluate_policy,
-        validation_seeds,
-    )
+    from algorithms.base import TrainingDiverged
     from bench.run.provenance import Clock, collect
 
     spec = RunSpec.from_dict(spec_d)
     clock = Clock()
-    status: dict[str, Any] = {"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
-                              "diverged": False}
-    files: dict[str, bytes] = {"spec.json": store.json_bytes(spec.to_dict())}
-    log = budget = stopped_by = None
+    run = _Attempt(files={"spec.json": store.json_bytes(spec.to_dict())},
+                   status={"state": "failed", "error": None, "traceback": None, "final_return_mean": None,
+                           "diverged": False})
     try:
-        _seed_everything(spec.seed)
-        from algorithms.registry import get_method
-        from tasks.registry import get_task
-
-        task = get_task(spec.task)
-        method = get_method(spec.method)
-        config = method.resolve_config(task, spec.overrides)
-        here = canonical(config)
-        if here != spec.config:
-            diff = sorted(k for k in set(here) | set(spec.config)
-                          if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
-            raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
-                               f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
-        budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
-        eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
-        log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
-        policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
-        stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
-        final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
-        # the final policy on validation seeds too (disjoint from the evaluation seeds): what a selection
-        # among runs may look at, e.g. the best of K PPO runs (bench.analysis.claims.candidate_scores)
-        n_val = min(int(spec.budget["eval_episodes"]), VALIDATION_EPISODES_MAX)
-        val = evaluate_policy(lambda s: task.make_env(s), policy, validation_seeds(spec.seed, n_val))
-        status["final_validation_mean"] = float(val.summary()["return_mean"])
-        files["policy.npz"] = store.npz_bytes(policy.to_arrays())
-        # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
-        for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
-            files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
-        status.update(state="done", final_return_mean=float(final["return_mean"]))
-    except Exception as e:  # a failed run is recorded, the matrix goes on
-        status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
-                      diverged=isinstance(e, TrainingDiverged))
-        for k in [k for k in files if k.endswith(".npz")]:
-            files.pop(k)
+        with seeded_run(spec.seed):
+            _train_and_evaluate(spec, run)
+    except Exception as e:  # a failed run is recorded (error and traceback in status.json), the matrix goes on
+        run.status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
+                          diverged=isinstance(e, TrainingDiverged))
+        _drop(run.files, ".npz")
     clock.stop()
-    if log is not None:
-        try:
-            files["curve.parquet"] = store.parquet_bytes(log.curve, CURVE_COLUMNS)
-            files["scalars.parquet"] = store.parquet_bytes(log.scalar_rows, SCALAR_COLUMNS)
-            for name, rows in log.extras.items():
-                files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
-        except Exception as e:
-            for k in [k for k in files if k.endswith(".parquet") or k.endswith(".npz")]:
-                files.pop(k)
-            status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
-                          traceback=traceback.format_exc(), final_return_mean=None)
+    if run.log is not None:
+        _add_tables(run)
+    budget, status = run.budget, run.status
     steps = budget.meter.count if budget is not None else 0
     # what ended training: "env_steps" (the meter reached the budget), "wall_s" (the wall-clock limit
     # fired), "method" (the method returned before either); a failed run: the limit that fired, or None
     status.update(env_steps_used=int(steps),
-                  stopped_by=stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
+                  stopped_by=run.stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
     prov = collect(clock, steps)
-    if log is not None and log.meta:   # what the method reports about how it ran (e.g. PPO's learner)
-        prov["method"] = dict(log.meta)
-    files["provenance.json"] = store.json_bytes(prov)
-    return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
+    if run.log is not None and run.log.meta:   # what the method reports about how it ran (e.g. PPO's learner)
+        prov["method"] = dict(run.log.meta)
+    run.files["provenance.json"] = store.json_bytes(prov)
+    return {"files": run.files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
+
+
+def _checked_config(spec: RunSpec, task: Any, method: Any) -> dict:
+    """The method's config resolved here; RuntimeError if it differs from the one the spec was expanded with."""
+    config = method.resolve_config(task, spec.overrides)
+    here = canonical(config)
+    if here != spec.config:
+        diff = sorted(k for k in set(here) | set(spec.config)
+                      if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
+        raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
+                           f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
+    return config
+
+
+def _train_and_evaluate(spec: RunSpec, run: _Attempt) -> None:
+    """Train, then the harness's final evaluation and the validation episodes; the policies into ``run``."""
+    from algorithms.base import (
+        VALIDATION_EPISODES_MAX,
+        Budget,
+        RunLog,
+        eval_seeds,
+        evaluate_policy,
+        validation_seeds,
+    )
+    from algorithms.registry import get_method
+    from tasks.registry import get_task
+
+    task = get_task(spec.task)
+    method = get_method(spec.method)
+    config = _checked_config(spec, task, method)
+    budget = run.budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
+    seeds = eval_seeds(spec.seed, int(spec.budget["eval_episodes"]))
+    log = run.log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, seeds))
+    policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
+    run.stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
+    final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
+    # the final policy on validation seeds too (disjoint from the evaluation seeds): what a selection
+    # among runs may look at, e.g. the best of K PPO runs (bench.analysis.claims.candidate_scores)
+    n_val = min(int(spec.budget["eval_episodes"]), VALIDATION_EPISODES_MAX)
+    val = evaluate_policy(lambda s: task.make_env(s), policy, validation_seeds(spec.seed, n_val))
+    run.status["final_validation_mean"] = float(val.summary()["return_mean"])
+    run.files["policy.npz"] = store.npz_bytes(policy.to_arrays())
+    # per-niche / per-candidate weights a method attaches (EA niches, hybrid candidates): filmstrips
+    for name, extra in (getattr(policy, "extra_policies", None) or {}).items():
+        run.files[f"policy-{_safe(name)}.npz"] = store.npz_bytes(extra.to_arrays())
+    run.status.update(state="done", final_return_mean=float(final["return_mean"]))
+
+
+def _add_tables(run: _Attempt) -> None:
+    """The curve, scalars and extras tables of the run's log; if one cannot be written the run fails
+    (with the reason) and no table or policy file is kept."""
+    log = run.log
+    try:
+        run.files["curve.parquet"] = store.parquet_bytes(log.curve, CURVE_COLUMNS)
+        run.files["scalars.parquet"] = store.parquet_bytes(log.scalar_rows, SCALAR_COLUMNS)
+        for name, rows in log.extras.items():
+            run.files[f"extras/{_safe(name)}.parquet"] = store.parquet_bytes(rows)
+    except Exception as e:  # recorded as the run's failure, with the traceback
+        _drop(run.files, ".parquet", ".npz")
+        run.status.update(state="failed", error=f"writing the run's tables failed: {type(e).__name__}: {e}",
+                          traceback=traceback.format_exc(), final_return_mean=None)
+
+
+def _drop(files: dict[str, bytes], *suffixes: str) -> None:
+    """Remove the files whose name ends with one of ``suffixes``."""
+    for k in [k for k in files if k.endswith(suffixes)]:
+        files.pop(k)
 
 
 def _safe(name: str) -> str:
@@ -345,6 +452,19 @@ class _Driver:
         self.bar.update(1)
         self._postfix()
 
+    def abandon(self, spec: RunSpec) -> None:
+        """Release a claimed run without writing its record (its worker was lost with a broken pool)."""
+        self.locks.pop(spec.run_id).release()
+        self.started.pop(spec.run_id, None)
+
+    def mark_done(self, run_ids: Iterable[str]) -> None:
+        """Count runs finished by an earlier invocation as done."""
+        self.res.states.update({r: "done" for r in run_ids})
+
+    def refresh(self) -> None:
+        """Redraw the progress bar's list of running runs and their elapsed times."""
+        self._postfix()
+
     def release_all(self) -> None:
         for lock in self.locks.values():
             lock.release()
@@ -356,8 +476,12 @@ class _Driver:
         self.bar.set_postfix_str(("running: " + ", ".join(cur)) if cur else "", refresh=True)
 
 
-def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
-    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone."""
+def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver, share: int | None = None) -> None:
+    """A pool of ``jobs`` fresh processes (one per run); a dead worker's runs are retried alone.
+
+    ``share``: the runs sharing the machine, passed to each run process (``LOCOBENCH_JOBS``); ``jobs``
+    when None.
+    """
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -375,7 +499,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
         inflight: dict[Any, RunSpec] = {}
         broken = False
         pool = ProcessPoolExecutor(max_workers=1 if solo else jobs, mp_context=ctx, max_tasks_per_child=1,
-                                   initializer=worker_init)
+                                   initializer=worker_init, initargs=(True, share or jobs))
         try:
             while (batch or inflight) and not broken:
                 while batch and len(inflight) < (1 if solo else jobs):
@@ -384,8 +508,8 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                         inflight[pool.submit(compute_record, spec.to_dict())] = spec
                 if not inflight:
                     continue
-                done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
-                drv._postfix()
+                done, _ = wait(list(inflight), timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
+                drv.refresh()
                 for fut in done:
                     spec = inflight.pop(fut)
                     try:
@@ -405,8 +529,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
             raise
         pool.shutdown(wait=True)
         for spec in inflight.values():  # lost with a broken pool
-            drv.locks.pop(spec.run_id).release()
-            drv.started.pop(spec.run_id, None)
+            drv.abandon(spec)
             suspects.append(spec)
 
 
@@ -422,7 +545,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
     ray = _import_ray()
     owned = False
     if not ray.is_initialized():
-        env = dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs))
+        env = run_environ(jobs)
         if address is None:
             paths = [str(Path(__file__).resolve().parents[2]), os.getcwd()] + \
                 [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
@@ -442,8 +565,8 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
                     inflight[remote.remote(spec.to_dict())] = spec
             if not inflight:
                 continue
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
-            drv._postfix()
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=PROGRESS_POLL_S)
+            drv.refresh()
             for ref in ready:
                 spec = inflight.pop(ref)
                 try:
@@ -495,22 +618,22 @@ def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str
 
     before = states(specs, results)
     todo = [s for s in specs if before[s.run_id] != "done"]
-    for k, v in dict(WORKER_ENV, LOCOBENCH_JOBS=str(jobs)).items():
-        os.environ.setdefault(k, v)  # inherited by spawned workers before they import numpy
-    os.environ["LOCOBENCH_JOBS"] = str(jobs)
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="run",
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     say = log or (lambda m: tqdm.write(m, file=sys.stderr))
     drv = _Driver(results, bar, say)
-    drv.res.states.update({r: s for r, s in before.items() if s == "done"})
+    drv.mark_done(r for r, s in before.items() if s == "done")
     try:
-        if todo:
-            if backend == "local":
-                _run_local(todo, min(jobs, len(todo)), drv)
-            elif backend == "ray":
-                _run_ray(todo, jobs, drv, address)
-            else:
-                _run_inline(todo, drv)
+        # inherited by spawned workers (and the forkserver) before they import numpy; the inline
+        # backend's runs read LOCOBENCH_JOBS here; restored when the runs are done
+        with scoped_environ(run_environ(jobs), override=("LOCOBENCH_JOBS",)):
+            if todo:
+                if backend == "local":
+                    _run_local(todo, min(jobs, len(todo)), drv, share=jobs)
+                elif backend == "ray":
+                    _run_ray(todo, jobs, drv, address)
+                else:
+                    _run_inline(todo, drv)
     finally:
         drv.release_all()
         bar.close()
