@@ -132,7 +132,7 @@ def test_backward_key_names_the_allowed_values():
     with pytest.raises(ValueError, match=r"config 'backward'='fast' is not allowed; allowed values: "
                                          r"\['auto', 'autograd', 'manual'\]"):
         get_method("ppo").resolve_config(PENDULUM, {"backward": "fast"})
-    with pytest.raises(ValueError, match=r"config 'ppo.backward'='fast' is not allowed; allowed values: "
+    with pytest.raises(ValueError, match=r"ppo: config 'backward'='fast' is not allowed; allowed values: "
                                          r"\['auto', 'autograd', 'manual'\]"):
         get_method("hybrid").resolve_config(PENDULUM, {"ppo": {"backward": "fast"}})
     assert get_method("ppo").resolve_config(PENDULUM, {})["backward"] == "auto"
