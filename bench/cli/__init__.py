@@ -16,6 +16,7 @@ import sys
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("bench.cli.run_cli", "run an experiment matrix (seeds x methods x tasks) at a profile"),
     "plan": ("bench.cli.plan_cli", "expected env steps and wall time of an experiment, before any compute"),
+    "merge": ("bench.cli.merge_cli", "gather the results folders of shards or machines into one, refusing conflicts"),
     "status": ("bench.cli.status_cli", "show done/running/failed/pending runs of an experiment"),
     "leaderboard": ("bench.cli.leaderboard_cli", "rank methods on an experiment's results (IQM with 95% CIs)"),
     "claims": ("bench.cli.claims_cli", "check the thesis's claims on an experiment's results, with the evidence"),

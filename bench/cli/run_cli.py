@@ -19,20 +19,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only-task", action="append", default=None, metavar="T", help="run only task T (repeatable)")
     p.add_argument("--only-method", action="append", default=None, metavar="M",
                    help="run only method label or name M (repeatable)")
+    p.add_argument("--shard", default=None, metavar="I/N",
+                   help="run only shard I of N (1..N), a deterministic split balanced by expected run time, "
+                        "for Slurm array jobs or separate machines; gather the folders with `locobench merge`")
     p.add_argument("--dry-run", action="store_true", help="list the runs, their ids and states; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def main(args: argparse.Namespace) -> int:
     from bench.run import runner
+    from bench.run.shard import ShardError
     from bench.run.spec import ExperimentError, load_experiment
 
     try:
         exp = load_experiment(args.experiment)
         specs = runner.select(runner.expand(exp, args.profile), args.only_task, args.only_method)
-    except ExperimentError as e:
+        shard = _shard(specs, args.shard)
+    except (ExperimentError, ShardError) as e:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2
+    if shard is not None:
+        specs, (i, n) = shard
+        print(f"shard {i}/{n}: {len(specs)} runs", flush=True)
     print(_plan_line(specs, args), flush=True)
     if args.dry_run:
         st = runner.states(specs, args.results)
@@ -43,11 +51,16 @@ def main(args: argparse.Namespace) -> int:
         counts = {k: sum(v == k for v in st.values()) for k in ("done", "running", "failed", "pending", "corrupt")}
         print(f"{len(specs)} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
         return 0
+    log = (lambda m: print(m, file=sys.stderr, flush=True)) if args.no_progress else None
     try:
-        res = runner.run_matrix(exp, args.profile, results=args.results, jobs=args.jobs or os.cpu_count(),
-                                backend=args.backend, address=args.address, only_task=args.only_task,
-                                only_method=args.only_method, progress=not args.no_progress,
-                                log=(lambda m: print(m, file=sys.stderr, flush=True)) if args.no_progress else None)
+        if shard is None:
+            res = runner.run_matrix(exp, args.profile, results=args.results, jobs=args.jobs or os.cpu_count(),
+                                    backend=args.backend, address=args.address, only_task=args.only_task,
+                                    only_method=args.only_method, progress=not args.no_progress, log=log)
+        else:
+            res = runner.run_specs(specs, args.results, args.jobs or os.cpu_count() or 1, args.backend, args.address,
+                                   desc=f"{exp.name}/{args.profile} shard {args.shard}",
+                                   progress=not args.no_progress, log=log)
     except (ExperimentError, RuntimeError, ValueError) as e:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2
@@ -59,6 +72,21 @@ def main(args: argparse.Namespace) -> int:
     print(f"{exp.name}/{args.profile}: {n_done}/{len(specs)} done, {len(res.executed)} executed now, "
           f"{len(res.failed)} failed, {len(res.skipped_running)} running elsewhere", file=sys.stderr)
     return 1 if res.failed else 0
+
+
+def _shard(specs: list, text: str | None) -> tuple[list, tuple[int, int]] | None:
+    """``--shard I/N``: the shard's runs (bench.run.shard, balanced with the committed rate table)."""
+    if text is None:
+        return None
+    from bench.run import plan
+    from bench.run.shard import parse_shard, select_shard
+
+    i, n = parse_shard(text)
+    try:
+        table = plan.load_rates()
+    except plan.RateTableError:
+        table = None   # the same on every machine of one commit: the table is a committed file
+    return select_shard(specs, i, n, table), (i, n)
 
 
 def _plan_line(specs: list, args: argparse.Namespace) -> str:
