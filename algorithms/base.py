@@ -344,6 +344,25 @@ class RunLog:
         self.meta: dict[str, Any] = {}
         self._next_eval: dict[str, int] = {}
         self._clock: dict[str, tuple[int, int, str | None]] = {}  # curve -> (origin, every, origin column)
+        from algorithms.checkpoint import Checkpoint
+
+        #: mid-run checkpoints (algorithms.checkpoint): off unless the runner enables them for the run
+        self.checkpoint = Checkpoint().attach(self)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything this log has recorded and its evaluation schedule (for a checkpoint)."""
+        return {"curve": [dict(r) for r in self.curve], "scalar_rows": [dict(r) for r in self.scalar_rows],
+                "extras": {k: [dict(r) for r in v] for k, v in self.extras.items()}, "meta": dict(self.meta),
+                "next_eval": dict(self._next_eval), "clock": dict(self._clock)}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Continue from :meth:`state_dict`'s record (replacing what this log holds)."""
+        self.curve = [dict(r) for r in state["curve"]]
+        self.scalar_rows = [dict(r) for r in state["scalar_rows"]]
+        self.extras = {k: [dict(r) for r in v] for k, v in state["extras"].items()}
+        self.meta = dict(state["meta"])
+        self._next_eval = dict(state["next_eval"])
+        self._clock = dict(state["clock"])
 
     def start_curve(self, curve: str, every: int | None = None, origin_column: str | None = None) -> None:
         """Clock curve ``curve`` from the current meter count: points every ``every`` steps from here
@@ -446,6 +465,10 @@ class Method:
     #: config cannot run within a cell's budget (``budget``: the spec's mapping with ``env_steps``,
     #: ``eval_every``, ...); called when an experiment is validated, for every cell a profile runs.
     check_budget: Callable[[Any, dict, Mapping[str, Any]], Any] | None = None
+    #: True: ``train`` restores ``log.checkpoint.restore()`` at its start and offers its state at its
+    #: boundaries (``log.checkpoint.offer``), so a killed run resumes to the same numbers
+    #: (algorithms/checkpoint.py); False: a killed run starts again from zero
+    checkpoints: bool = False
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
         """The defaults for ``task`` with ``overrides`` merged on top, checked (``check``)."""

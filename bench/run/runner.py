@@ -65,6 +65,9 @@ class RunSpec:
     budget: dict
     versions: dict
     overrides: dict = dataclasses.field(default_factory=dict)
+    #: env steps between mid-run checkpoints (methods that opt in); not in the run id: a resumed run
+    #: ends with the numbers of an uninterrupted one
+    checkpoint_every: int | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -128,7 +131,8 @@ def expand(experiment: Experiment | str | Path, profile: str) -> list[RunSpec]:
                 rid = run_id(t, m.method, m.row, config, seed, budget, vers)
                 out.append(RunSpec(run_id=rid, experiment=exp.name, profile=profile, task=t, method=m.method,
                                    label=m.row, variant=variant, seed=seed, config=config, budget=budget,
-                                   versions=vers, overrides=canonical(m.config)))
+                                   versions=vers, overrides=canonical(m.config),
+                                   checkpoint_every=checkpoint_every(prof, t, m.row, budget)))
     return out
 
 
@@ -181,8 +185,43 @@ def _seed_everything(seed: int) -> None:
     torch.set_num_threads(1)
 
 
-def compute_record(spec_d: dict) -> dict:
-    """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
+def checkpoint_every(profile: Any, task: str, label: str, budget: dict) -> int:
+    """Env steps between a run's checkpoints: the profile's ``checkpoint_every`` for the cell, else
+    :data:`CHECKPOINT_WORK_S` seconds of work at the committed rate table's rate for the cell (the same
+    on every host), else a tenth of the budget."""
+    from bench.run import plan
+    from bench.run.spec import checkpoint_every_for
+
+    chosen = checkpoint_every_for(profile, task, label)
+    if chosen:
+        return chosen
+    try:
+        rate = plan.load_rates().rate(task, label)
+    except plan.RateTableError:
+        rate = None
+    steps = int(rate * CHECKPOINT_WORK_S) if rate else int(budget["env_steps"]) // 10
+    return max(1, steps)
+
+
+#: work a killed run may lose at most, in seconds at the committed rates (the default interval)
+CHECKPOINT_WORK_S = 600.0
+
+
+def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None) -> Any:
+    """The run's :class:`algorithms.checkpoint.Checkpoint`: on for a method that opts in and a run folder."""
+    from algorithms.checkpoint import FILENAME, Checkpoint
+
+    if run_dir is None or not getattr(method, "checkpoints", False) or not spec.checkpoint_every:
+        return Checkpoint()
+    return Checkpoint(Path(run_dir) / FILENAME, spec.checkpoint_every, run_id=spec.run_id,
+                      write=store.atomic_write_bytes)
+
+
+def compute_record(spec_d: dict, run_dir: str | None = None) -> dict:
+    """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises).
+
+    ``run_dir`` (the run's folder, on a file system this process can write): where a method that
+    opts in saves its mid-run checkpoints and finds the last one after a restart."""
     from algorithms.base import (
         EVAL_SEED_BASE,
         VALIDATION_EPISODES_MAX,
@@ -217,6 +256,7 @@ def compute_record(spec_d: dict) -> dict:
         budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
         eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
         log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
+        log.checkpoint = _checkpoint(spec, method, run_dir).attach(log)
         policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
         stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
         final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
@@ -252,7 +292,12 @@ def compute_record(spec_d: dict) -> dict:
     # fired), "method" (the method returned before either); a failed run: the limit that fired, or None
     status.update(env_steps_used=int(steps),
                   stopped_by=stopped_by if status["state"] == "done" else (budget.stopped_by if budget else None))
-    files["provenance.json"] = store.json_bytes(collect(clock, steps))
+    prov = collect(clock, steps)
+    if log is not None:
+        prov["method_meta"] = dict(log.meta)
+        if log.checkpoint.enabled:
+            prov["checkpoint"] = log.checkpoint.summary()
+    files["provenance.json"] = store.json_bytes(prov)
     return {"files": files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
 
 
@@ -299,6 +344,9 @@ class _Driver:
         self.names: dict[str, str] = {}
         self.res = MatrixResult({}, [], [], [])
 
+    def run_dir(self, spec: RunSpec) -> str:
+        return str(store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id))
+
     def claim(self, spec: RunSpec) -> bool:
         """Lock the run dir and clear an earlier attempt; False if done or locked elsewhere."""
         rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
@@ -326,6 +374,7 @@ class _Driver:
         rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
         try:
             store.write_record(rd, record["files"], record["status"])
+            store.drop_checkpoint(rd)   # the record is complete: nothing to resume
         finally:
             self.locks.pop(spec.run_id).release()
             self.started.pop(spec.run_id, None)
@@ -377,7 +426,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                 while batch and len(inflight) < (1 if solo else jobs):
                     spec = batch.pop(0)
                     if drv.claim(spec):
-                        inflight[pool.submit(compute_record, spec.to_dict())] = spec
+                        inflight[pool.submit(compute_record, spec.to_dict(), drv.run_dir(spec))] = spec
                 if not inflight:
                     continue
                 done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
@@ -435,7 +484,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             while queue and len(inflight) < jobs:
                 spec = queue.pop(0)
                 if drv.claim(spec):
-                    inflight[remote.remote(spec.to_dict())] = spec
+                    inflight[remote.remote(spec.to_dict(), drv.run_dir(spec))] = spec
             if not inflight:
                 continue
             ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
@@ -452,15 +501,15 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             ray.shutdown()
 
 
-def _ray_compute(spec_d: dict) -> dict:
+def _ray_compute(spec_d: dict, run_dir: str | None = None) -> dict:
     worker_init(False)
-    return compute_record(spec_d)
+    return compute_record(spec_d, run_dir)
 
 
 def _run_inline(todo: list[RunSpec], drv: _Driver) -> None:
     for spec in todo:
         if drv.claim(spec):
-            drv.finish(spec, compute_record(spec.to_dict()))
+            drv.finish(spec, compute_record(spec.to_dict(), drv.run_dir(spec)))
 
 
 def run_matrix(experiment: Experiment | str | Path, profile: str, results: str | Path = "results",

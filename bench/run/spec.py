@@ -91,6 +91,7 @@ class BudgetOverride(_Strict):
     eval_every: PosInt | None = None
     eval_points: PosInt | None = None
     eval_episodes: PosInt | None = None
+    checkpoint_every: PosInt | None = None
 
 
 class ProfileBudget(_Strict):
@@ -101,6 +102,9 @@ class ProfileBudget(_Strict):
     eval_every: PosInt = 10_000
     eval_points: PosInt | None = None
     eval_episodes: PosInt = 5
+    #: env steps between mid-run checkpoints of methods that opt in (null: about ten minutes of work at
+    #: the committed rates, bench.run.runner.checkpoint_every); not part of the run's budget or id
+    checkpoint_every: PosInt | None = None
 
 
 class CellOverride(BudgetOverride):
@@ -414,7 +418,17 @@ def budget_for(profile: ProfileModel, task: str, label: str) -> dict[str, Any]:
             b["wall_s"] = float(b["wall_s"]) * scale
     _apply(b, profile.cell(task, label))   # absolute values: the scale does not apply to them
     _resolve(b, task)
+    b.pop("checkpoint_every", None)   # when to save, not what the run computes (bench.run.runner)
     return BudgetModel(**b).model_dump()
+
+
+def checkpoint_every_for(profile: ProfileModel, task: str, label: str) -> int | None:
+    """The cell's ``checkpoint_every`` (the cell's, else the task's, else the profile's), or None."""
+    for over in (profile.cell(task, label), profile.task_budgets.get(task), profile.budget):
+        v = None if over is None else getattr(over, "checkpoint_every", None)
+        if v is not None:
+            return int(v)
+    return None
 
 
 def _take(seeds: list[int], want: list[int] | int | None) -> list[int]:

@@ -27,6 +27,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from algorithms.checkpoint import FILENAME as CHECKPOINT_FILE
+
 STATES = ("done", "running", "failed", "pending", "corrupt")
 STATUS = "status.json"
 LOCK = ".lock"
@@ -133,17 +135,29 @@ def write_record(rd: Path, files: Mapping[str, bytes], status: Mapping[str, Any]
     atomic_write_bytes(rd / STATUS, json_bytes(st))
 
 
+#: a method's mid-run state: kept between attempts of a run
+CHECKPOINT = CHECKPOINT_FILE
+
+
 def clear_run_dir(rd: Path) -> None:
-    """Remove everything of an earlier attempt except the lock file."""
+    """Remove everything of an earlier attempt except the lock file and its checkpoint (resumed from)."""
     if not rd.exists():
         return
     for p in rd.iterdir():
-        if p.name == LOCK:
+        if p.name in (LOCK, CHECKPOINT):
             continue
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p)
         else:
             p.unlink()
+
+
+def drop_checkpoint(rd: Path) -> None:
+    """Remove a finished run's checkpoint (its record is complete)."""
+    try:
+        (Path(rd) / CHECKPOINT).unlink()
+    except FileNotFoundError:
+        pass
 
 
 # -- locks -----------------------------------------------------------------------
@@ -301,7 +315,8 @@ def read_state(rd: str | Path) -> str:
     if is_locked(rd):
         return "running"
     if not (rd / STATUS).exists():
-        leftovers = [p for p in rd.iterdir() if p.name != LOCK and not p.name.endswith(".tmp")]
+        # a killed run that left only its checkpoint is waiting to resume, not corrupt
+        leftovers = [p for p in rd.iterdir() if p.name not in (LOCK, CHECKPOINT) and not p.name.endswith(".tmp")]
         return "corrupt" if leftovers else "pending"
     if check_record(rd) is not None:
         return "corrupt"

@@ -1,0 +1,120 @@
+"""Mid-run checkpoints: a run killed anywhere resumes from its last boundary to the same numbers.
+
+A method that opts in (``Method(checkpoints=True)``, docs/CONTRACTS.md) asks ``log.checkpoint``
+at the start of ``train`` for a saved state (:meth:`Checkpoint.restore`) and offers its state at
+each generation / iteration boundary (:meth:`Checkpoint.offer`). The state is saved at the first
+boundary after every ``every`` env steps, together with what the harness keeps for the run:
+the curve, scalars and extra tables so far, the evaluation schedule, the step meter and the
+elapsed wall time. A restart of the same run id restores all of that before the method
+continues, so the run's tables and final policy are those of a run never interrupted (the
+wall-clock columns aside: they record when, not what).
+
+The state must hold everything the method's next steps read: weights, optimizer state, every
+random generator (``numpy.random.Generator`` objects pickle with their state), schedules and
+counters. It is written with :mod:`pickle` through the runner's atomic writer (a temporary file,
+fsync, one rename), so a kill during a save leaves the previous checkpoint intact. A checkpoint is
+read only from the run's own folder and only for the run id it was written for.
+"""
+from __future__ import annotations
+
+import math
+import pickle
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+#: the layout of the pickled dict; a checkpoint of another format is ignored (the run starts over)
+FORMAT = 1
+#: file name inside the run folder (kept by ``bench.run.store.clear_run_dir``)
+FILENAME = "checkpoint.pkl"
+
+
+class Checkpoint:
+    """Where a run saves and finds its mid-run state (module doc). ``path`` None: checkpoints off
+    (:meth:`offer` does nothing, :meth:`restore` returns None)."""
+
+    def __init__(self, path: str | Path | None = None, every: int | None = None, *, run_id: str = "",
+                 write: Callable[[Path, bytes], None] | None = None) -> None:
+        if every is not None and int(every) < 1:
+            raise ValueError(f"checkpoint_every={every!r} must be a positive number of env steps")
+        self.path = None if path is None else Path(path)
+        self.every = None if every is None else int(every)
+        self.run_id = str(run_id)
+        self._write = write
+        self._next: int | None = None
+        self._log: Any = None
+        self.saves = 0          # checkpoints written by this process
+        self.save_s = 0.0       # seconds they took
+        self.resumed_at: int | None = None   # env steps of the state restored, if any
+
+    @property
+    def enabled(self) -> bool:
+        return self.path is not None and self.every is not None and self._write is not None
+
+    def attach(self, log: Any) -> "Checkpoint":
+        """Bind to the run's :class:`~algorithms.base.RunLog` (and through it, its budget)."""
+        self._log = log
+        return self
+
+    def _schedule(self, count: int) -> None:
+        self._next = (count // self.every + 1) * self.every
+
+    def due(self) -> bool:
+        """True at a boundary where a save is due (``every`` env steps since the last one)."""
+        if not self.enabled:
+            return False
+        count = int(self._log.budget.meter.count)
+        if self._next is None:
+            self._schedule(count)
+        return count >= self._next
+
+    def offer(self, state: Callable[[], Any]) -> bool:
+        """At a boundary: save ``state()`` if a save is due (``state`` is called only then). True if saved."""
+        if not self.due():
+            return False
+        self.save(state())
+        return True
+
+    def save(self, method_state: Any) -> None:
+        """Write the method's state and the run's harness state now."""
+        if not self.enabled:
+            return
+        t0 = time.perf_counter()
+        log, budget = self._log, self._log.budget
+        blob = {"format": FORMAT, "run_id": self.run_id, "method": method_state, "log": log.state_dict(),
+                "meter": {"count": int(budget.meter.count), "closed": bool(budget.meter.closed)},
+                "elapsed": float(budget.elapsed()), "stopped_by": budget._stopped_by}
+        self._write(self.path, pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL))
+        self._schedule(int(budget.meter.count))
+        self.saves += 1
+        self.save_s += time.perf_counter() - t0
+
+    def restore(self) -> Any | None:
+        """The method state of the last checkpoint of this run, with the run's harness state restored
+        (curve, meter, wall clock); None when there is none (start from scratch)."""
+        if not self.enabled or not self.path.is_file():
+            return None
+        try:
+            blob = pickle.loads(self.path.read_bytes())
+        except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as e:
+            raise RuntimeError(f"checkpoint {self.path} does not load ({type(e).__name__}: {e}); delete it to "
+                               "start the run over") from None
+        if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("run_id") != self.run_id:
+            return None
+        log, budget = self._log, self._log.budget
+        log.load_state_dict(blob["log"])
+        budget.meter.count = int(blob["meter"]["count"])
+        budget.meter.closed = bool(blob["meter"]["closed"])
+        budget._t0 = time.monotonic() - float(blob["elapsed"])
+        budget._stopped_by = blob["stopped_by"]
+        self._schedule(budget.meter.count)
+        self.resumed_at = int(budget.meter.count)
+        return blob["method"]
+
+    def summary(self) -> dict[str, Any]:
+        """What the run's provenance records about its checkpoints."""
+        return {"checkpoint_every": self.every, "checkpoints_saved": self.saves,
+                "checkpoint_save_s": round(self.save_s, 4) if math.isfinite(self.save_s) else None,
+                "checkpoint_bytes": self.path.stat().st_size if self.path is not None and self.path.is_file() else 0,
+                "resumed_at_env_steps": self.resumed_at}
