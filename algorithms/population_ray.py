@@ -1,0 +1,165 @@
+"""The EA's population evaluation spread over Ray actors, on one machine or many.
+
+:class:`RayPopulationEvaluator` has :class:`~algorithms.population_eval.PopulationEvaluator`'s
+interface. Each actor holds one :class:`~algorithms.population_eval.LockstepRunner` (its body's
+``mujoco.batch`` slots) for the whole run. Per generation the weights go into Ray's object store
+once; the episodes, in the hand-out order of :func:`~algorithms.population_eval.job_order`, are
+cut into chunks that the actors take one at a time as they finish (so a slow node takes fewer),
+and each chunk's returns and lengths come back. An episode's return depends only on its weights
+and seed, not on the chunk, the actor or the node that ran it, so the results are those of the
+local evaluator bit for bit, for any number and placement of actors (tests).
+
+A lost actor (its node removed or dead) fails its chunk with an actor error: the chunk goes back
+to the queue for the surviving actors, and a replacement actor is requested where the cluster
+has room. Only when no actor is left and none can be placed does :meth:`evaluate` raise.
+"""
+from __future__ import annotations
+
+import collections
+import time
+from typing import Any
+
+import numpy as np
+
+from algorithms.policies import PolicySpec
+from algorithms.population_eval import ChunkResult, LockstepRunner, job_order, job_totals
+from tasks.base import Body
+
+#: chunks per actor and generation: more balance the load at the end of a generation, fewer cost
+#: fewer round trips (each chunk is one actor call)
+CHUNKS_PER_ACTOR = 4
+#: seconds to wait for a replacement actor when every actor was lost
+REPLACEMENT_TIMEOUT_S = 60.0
+
+
+class _Actor:
+    """One Ray actor: a lockstep runner that evaluates chunks of a generation's episodes."""
+
+    def __init__(self, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
+        self.runner = LockstepRunner(body, spec, horizon, batch)
+
+    def run_chunk(self, flats: np.ndarray, seeds: np.ndarray, jobs: np.ndarray,
+                  record: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict, float]:
+        """Episodes ``jobs`` (job ``j``: episode ``j // k`` of individual ``j % k``): their returns and
+        lengths, the recorded inputs of the first episodes among them, and the CPU seconds spent."""
+        cpu0 = time.process_time()
+        n = int(seeds.size)
+        returns, lengths = np.zeros(n), np.zeros(n, dtype=np.int64)
+        order = np.full(n, -1, dtype=np.int64)
+        order[: len(jobs)] = jobs
+        positions = iter(range(len(jobs)))
+        rec = self.runner.run_jobs(flats, seeds, lambda: next(positions, n), returns, lengths, record, order)
+        return returns[jobs], lengths[jobs], jobs, rec, time.process_time() - cpu0
+
+    def pid(self) -> int:
+        import os
+        return os.getpid()
+
+
+class RayPopulationEvaluator:
+    """Evaluates populations on ``actors`` Ray actors (module doc); use as a context manager or call
+    :meth:`close`. Connects to the running Ray instance (``ray.init`` must have been called, as the
+    harness's Ray backend does)."""
+
+    def __init__(self, body: Body, spec: PolicySpec, horizon: int, actors: int, batch: int = 48,
+                 cpus_per_actor: float = 1.0) -> None:
+        import ray
+
+        if int(actors) < 1:
+            raise ValueError(f"actors={actors!r} must be >= 1")
+        if not ray.is_initialized():
+            raise RuntimeError("RayPopulationEvaluator needs a running Ray instance (ray.init)")
+        self._ray = ray
+        self.body, self.spec, self.horizon, self.batch = body, spec, int(horizon), int(batch)
+        self.n_actors = int(actors)
+        self._cls = ray.remote(num_cpus=cpus_per_actor, max_restarts=0)(_Actor)
+        self.actors = [self._new_actor() for _ in range(self.n_actors)]
+        self._pending: dict[Any, Any] = {}   # replacement actors not yet started: their first call -> actor
+        self.lost = 0   # actors lost so far (their chunks were rerun elsewhere)
+
+    def _new_actor(self) -> Any:
+        return self._cls.remote(self.body, self.spec, self.horizon, self.batch)
+
+    def _chunks(self, order: np.ndarray) -> collections.deque:
+        size = max(1, -(-len(order) // (CHUNKS_PER_ACTOR * self.n_actors)))
+        return collections.deque(order[i:i + size] for i in range(0, len(order), size))
+
+    def evaluate(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None,
+                 priority: np.ndarray | None = None) -> ChunkResult:
+        """Returns/lengths for every row of ``flats`` (as :meth:`PopulationEvaluator.evaluate`)."""
+        flats = np.asarray(flats, dtype=np.float64)
+        P = len(flats)
+        seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
+        order = job_order(priority, P, seeds.shape[1])
+        returns, lengths = np.zeros(seeds.size), np.zeros(seeds.size, dtype=np.int64)
+        queue = self._chunks(order)
+        refs = (self._ray.put(flats), self._ray.put(seeds))
+        rec: dict[int, np.ndarray] = {}
+        cpu = self._drain(queue, refs, record, returns, lengths, rec)
+        tot_r, tot_l = job_totals(returns, lengths, P)
+        obs = None if record is None else [rec[i] for i in range(P)]
+        return ChunkResult(tot_r, tot_l, obs, cpu)
+
+    def _drain(self, queue: collections.deque, refs: tuple, record: Any, returns: np.ndarray,
+               lengths: np.ndarray, rec: dict) -> float:
+        """Hand chunks to idle actors until every chunk is back; a lost actor's chunk is queued again."""
+        inflight: dict[Any, tuple[Any, np.ndarray]] = {}
+        idle = collections.deque(self.actors)
+        cpu = 0.0
+        while queue or inflight:
+            idle.extend(self._arrived())
+            while queue and idle:
+                actor, jobs = idle.popleft(), queue.popleft()
+                inflight[actor.run_chunk.remote(refs[0], refs[1], jobs, record)] = (actor, jobs)
+            if not inflight:
+                idle.extend(self._wait_for_replacement())
+                continue
+            (done,), _ = self._ray.wait(list(inflight), num_returns=1)
+            actor, jobs = inflight.pop(done)
+            try:
+                r, n, j, part, c = self._ray.get(done)
+            except self._ray.exceptions.RayActorError:
+                queue.appendleft(jobs)   # rerun elsewhere: the same episodes give the same numbers
+                self._lose(actor)
+                continue
+            returns[j], lengths[j] = r, n
+            rec.update(part)
+            cpu += c
+            idle.append(actor)
+        return cpu
+
+    def _lose(self, actor: Any) -> None:
+        """Forget a lost actor and request a replacement; it joins once it answers (a cluster without
+        room for it leaves the work to the survivors)."""
+        self.lost += 1
+        self.actors = [a for a in self.actors if a is not actor]
+        new = self._new_actor()
+        self._pending[new.pid.remote()] = new
+
+    def _arrived(self) -> list:
+        """Replacement actors that have started since the last look."""
+        if not self._pending:
+            return []
+        ready, _ = self._ray.wait(list(self._pending), num_returns=len(self._pending), timeout=0)
+        out = [self._pending.pop(r) for r in ready]
+        self.actors.extend(out)
+        return out
+
+    def _wait_for_replacement(self) -> list:
+        """Every actor was lost: wait for a replacement to start."""
+        ready, _ = self._ray.wait(list(self._pending), num_returns=1, timeout=REPLACEMENT_TIMEOUT_S)
+        if not ready:
+            raise RuntimeError(f"population evaluation: every Ray actor was lost and no replacement started "
+                               f"within {REPLACEMENT_TIMEOUT_S:.0f} s")
+        return self._arrived()
+
+    def close(self) -> None:
+        for a in self.actors + list(self._pending.values()):
+            self._ray.kill(a)
+        self.actors, self._pending = [], {}
+
+    def __enter__(self) -> "RayPopulationEvaluator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,76 @@
+"""Intra-run parallelism on a Ray cluster of several nodes on this machine (``ray.cluster_utils.Cluster``).
+
+The EA's population evaluation over Ray actors gives the local evaluator's returns bit for bit,
+whatever the number of actors, and still does when a worker node is removed mid-run.
+"""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray")
+from ray.cluster_utils import Cluster  # noqa: E402
+
+from algorithms.policies import PolicySpec  # noqa: E402
+from algorithms.population_eval import PopulationEvaluator, episode_seed  # noqa: E402
+from algorithms.population_ray import RayPopulationEvaluator  # noqa: E402
+from tasks.registry import get_task  # noqa: E402
+
+TASK = "thesis/walker2d"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A head and two worker nodes of one CPU each."""
+    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
+    workers = [c.add_node(num_cpus=1) for _ in range(2)]
+    ray.init(address=c.address, log_to_driver=False)
+    c.wait_for_nodes()
+    yield c, workers
+    ray.shutdown()
+    c.shutdown()
+
+
+def _population(p: int, episodes: int, generation: int):
+    task = get_task(TASK)
+    spec = PolicySpec.make(task.layers, "ffnn", dtype="float32")
+    rng = np.random.default_rng(generation)
+    flats = spec.xavier(rng, n=p) * rng.uniform(0.5, 2.0, size=(p, 1))
+    seeds = np.array([[episode_seed(7, generation, i, e) for e in range(episodes)] for i in range(p)])
+    priority = rng.uniform(50, 100, size=p)
+    return task, spec, flats, seeds, priority
+
+
+def _local(task, spec, flats, seeds, priority, record=None):
+    with PopulationEvaluator(task.body(), spec, task.horizon, workers=1) as ev:
+        return ev.evaluate(flats, seeds, record, priority)
+
+
+@pytest.mark.parametrize("actors", [1, 3])
+def test_ray_actors_give_the_local_returns_bit_for_bit(cluster, actors):
+    task, spec, flats, seeds, priority = _population(96, 2, generation=1)
+    want = _local(task, spec, flats, seeds, priority, record=(20, 3))
+    with RayPopulationEvaluator(task.body(), spec, task.horizon, actors=actors, batch=16) as ev:
+        got = ev.evaluate(flats, seeds, (20, 3), priority)
+        assert ev.lost == 0
+    assert np.array_equal(got.returns, want.returns) and np.array_equal(got.lengths, want.lengths)
+    assert all(np.array_equal(a, b) for a, b in zip(got.observations, want.observations))
+
+
+def test_a_node_removed_mid_run_changes_no_number(cluster):
+    """Three generations on three actors (one per node); a worker node is removed during the first.
+    The lost actor's chunks are rerun by the others: every generation's returns are the local ones."""
+    c, workers = cluster
+    task, spec, *_ = _population(1, 1, 0)
+    gens = [_population(1536, 2, generation=g)[2:] for g in range(3)]
+    with RayPopulationEvaluator(task.body(), spec, task.horizon, actors=3) as ev:
+        timer = threading.Timer(0.5, lambda: c.remove_node(workers[-1]))
+        timer.start()
+        got = [ev.evaluate(f, s, None, p) for f, s, p in gens]
+        timer.join()
+        assert ev.lost >= 1
+    for (f, s, p), g in zip(gens, got):
+        want = _local(task, spec, f, s, p)
+        assert np.array_equal(g.returns, want.returns) and np.array_equal(g.lengths, want.lengths)
