@@ -140,6 +140,27 @@ class StepMeter:
         self.count += int(n)
 
 
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where one run may spread its work: given by the runner, never part of the run id (a method's numbers
+    do not depend on it). ``backend`` "local": this machine's processes (``cores`` None: the method's own
+    default); "ray": actors on the Ray cluster the run executes in, ``cores`` of them."""
+
+    backend: str = "local"
+    cores: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("local", "ray"):
+            raise ValueError(f"layout backend={self.backend!r} is not allowed; allowed values: ['local', 'ray']")
+        if self.cores is not None and (not isinstance(self.cores, int) or self.cores < 1):
+            raise ValueError(f"layout cores={self.cores!r} must be a positive integer or None")
+
+    @property
+    def spread(self) -> bool:
+        """True when the run's parallel parts go to Ray actors."""
+        return self.backend == "ray" and (self.cores or 1) > 1
+
+
 @dataclasses.dataclass
 class Budget:
     """A run's compute budget plus the harness's metered environment factory.
@@ -156,6 +177,8 @@ class Budget:
     _env_factory: Callable[..., Any] | None = dataclasses.field(default=None, repr=False)
     _t0: float = dataclasses.field(default_factory=time.monotonic, repr=False)
     _stopped_by: str | None = dataclasses.field(default=None, repr=False)
+    #: where the run may spread its work (the runner sets it; not part of the budget's numbers)
+    layout: Layout = dataclasses.field(default_factory=Layout, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.env_steps, (int, np.integer)) or self.env_steps <= 0:

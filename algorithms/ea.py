@@ -56,6 +56,7 @@ from algorithms.base import Budget, BudgetError, Method, RunLog, TaskNotSupporte
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
 from algorithms.policies import DTYPES, NetworkPolicy, PolicySpec
 from algorithms.population_eval import ChunkResult, PopulationEvaluator, episode_seed
+from algorithms.population_ray import population_evaluator
 from algorithms.registry import register
 
 VERSION = "3"  # 2: float32 inference in the population evaluation (config "precision")
@@ -438,7 +439,8 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     counts: dict[str, int] = {}
     off: Offspring | None = None
     g = 0
-    with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
+    with population_evaluator(budget.layout, body, spec, task.horizon, cfg["workers"],
+                              int(cfg["lockstep_batch"])) as evaluator:
         while True:
             # evaluate (within the budget: in order of the parent's fitness, best first)
             todo = np.arange(len(X)) if off is None or cfg["reevaluate"] else np.flatnonzero(off.changed)

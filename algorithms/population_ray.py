@@ -28,7 +28,7 @@ from tasks.base import Body
 #: chunks per actor and generation: more balance the load at the end of a generation, fewer cost
 #: fewer round trips (each chunk is one actor call)
 CHUNKS_PER_ACTOR = 4
-#: seconds to wait for a replacement actor when every actor was lost
+#: seconds to wait for an actor to start when none is running
 REPLACEMENT_TIMEOUT_S = 60.0
 
 
@@ -73,12 +73,18 @@ class RayPopulationEvaluator:
         self.body, self.spec, self.horizon, self.batch = body, spec, int(horizon), int(batch)
         self.n_actors = int(actors)
         self._cls = ray.remote(num_cpus=cpus_per_actor, max_restarts=0)(_Actor)
-        self.actors = [self._new_actor() for _ in range(self.n_actors)]
-        self._pending: dict[Any, Any] = {}   # replacement actors not yet started: their first call -> actor
+        # actors join once they have started (a cluster without room for all of them leaves the work to
+        # those that did): their first call -> actor
+        self.actors: list[Any] = []
+        self._pending: dict[Any, Any] = {}
+        for _ in range(self.n_actors):
+            self._request()
         self.lost = 0   # actors lost so far (their chunks were rerun elsewhere)
 
-    def _new_actor(self) -> Any:
-        return self._cls.remote(self.body, self.spec, self.horizon, self.batch)
+    def _request(self) -> None:
+        """Ask the cluster for one more actor; it joins the evaluation once it has started."""
+        actor = self._cls.remote(self.body, self.spec, self.horizon, self.batch)
+        self._pending[actor.pid.remote()] = actor
 
     def _chunks(self, order: np.ndarray) -> collections.deque:
         size = max(1, -(-len(order) // (CHUNKS_PER_ACTOR * self.n_actors)))
@@ -105,6 +111,8 @@ class RayPopulationEvaluator:
         """Hand chunks to idle actors until every chunk is back; a lost actor's chunk is queued again."""
         inflight: dict[Any, tuple[Any, np.ndarray]] = {}
         idle = collections.deque(self.actors)
+        if not idle:
+            idle.extend(self._wait_for_replacement())
         cpu = 0.0
         while queue or inflight:
             idle.extend(self._arrived())
@@ -133,8 +141,7 @@ class RayPopulationEvaluator:
         room for it leaves the work to the survivors)."""
         self.lost += 1
         self.actors = [a for a in self.actors if a is not actor]
-        new = self._new_actor()
-        self._pending[new.pid.remote()] = new
+        self._request()
 
     def _arrived(self) -> list:
         """Replacement actors that have started since the last look."""
@@ -146,11 +153,11 @@ class RayPopulationEvaluator:
         return out
 
     def _wait_for_replacement(self) -> list:
-        """Every actor was lost: wait for a replacement to start."""
+        """No actor is running (none started yet, or every one was lost): wait for one to start."""
         ready, _ = self._ray.wait(list(self._pending), num_returns=1, timeout=REPLACEMENT_TIMEOUT_S)
         if not ready:
-            raise RuntimeError(f"population evaluation: every Ray actor was lost and no replacement started "
-                               f"within {REPLACEMENT_TIMEOUT_S:.0f} s")
+            raise RuntimeError(f"population evaluation: no Ray actor started within {REPLACEMENT_TIMEOUT_S:.0f} s "
+                               f"({self.lost} lost so far); does the cluster have a free CPU?")
         return self._arrived()
 
     def close(self) -> None:
@@ -163,3 +170,17 @@ class RayPopulationEvaluator:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def population_evaluator(layout: Any, body: Body, spec: PolicySpec, horizon: int, workers: int | None,
+                         batch: int) -> Any:
+    """The evaluator a run's :class:`~algorithms.base.Layout` asks for: Ray actors when it spreads the run
+    over a cluster, else the local :class:`~algorithms.population_eval.PopulationEvaluator` (``workers``
+    processes; None: the layout's cores, else its default). The numbers are the same either way."""
+    from algorithms.population_eval import PopulationEvaluator
+
+    if layout is not None and layout.spread:
+        return RayPopulationEvaluator(body, spec, horizon, actors=int(layout.cores), batch=batch)
+    if workers is None and layout is not None and layout.cores is not None:
+        workers = int(layout.cores)
+    return PopulationEvaluator(body, spec, horizon, workers, batch)

@@ -59,6 +59,36 @@ def test_ray_actors_give_the_local_returns_bit_for_bit(cluster, actors):
     assert all(np.array_equal(a, b) for a, b in zip(got.observations, want.observations))
 
 
+EA_EXPERIMENT = """
+name: ray-layout
+tasks: [thesis/walker2d]
+methods:
+  - method: ea
+    config: {lockstep_batch: 16}
+seeds: [2]
+profiles:
+  smoke:
+    budget: {env_steps: 30000, eval_every: 10000, eval_episodes: 1}
+"""
+
+
+def test_an_ea_run_spread_over_the_cluster_gives_the_local_record(cluster, tmp_path):
+    """`run --backend ray --run-cores 2`: the run's population evaluation on two actors of other nodes;
+    the record's numbers equal a local run's (the layout is not part of the run id either)."""
+    from bench.run import runner, store
+    from bench.run.merge import fingerprint
+
+    exp = tmp_path / "ray-layout.yaml"
+    exp.write_text(EA_EXPERIMENT)
+    local = runner.run_matrix(exp, "smoke", results=tmp_path / "local", backend="local", jobs=1, progress=False)
+    spread = runner.run_matrix(exp, "smoke", results=tmp_path / "ray", backend="ray", jobs=1, progress=False,
+                               run_cores=2)
+    assert set(local.states.values()) == set(spread.states.values()) == {"done"}
+    (rid,) = spread.states
+    rds = [store.run_dir(tmp_path / r, "ray-layout", "smoke", rid) for r in ("local", "ray")]
+    assert fingerprint(rds[0]) == fingerprint(rds[1])
+
+
 def test_a_node_removed_mid_run_changes_no_number(cluster):
     """Three generations on three actors (one per node); a worker node is removed during the first.
     The lost actor's chunks are rerun by the others: every generation's returns are the local ones."""

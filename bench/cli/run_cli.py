@@ -16,6 +16,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["local", "ray", "inline"], default="local",
                    help="local process pool (default), Ray (optional dependency), or inline (this process)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
+    p.add_argument("--run-cores", type=int, default=None, metavar="N",
+                   help="cores one run may use for its parallel parts: with --backend ray, N Ray actors per run "
+                        "(the EA's population evaluation); locally, N worker processes. The numbers do not "
+                        "depend on it (default: each method's own)")
     p.add_argument("--only-task", action="append", default=None, metavar="T", help="run only task T (repeatable)")
     p.add_argument("--only-method", action="append", default=None, metavar="M",
                    help="run only method label or name M (repeatable)")
@@ -31,6 +35,9 @@ def main(args: argparse.Namespace) -> int:
     from bench.run.shard import ShardError
     from bench.run.spec import ExperimentError, load_experiment
 
+    if args.run_cores is not None and args.run_cores < 1:
+        print(f"locobench run: --run-cores {args.run_cores} must be >= 1", file=sys.stderr)
+        return 2
     try:
         exp = load_experiment(args.experiment)
         specs = runner.select(runner.expand(exp, args.profile), args.only_task, args.only_method)
@@ -56,11 +63,12 @@ def main(args: argparse.Namespace) -> int:
         if shard is None:
             res = runner.run_matrix(exp, args.profile, results=args.results, jobs=args.jobs or os.cpu_count(),
                                     backend=args.backend, address=args.address, only_task=args.only_task,
-                                    only_method=args.only_method, progress=not args.no_progress, log=log)
+                                    only_method=args.only_method, progress=not args.no_progress, log=log,
+                                    run_cores=args.run_cores)
         else:
             res = runner.run_specs(specs, args.results, args.jobs or os.cpu_count() or 1, args.backend, args.address,
                                    desc=f"{exp.name}/{args.profile} shard {args.shard}",
-                                   progress=not args.no_progress, log=log)
+                                   progress=not args.no_progress, log=log, run_cores=args.run_cores)
     except (ExperimentError, RuntimeError, ValueError) as e:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2

@@ -217,15 +217,17 @@ def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None) -> Any:
                       write=store.atomic_write_bytes)
 
 
-def compute_record(spec_d: dict, run_dir: str | None = None) -> dict:
+def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None = None) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises).
 
     ``run_dir`` (the run's folder, on a file system this process can write): where a method that
-    opts in saves its mid-run checkpoints and finds the last one after a restart."""
+    opts in saves its mid-run checkpoints and finds the last one after a restart. ``layout``: the
+    :class:`algorithms.base.Layout` fields of the run (how many cores, on which backend)."""
     from algorithms.base import (
         EVAL_SEED_BASE,
         VALIDATION_EPISODES_MAX,
         Budget,
+        Layout,
         RunLog,
         TrainingDiverged,
         evaluate_policy,
@@ -253,7 +255,7 @@ def compute_record(spec_d: dict, run_dir: str | None = None) -> dict:
                           if here.get(k, "<missing>") != spec.config.get(k, "<missing>"))
             raise RuntimeError(f"method {spec.method!r}: config resolved in the worker differs from the spec's in "
                                f"keys {diff} (the method's code changed after the matrix was expanded? rerun)")
-        budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
+        budget = Budget(**spec.budget, layout=Layout(**(layout or {}))).bind(lambda s: task.make_env(s))
         eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
         log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
         log.checkpoint = _checkpoint(spec, method, run_dir).attach(log)
@@ -343,9 +345,11 @@ class _Driver:
         self.started: dict[str, float] = {}
         self.names: dict[str, str] = {}
         self.res = MatrixResult({}, [], [], [])
+        self.layout: dict = {}   # algorithms.base.Layout fields every run gets (run_specs' run_cores)
 
-    def run_dir(self, spec: RunSpec) -> str:
-        return str(store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id))
+    def run_args(self, spec: RunSpec) -> tuple[str, dict]:
+        """:func:`compute_record`'s arguments beside the spec: the run's folder and its layout."""
+        return str(store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)), dict(self.layout)
 
     def claim(self, spec: RunSpec) -> bool:
         """Lock the run dir and clear an earlier attempt; False if done or locked elsewhere."""
@@ -426,7 +430,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver) -> None:
                 while batch and len(inflight) < (1 if solo else jobs):
                     spec = batch.pop(0)
                     if drv.claim(spec):
-                        inflight[pool.submit(compute_record, spec.to_dict(), drv.run_dir(spec))] = spec
+                        inflight[pool.submit(compute_record, spec.to_dict(), *drv.run_args(spec))] = spec
                 if not inflight:
                     continue
                 done, _ = wait(list(inflight), timeout=2.0, return_when=FIRST_COMPLETED)
@@ -484,7 +488,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             while queue and len(inflight) < jobs:
                 spec = queue.pop(0)
                 if drv.claim(spec):
-                    inflight[remote.remote(spec.to_dict(), drv.run_dir(spec))] = spec
+                    inflight[remote.remote(spec.to_dict(), *drv.run_args(spec))] = spec
             if not inflight:
                 continue
             ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
@@ -501,21 +505,22 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             ray.shutdown()
 
 
-def _ray_compute(spec_d: dict, run_dir: str | None = None) -> dict:
+def _ray_compute(spec_d: dict, run_dir: str | None = None, layout: dict | None = None) -> dict:
     worker_init(False)
-    return compute_record(spec_d, run_dir)
+    return compute_record(spec_d, run_dir, layout)
 
 
 def _run_inline(todo: list[RunSpec], drv: _Driver) -> None:
     for spec in todo:
         if drv.claim(spec):
-            drv.finish(spec, compute_record(spec.to_dict(), drv.run_dir(spec)))
+            drv.finish(spec, compute_record(spec.to_dict(), *drv.run_args(spec)))
 
 
 def run_matrix(experiment: Experiment | str | Path, profile: str, results: str | Path = "results",
                jobs: int | None = None, backend: str = "local", address: str | None = None,
                only_task: Iterable[str] | None = None, only_method: Iterable[str] | None = None,
-               progress: bool = True, log: Callable[[str], None] | None = None) -> MatrixResult:
+               progress: bool = True, log: Callable[[str], None] | None = None,
+               run_cores: int | None = None) -> MatrixResult:
     """Run every unfinished run of (experiment, profile); finished ones are skipped.
 
     ``backend``: ``local`` (process pool of ``jobs`` spawn workers, one fresh
@@ -529,13 +534,18 @@ def run_matrix(experiment: Experiment | str | Path, profile: str, results: str |
         raise ValueError(f"jobs={jobs} must be >= 1")
     exp = _experiment(experiment)
     specs = select(expand(exp, profile), only_task, only_method)
-    return run_specs(specs, results, jobs, backend, address, desc=f"{exp.name}/{profile}", progress=progress, log=log)
+    return run_specs(specs, results, jobs, backend, address, desc=f"{exp.name}/{profile}", progress=progress, log=log,
+                     run_cores=run_cores)
 
 
 def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str = "local",
               address: str | None = None, desc: str = "runs", progress: bool = True,
-              log: Callable[[str], None] | None = None) -> MatrixResult:
-    """Compute every run of ``specs`` not yet done under ``results`` on ``backend`` (``run_matrix``'s engine)."""
+              log: Callable[[str], None] | None = None, run_cores: int | None = None) -> MatrixResult:
+    """Compute every run of ``specs`` not yet done under ``results`` on ``backend`` (``run_matrix``'s engine).
+
+    ``run_cores``: cores each run may use for its parallel parts (with ``backend="ray"``: Ray actors on
+    the cluster, e.g. the EA's population evaluation; local: its worker processes); None: the methods'
+    defaults. It changes no number (:class:`algorithms.base.Layout`)."""
     from tqdm import tqdm
 
     before = states(specs, results)
@@ -547,6 +557,8 @@ def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str
                file=sys.stderr, disable=not progress, dynamic_ncols=True)
     say = log or (lambda m: tqdm.write(m, file=sys.stderr))
     drv = _Driver(results, bar, say)
+    if run_cores is not None:
+        drv.layout = {"backend": "ray" if backend == "ray" else "local", "cores": int(run_cores)}
     drv.res.states.update({r: s for r, s in before.items() if s == "done"})
     try:
         if todo:
