@@ -35,18 +35,21 @@ class Checkpoint:
     (:meth:`offer` does nothing, :meth:`restore` returns None)."""
 
     def __init__(self, path: str | Path | None = None, every: int | None = None, *, run_id: str = "",
-                 write: Callable[[Path, bytes], None] | None = None) -> None:
+                 write: Callable[[Path, bytes], None] | None = None,
+                 read: Callable[[Path], bytes | None] | None = None) -> None:
         if every is not None and int(every) < 1:
             raise ValueError(f"checkpoint_every={every!r} must be a positive number of env steps")
         self.path = None if path is None else Path(path)
         self.every = None if every is None else int(every)
         self.run_id = str(run_id)
         self._write = write
+        self._read = read or _read_file   # the runner's Ray backend reads and writes through the head node
         self._next: int | None = None
         self._log: Any = None
         self.saves = 0          # checkpoints written by this process
         self.save_s = 0.0       # seconds they took
         self.resumed_at: int | None = None   # env steps of the state restored, if any
+        self.last_bytes = 0     # size of the last checkpoint written
 
     @property
     def enabled(self) -> bool:
@@ -85,7 +88,9 @@ class Checkpoint:
         blob = {"format": FORMAT, "run_id": self.run_id, "method": method_state, "log": log.state_dict(),
                 "meter": {"count": int(budget.meter.count), "closed": bool(budget.meter.closed)},
                 "elapsed": float(budget.elapsed()), "stopped_by": budget._stopped_by}
-        self._write(self.path, pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL))
+        data = pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL)
+        self._write(self.path, data)
+        self.last_bytes = len(data)
         self._schedule(int(budget.meter.count))
         self.saves += 1
         self.save_s += time.perf_counter() - t0
@@ -93,10 +98,13 @@ class Checkpoint:
     def restore(self) -> Any | None:
         """The method state of the last checkpoint of this run, with the run's harness state restored
         (curve, meter, wall clock); None when there is none (start from scratch)."""
-        if not self.enabled or not self.path.is_file():
+        if not self.enabled:
+            return None
+        data = self._read(self.path)
+        if data is None:
             return None
         try:
-            blob = pickle.loads(self.path.read_bytes())
+            blob = pickle.loads(data)
         except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, ValueError) as e:
             raise RuntimeError(f"checkpoint {self.path} does not load ({type(e).__name__}: {e}); delete it to "
                                "start the run over") from None
@@ -116,5 +124,12 @@ class Checkpoint:
         """What the run's provenance records about its checkpoints."""
         return {"checkpoint_every": self.every, "checkpoints_saved": self.saves,
                 "checkpoint_save_s": round(self.save_s, 4) if math.isfinite(self.save_s) else None,
-                "checkpoint_bytes": self.path.stat().st_size if self.path is not None and self.path.is_file() else 0,
+                "checkpoint_bytes": self.last_bytes,
                 "resumed_at_env_steps": self.resumed_at}
+
+
+def _read_file(path: Path) -> bytes | None:
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        return None

@@ -500,6 +500,8 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             off = breed(state, cfg, rng)
             X, M, labels, counts = off.X, off.M, off.labels, off.counts
             g += 1
+        # the run's parallel part, for the cluster planner (bench.run.cluster): provenance's method_meta
+        log.meta.update(population_eval_s=round(evaluator.seconds, 3), generations=g + 1)
     return EAResult(best_policy(state), niche_elites(state, elitism=int(cfg["elitism"])), state, g + 1)
 
 

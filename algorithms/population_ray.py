@@ -180,7 +180,32 @@ def population_evaluator(layout: Any, body: Body, spec: PolicySpec, horizon: int
     from algorithms.population_eval import PopulationEvaluator
 
     if layout is not None and layout.spread:
-        return RayPopulationEvaluator(body, spec, horizon, actors=int(layout.cores), batch=batch)
+        return TimedEvaluator(RayPopulationEvaluator(body, spec, horizon, actors=int(layout.cores), batch=batch))
     if workers is None and layout is not None and layout.cores is not None:
         workers = int(layout.cores)
-    return PopulationEvaluator(body, spec, horizon, workers, batch)
+    return TimedEvaluator(PopulationEvaluator(body, spec, horizon, workers, batch))
+
+
+class TimedEvaluator:
+    """An evaluator that also sums the wall seconds of its :meth:`evaluate` calls (``seconds``): the
+    parallel part of an EA run, which the cluster planner (bench.run.cluster) reads from provenance."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.seconds, self.calls = inner, 0.0, 0
+
+    def evaluate(self, *args: Any, **kwargs: Any) -> ChunkResult:
+        t0 = time.perf_counter()
+        try:
+            return self.inner.evaluate(*args, **kwargs)
+        finally:
+            self.seconds += time.perf_counter() - t0
+            self.calls += 1
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def __enter__(self) -> "TimedEvaluator":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

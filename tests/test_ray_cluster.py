@@ -1,11 +1,20 @@
 """Intra-run parallelism on a Ray cluster of several nodes on this machine (``ray.cluster_utils.Cluster``).
 
+``make test`` runs the parity checks; ``make test-slow`` adds a node removed mid-run and a Ray driver
+killed mid-run (each about a minute here).
+
 The EA's population evaluation over Ray actors gives the local evaluator's returns bit for bit,
 whatever the number of actors, and still does when a worker node is removed mid-run.
 """
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,16 +30,31 @@ from tasks.registry import get_task  # noqa: E402
 TASK = "thesis/walker2d"
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
 @pytest.fixture(scope="module")
-def cluster():
-    """A head and two worker nodes of one CPU each."""
+def cluster(tmp_path_factory):
+    """A head and two worker nodes of one CPU each; their workers import this checkout (tests.plugins)
+    and see the resumable test method's marker file."""
+    mark = tmp_path_factory.mktemp("ray-mark") / "mark"
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "LOCOBENCH_TEST_MARK")}
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([saved["PYTHONPATH"]] if saved["PYTHONPATH"] else []))
+    os.environ["LOCOBENCH_TEST_MARK"] = str(mark)
     c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
     workers = [c.add_node(num_cpus=1) for _ in range(2)]
     ray.init(address=c.address, log_to_driver=False)
     c.wait_for_nodes()
-    yield c, workers
-    ray.shutdown()
-    c.shutdown()
+    try:
+        yield c, workers, mark
+    finally:
+        ray.shutdown()
+        c.shutdown()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _population(p: int, episodes: int, generation: int):
@@ -89,10 +113,42 @@ def test_an_ea_run_spread_over_the_cluster_gives_the_local_record(cluster, tmp_p
     assert fingerprint(rds[0]) == fingerprint(rds[1])
 
 
+@pytest.mark.slow
+def test_a_ray_driver_killed_mid_run_resumes_from_its_checkpoint(cluster, tmp_path):
+    """`locobench run --backend ray --address` on the cluster, SIGKILLed after its first checkpoints (written
+    through the head node); the same command again resumes there and ends with an uninterrupted run's record."""
+    from bench.run import runner, store
+    from bench.run.merge import fingerprint
+    from tests.test_checkpoint import _experiment
+
+    c, _, mark = cluster
+    exp = _experiment(tmp_path)
+    ref = runner.run_matrix(exp, "smoke", results=tmp_path / "ref", backend="local", jobs=1, progress=False)
+    (rid,) = ref.states
+    mark.unlink(missing_ok=True)
+    cmd = [sys.executable, "-m", "bench.cli", "run", str(exp), "--profile", "smoke", "--results", str(tmp_path / "ray"),
+           "--backend", "ray", "--address", c.address, "--jobs", "1", "--no-progress"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None and not (mark.exists() and len(mark.read_text().split()) >= 2):
+        time.sleep(0.005)
+    assert p.poll() is None, "the run ended before it could be killed: " + p.stderr.read().decode()[-2000:]
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    rd = store.run_dir(tmp_path / "ray", "ckpt-test", "smoke", rid)
+    assert store.read_state(rd) == "pending" and (rd / "checkpoint.pkl").is_file()
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert fingerprint(rd) == fingerprint(store.run_dir(tmp_path / "ref", "ckpt-test", "smoke", rid))
+    import json
+    assert json.loads((rd / "provenance.json").read_text())["checkpoint"]["resumed_at_env_steps"] > 0
+
+
+@pytest.mark.slow
 def test_a_node_removed_mid_run_changes_no_number(cluster):
     """Three generations on three actors (one per node); a worker node is removed during the first.
     The lost actor's chunks are rerun by the others: every generation's returns are the local ones."""
-    c, workers = cluster
+    c, workers, _ = cluster
     task, spec, *_ = _population(1, 1, 0)
     gens = [_population(1536, 2, generation=g)[2:] for g in range(3)]
     with RayPopulationEvaluator(task.body(), spec, task.horizon, actors=3) as ev:

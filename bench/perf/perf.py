@@ -79,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument("--json", action="store_true")
     from bench.perf import rates
     rates.add_arguments(sub.add_parser("rates", help="the planner's rate table, from an experiment's finished runs"))
+    from bench.perf import layout
+    layout.add_arguments(sub.add_parser("layout", help="the cluster planner's numbers: serial shares, Ray round "
+                                                       "trip and bandwidth (bench/experiments/layout.json)"))
 
 
 def _limit_worker(body: Any, episodes: list[tuple[int, Any]], seconds: float, queue: Any) -> None:
@@ -485,6 +488,9 @@ def main(args: Any) -> int:
     if args.which == "rates":
         from bench.perf import rates
         return rates.main(args)
+    if args.which == "layout":
+        from bench.perf import layout
+        return layout.main(args)
     if args.which == "ppo":
         from bench.perf import perf_ppo
         perf_ppo.run(args)

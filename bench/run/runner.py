@@ -207,22 +207,43 @@ def checkpoint_every(profile: Any, task: str, label: str, budget: dict) -> int:
 CHECKPOINT_WORK_S = 600.0
 
 
-def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None) -> Any:
-    """The run's :class:`algorithms.checkpoint.Checkpoint`: on for a method that opts in and a run folder."""
+def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None, io: Any = None) -> Any:
+    """The run's :class:`algorithms.checkpoint.Checkpoint`: on for a method that opts in and a run folder.
+    ``io``: a :class:`_RecordIO` actor on the head node (Ray backend: no shared file system needed)."""
     from algorithms.checkpoint import FILENAME, Checkpoint
 
     if run_dir is None or not getattr(method, "checkpoints", False) or not spec.checkpoint_every:
         return Checkpoint()
-    return Checkpoint(Path(run_dir) / FILENAME, spec.checkpoint_every, run_id=spec.run_id,
-                      write=store.atomic_write_bytes)
+    path = Path(run_dir) / FILENAME
+    if io is None:
+        return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id, write=store.atomic_write_bytes)
+    import ray
+    return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id,
+                      write=lambda p, data: ray.get(io.write.remote(str(p), data)),
+                      read=lambda p: ray.get(io.read.remote(str(p))))
 
 
-def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None = None) -> dict:
+class _RecordIO:
+    """The Ray backend's file access on the head node (where the results folder is): checkpoints of runs
+    on other nodes are written and read through it."""
+
+    def write(self, path: str, data: bytes) -> None:
+        store.atomic_write_bytes(path, data)
+
+    def read(self, path: str) -> bytes | None:
+        try:
+            return Path(path).read_bytes()
+        except FileNotFoundError:
+            return None
+
+
+def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None = None, io: Any = None) -> dict:
     """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises).
 
     ``run_dir`` (the run's folder, on a file system this process can write): where a method that
     opts in saves its mid-run checkpoints and finds the last one after a restart. ``layout``: the
-    :class:`algorithms.base.Layout` fields of the run (how many cores, on which backend)."""
+    :class:`algorithms.base.Layout` fields of the run (how many cores, on which backend); ``io``: where
+    checkpoints are read and written when the run executes on another node (:class:`_RecordIO`)."""
     from algorithms.base import (
         EVAL_SEED_BASE,
         VALIDATION_EPISODES_MAX,
@@ -258,7 +279,7 @@ def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None
         budget = Budget(**spec.budget, layout=Layout(**(layout or {}))).bind(lambda s: task.make_env(s))
         eval_seeds = [EVAL_SEED_BASE + 1000 * spec.seed + i for i in range(int(spec.budget["eval_episodes"]))]
         log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, eval_seeds))
-        log.checkpoint = _checkpoint(spec, method, run_dir).attach(log)
+        log.checkpoint = _checkpoint(spec, method, run_dir, io).attach(log)
         policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
         stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
         final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
@@ -481,6 +502,9 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env})
         owned = True
     remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(_ray_compute)
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
+    io = ray.remote(num_cpus=0)(_RecordIO).options(scheduling_strategy=here).remote()   # on this (the head) node
     queue = list(todo)
     inflight: dict[Any, RunSpec] = {}
     try:
@@ -488,7 +512,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             while queue and len(inflight) < jobs:
                 spec = queue.pop(0)
                 if drv.claim(spec):
-                    inflight[remote.remote(spec.to_dict(), *drv.run_args(spec))] = spec
+                    inflight[remote.remote(spec.to_dict(), *drv.run_args(spec), io)] = spec
             if not inflight:
                 continue
             ready, _ = ray.wait(list(inflight), num_returns=1, timeout=2.0)
@@ -505,9 +529,9 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             ray.shutdown()
 
 
-def _ray_compute(spec_d: dict, run_dir: str | None = None, layout: dict | None = None) -> dict:
+def _ray_compute(spec_d: dict, run_dir: str | None = None, layout: dict | None = None, io: Any = None) -> dict:
     worker_init(False)
-    return compute_record(spec_d, run_dir, layout)
+    return compute_record(spec_d, run_dir, layout, io)
 
 
 def _run_inline(todo: list[RunSpec], drv: _Driver) -> None:

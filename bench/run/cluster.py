@@ -1,0 +1,275 @@
+"""What a matrix costs on a cluster of ``nodes`` x ``cores_per_node`` cores, runs spread over cores.
+
+The single-slot time of a run is its budget over the committed rate table's rate (bench.run.plan).
+How far a run can be spread comes from :data:`SPREADS` (what the harness parallelises inside a run
+today) and from measured numbers in ``bench/experiments/layout.json`` (``locobench perf layout``):
+
+* the serial part: the share of an EA run's wall time outside its population evaluation (breeding,
+  niches, the harness's evaluations), the share of a PPO run's time in its learner;
+* the cost of one synchronisation (a generation's or an iteration's round trip to the actors): a
+  round-trip latency plus the bytes moved (genomes out, returns back; weights out, trajectories back)
+  over the measured object-store bandwidth;
+* the most cores a run can use: the EA's population / lockstep batch, PPO's trajectories per batch.
+
+A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x sync_s`` (``c`` = 1: the
+single-slot time, no synchronisation). The hybrid's EA phase spreads like the EA; its candidates,
+independent after the hand-off, run side by side, each as a PPO run. Methods whose runs are not
+spread (SB3, plugins, and any part :data:`SPREADS` does not list) take their single-slot time
+whatever the cores.
+
+The matrix is then scheduled as malleable jobs: for a target finish time ``M`` each run gets the
+fewest cores that finish it by ``M``; runs are started longest first as cores free up (list
+scheduling), and the smallest ``M`` whose schedule finishes by ``M`` is the estimate. The floor is
+the longest run at its most cores: no cluster finishes before it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from bench.run.plan import RateTable, RateTableError, fmt_duration
+
+LAYOUT = Path(__file__).resolve().parents[1] / "experiments" / "layout.json"
+
+#: the parts of a run the harness spreads over a run's cores today, per method
+SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",), "hybrid": ("EA phase",)}
+#: parts that would move the floor once spread (named in the plan when they are the critical path)
+NOT_YET: dict[str, str] = {"ppo": "PPO's rollouts over actors (the learner stays serial)",
+                           "hybrid": "the hybrid's candidates as parallel tasks, and their PPO rollouts",
+                           "sb3_ppo": "SB3's own rollouts (SubprocVecEnv) -- its learner stays serial",
+                           "sb3_sac": "nothing: SAC updates after every step (serial by design)",
+                           "sb3_td3": "nothing: TD3 updates after every step (serial by design)"}
+
+
+@dataclasses.dataclass(frozen=True)
+class LayoutTable:
+    """Measured numbers of intra-run parallelism (module doc); ``source`` says how they were measured."""
+
+    ea_serial_share: dict[str, float]
+    ea_steps_per_generation: dict[str, float]
+    ea_population: dict[str, float]
+    ppo_learner_share: dict[str, float]
+    rtt_s: float
+    bandwidth_bytes_s: float
+    actor_start_s: float
+    source: str = ""
+    machine: dict = dataclasses.field(default_factory=dict)
+
+
+def load_layout(path: str | Path = LAYOUT) -> LayoutTable:
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+        return LayoutTable(ea_serial_share=dict(d["ea_serial_share"]),
+                           ea_steps_per_generation=dict(d["ea_steps_per_generation"]),
+                           ea_population=dict(d["ea_population"]),
+                           ppo_learner_share=dict(d["ppo_learner_share"]), rtt_s=float(d["rtt_s"]),
+                           bandwidth_bytes_s=float(d["bandwidth_bytes_s"]), actor_start_s=float(d["actor_start_s"]),
+                           source=str(d.get("source", "")), machine=dict(d.get("machine", {})))
+    except FileNotFoundError:
+        raise RateTableError(f"no layout table at {path}: measure one with `locobench perf layout`") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise RateTableError(f"layout table {path} is unreadable ({type(e).__name__}: {e})") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class RunModel:
+    """One run's time on ``c`` cores: ``serial + parallel / min(c, cap) + syncs * sync_s`` (c > 1)."""
+
+    run_id: str
+    task: str
+    label: str
+    method: str
+    single_s: float     # on one slot of the measuring machine
+    serial_s: float
+    cap: int            # the most cores its spread part can use
+    syncs: float        # synchronisations of a spread run (generations, iterations)
+    sync_s: float       # seconds per synchronisation
+    groups: int = 1     # independent parts side by side (the hybrid's candidates): cores split among them
+
+    def seconds(self, cores: int) -> float:
+        c = max(1, min(int(cores), self.cap))
+        if c == 1 or self.cap == 1:
+            return self.single_s
+        return self.serial_s + (self.single_s - self.serial_s) / c + self.syncs * self.sync_s
+
+    @property
+    def floor_s(self) -> float:
+        return min(self.seconds(self.cap), self.single_s)
+
+    def cores_for(self, target_s: float) -> int | None:
+        """The fewest cores that finish this run by ``target_s`` (None: not even at its cap)."""
+        if self.single_s <= target_s:
+            return 1
+        lo, hi = 2, self.cap
+        if hi < 2 or self.seconds(hi) > target_s:
+            return None
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if self.seconds(mid) <= target_s:
+                hi = mid
+            else:
+                lo = mid + 1
+        return lo
+
+
+def _ppo_sync(task: Any, cfg: dict, steps: int, iterations: int, lay: LayoutTable) -> float:
+    per_iter = steps / max(1, iterations)
+    row = (int(task.obs_dim) + int(task.act_dim) + 4) * 8   # obs, action, reward, value, flags as float64
+    return lay.rtt_s + per_iter * row / lay.bandwidth_bytes_s
+
+
+def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
+    """The :class:`RunModel` of one ``bench.run.runner.RunSpec`` (None when the rate table has no rate)."""
+    from tasks.registry import get_task
+
+    rate = rates.rate(spec.task, spec.label, spec.method)
+    if not rate:
+        return None
+    steps = int(spec.budget["env_steps"])
+    single = steps / rate
+    base = dict(run_id=spec.run_id, task=spec.task, label=spec.label, method=spec.method, single_s=single)
+    cfg = spec.config
+    if spec.method == "ea":
+        return _ea_model(base, spec.task, cfg, steps, single, lay)
+    if spec.method == "hybrid":
+        return _hybrid_model(base, spec, get_task(spec.task), cfg, steps, single, rates, lay)
+    return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0)
+
+
+def _ea_model(base: dict, task: str, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
+    share = lay.ea_serial_share.get(task)
+    per_gen, pop = lay.ea_steps_per_generation.get(task), lay.ea_population.get(task)
+    if share is None or per_gen is None or pop is None:
+        return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
+    gens = steps / per_gen
+    cap = max(1, int(pop // max(1, int(cfg.get("lockstep_batch", 48)))))
+    sync = lay.rtt_s + pop * (8.0 * _n_params(task) + 16) / lay.bandwidth_bytes_s   # genomes out, results back
+    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=gens, sync_s=sync)
+
+
+def _n_params(task: str) -> int:
+    from tasks.registry import get_task
+
+    layers = getattr(get_task(task), "layers", None) or (1, 1)
+    return sum(a * b + b for a, b in zip(layers[:-1], layers[1:]))
+
+
+def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, seconds: float, rates: RateTable,
+                  lay: LayoutTable) -> RunModel:
+    """The EA phase spreads like the EA; the candidates (PPO) run one after another on the run's cores
+    (:data:`SPREADS`): their time is serial."""
+    f = float(cfg.get("ea_fraction", 0.6))
+    r_ea, r_ppo = rates.rate(spec.task, "ea", "ea"), rates.rate(spec.task, "ppo", "ppo")
+    if not (r_ea and r_ppo):
+        return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
+    t_ea, t_ppo = f * steps / r_ea, (1 - f) * steps / r_ppo
+    scale = seconds / (t_ea + t_ppo)            # the hybrid's own measured rate, split by the phases' rates
+    ea = _ea_model(dict(base, single_s=t_ea * scale), spec.task, cfg.get("ea", {}), int(f * steps), t_ea * scale, lay)
+    serial = ea.serial_s + t_ppo * scale
+    return RunModel(**base, serial_s=serial, cap=ea.cap, syncs=ea.syncs, sync_s=ea.sync_s)
+
+
+@dataclasses.dataclass
+class ClusterPlan:
+    nodes: int
+    cores_per_node: int
+    wall_s: float
+    floor_s: float
+    critical: RunModel
+    cores: dict[str, int]        # run id -> cores it gets
+    runs: list[RunModel]
+    missing: list[str]
+
+    @property
+    def total_cores(self) -> int:
+        return self.nodes * self.cores_per_node
+
+
+def list_schedule(runs: list[RunModel], cores: dict[str, int], total: int) -> float:
+    """Finish time when runs start longest first, each as soon as its cores are free."""
+    free, t, busy = total, 0.0, []   # busy: heap of (end time, cores)
+    for r in sorted(runs, key=lambda r: -r.seconds(cores[r.run_id])):
+        need = min(cores[r.run_id], total)
+        while free < need:
+            end, c = heapq.heappop(busy)
+            t, free = max(t, end), free + c
+        heapq.heappush(busy, (t + r.seconds(need), need))
+        free -= need
+    return max((end for end, _ in busy), default=0.0)
+
+
+def plan_cluster(specs: list, rates: RateTable, lay: LayoutTable, nodes: int, cores_per_node: int) -> ClusterPlan:
+    """The malleable schedule of ``specs`` on the cluster (module doc)."""
+    if nodes < 1 or cores_per_node < 1:
+        raise ValueError(f"--nodes {nodes} and --cores-per-node {cores_per_node} must be >= 1")
+    total = nodes * cores_per_node
+    models, missing = [], []
+    for s in specs:
+        m = model_run(s, rates, lay)
+        (models.append(m) if m is not None else missing.append(f"{s.task}/{s.label}"))
+    if not models:
+        raise RateTableError("no run of this selection has a rate: nothing to plan")
+    floor = max(m.floor_s for m in models)
+    best: tuple[float, dict[str, int]] | None = None
+    target = floor
+    for _ in range(60):   # targets from the floor upwards, about 12% apart
+        cores = {m.run_id: min(total, m.cores_for(target) or m.cap) for m in models}
+        wall = list_schedule(models, cores, total)
+        if best is None or wall < best[0]:
+            best = (wall, cores)
+        if wall <= target:
+            break
+        target *= 1.12
+    wall, cores = best
+    critical = max(models, key=lambda m: m.seconds(cores[m.run_id]))
+    return ClusterPlan(nodes, cores_per_node, wall, floor, critical, cores, models, sorted(set(missing)))
+
+
+def cluster_lines(cp: ClusterPlan, lay: LayoutTable) -> list[str]:
+    """What ``locobench plan --nodes K --cores-per-node C`` prints."""
+    crit = cp.critical
+    used = sum(cp.cores.values())
+    lines = [f"cluster: {cp.nodes} nodes x {cp.cores_per_node} cores = {cp.total_cores} cores; "
+             f"expected wall time {fmt_duration(cp.wall_s)} (all runs; {len(cp.runs)} runs, "
+             f"{sum(m.single_s for m in cp.runs) / 86400:.1f} days of single-slot run time)",
+             f"critical path: {crit.task} {crit.label} ({crit.run_id}): {fmt_duration(crit.seconds(cp.cores[crit.run_id]))}"
+             f" on {cp.cores[crit.run_id]} core(s); single slot {fmt_duration(crit.single_s)}",
+             f"floor: {fmt_duration(cp.floor_s)} -- no cluster finishes earlier: the longest run at the most cores "
+             f"it can use ({crit.method}: spread today: {', '.join(SPREADS.get(crit.method, ())) or 'nothing'})"]
+    if crit.method in NOT_YET:
+        lines.append(f"what would move it: {NOT_YET[crit.method]}")
+    lines.append(f"cores asked for at once: up to {used} of {cp.total_cores} (runs start as cores free up)")
+    lines += ["", "slowest run of each method (on its cores here; floor = at the most cores it can use):"]
+    for m in slowest_by_method(cp):
+        what = what_if(m, lay)
+        lines.append(f"  {m.method:<8} {m.task:<24} {fmt_duration(m.seconds(cp.cores[m.run_id])):>10} "
+                     f"on {cp.cores[m.run_id]:>3} core(s), floor {fmt_duration(m.floor_s):>10}"
+                     + (f"; {what}" if what else ""))
+    if cp.missing:
+        lines.append(f"no rate (left out): {cp.missing}")
+    lines.append(f"model: serial + parallel / cores + syncs x ({lay.rtt_s * 1e3:.1f} ms + bytes / "
+                 f"{lay.bandwidth_bytes_s / 1e6:.0f} MB/s); parameters: {lay.source or 'bench/experiments/layout.json'}")
+    return lines
+
+
+def slowest_by_method(cp: ClusterPlan) -> list[RunModel]:
+    """The slowest run of each method at the cores the schedule gives it, slowest first."""
+    out: dict[str, RunModel] = {}
+    for m in cp.runs:
+        if m.method not in out or m.seconds(cp.cores[m.run_id]) > out[m.method].seconds(cp.cores[out[m.method].run_id]):
+            out[m.method] = m
+    return sorted(out.values(), key=lambda m: -m.seconds(cp.cores[m.run_id]))
+
+
+def what_if(m: RunModel, lay: LayoutTable) -> str:
+    """What spreading the part :data:`NOT_YET` names would give this run, where a measured learner share
+    allows the estimate (PPO: rollouts over ``traj_per_batch`` actors, the learner serial)."""
+    share = lay.ppo_learner_share.get(m.task)
+    if m.method == "ppo" and share is not None:
+        return f"with rollouts spread over 32 actors (learner share {share:.2f}): {fmt_duration(m.single_s * (share + (1 - share) / 32))}"
+    return ""

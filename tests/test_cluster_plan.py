@@ -1,0 +1,86 @@
+"""The cluster planner: a run's time on c cores, the malleable schedule, the floor and the CLI."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import pytest
+
+from bench.run.cluster import LayoutTable, RunModel, list_schedule, model_run, plan_cluster
+from bench.run.plan import RateTable
+
+LAY = LayoutTable(ea_serial_share={"t": 0.1}, ea_steps_per_generation={"t": 1000.0}, ea_population={"t": 480.0},
+                  ppo_learner_share={"t": 0.25}, rtt_s=0.01, bandwidth_bytes_s=1e9, actor_start_s=1.0)
+
+
+def _model(**kw) -> RunModel:
+    base = dict(run_id="r", task="t", label="ea", method="ea", single_s=100.0, serial_s=10.0, cap=8, syncs=10,
+                sync_s=0.1)
+    return RunModel(**{**base, **kw})
+
+
+def test_run_time_on_c_cores_by_hand():
+    m = _model()
+    assert m.seconds(1) == 100.0                       # one core: the measured single-slot time
+    assert m.seconds(4) == pytest.approx(10 + 90 / 4 + 10 * 0.1)
+    assert m.seconds(100) == m.seconds(8) == pytest.approx(10 + 90 / 8 + 1)   # capped
+    assert m.floor_s == pytest.approx(22.25)
+    assert m.cores_for(34.0) == 4 and m.cores_for(100.0) == 1 and m.cores_for(20.0) is None
+    assert _model(cap=1).seconds(64) == 100.0          # not spread
+
+
+def test_list_schedule_by_hand():
+    runs = [_model(run_id=str(i), cap=1, serial_s=10.0, single_s=10.0) for i in range(3)]
+    assert list_schedule(runs, {r.run_id: 1 for r in runs}, 2) == 20.0
+    assert list_schedule(runs, {r.run_id: 1 for r in runs}, 3) == 10.0
+    two = [_model(run_id="a"), _model(run_id="b", cap=1, serial_s=30.0, single_s=30.0)]
+    # a on 4 cores (33.5 s) and b on 1 (30 s) side by side on 5 cores
+    assert list_schedule(two, {"a": 4, "b": 1}, 5) == pytest.approx(33.5)
+    # on 4 cores b must wait for a
+    assert list_schedule(two, {"a": 4, "b": 1}, 4) == pytest.approx(63.5)
+
+
+def _spec(rid: str, method: str, steps: int, label: str | None = None) -> SimpleNamespace:
+    return SimpleNamespace(run_id=rid, task="t", label=label or method, method=method, budget={"env_steps": steps},
+                           config={"population": 128, "lockstep_batch": 48})
+
+
+def test_ea_model_from_the_layout_numbers(monkeypatch):
+    import bench.run.cluster as cl
+
+    monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
+    rates = RateTable(rates={"t": {"ea": 1000.0}}, machine={}, jobs=1)
+    m = model_run(_spec("e", "ea", 1_000_000), rates, LAY)
+    assert m.single_s == 1000.0 and m.serial_s == pytest.approx(100.0)
+    assert m.cap == 10                                 # population 480 / lockstep batch 48
+    assert m.syncs == pytest.approx(1000.0)            # 1M steps / 1000 steps per generation
+    assert m.sync_s == pytest.approx(0.01 + 480 * (8000 + 16) / 1e9)
+
+
+def test_the_floor_is_the_longest_run_at_its_cap_and_unspread_methods_keep_their_time(monkeypatch):
+    import bench.run.cluster as cl
+
+    monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
+    rates = RateTable(rates={"t": {"ea": 1000.0, "sb3_ppo": 100.0}}, machine={}, jobs=1)
+    specs = [_spec(f"e{i}", "ea", 2_000_000) for i in range(4)] + [_spec("s", "sb3_ppo", 10_000)]
+    cp = plan_cluster(specs, rates, LAY, nodes=4, cores_per_node=10)
+    ea = next(m for m in cp.runs if m.method == "ea")
+    assert cp.floor_s == pytest.approx(ea.seconds(10))  # the EA at 10 cores is still longer than SB3's 100 s
+    assert cp.critical.method == "ea" and cp.wall_s >= cp.floor_s
+    assert cp.cores["s"] == 1                          # SB3 is not spread
+    assert sum(cp.cores[f"e{i}"] for i in range(4)) <= 40
+    one = plan_cluster(specs, rates, LAY, nodes=1, cores_per_node=1)
+    assert one.wall_s == pytest.approx(4 * 2000.0 + 100.0)   # one core: everything in a row
+
+
+def test_plan_cli_prints_estimate_critical_path_and_floor():
+    out = subprocess.run([sys.executable, "-m", "bench.cli", "plan", "thesis", "--profile", "thesis", "--backend", "ray",
+                          "--nodes", "16", "--cores-per-node", "16"], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    for want in ("cluster: 16 nodes x 16 cores = 256 cores; expected wall time", "critical path:", "floor:",
+                 "slowest run of each method"):
+        assert want in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "bench.cli", "plan", "thesis", "--profile", "thesis", "--nodes", "4"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--cores-per-node" in bad.stderr
