@@ -89,7 +89,8 @@ class RunModel:
     cap: int            # the most cores its spread part can use
     syncs: float        # synchronisations of a spread run (generations, iterations)
     sync_s: float       # seconds per synchronisation
-    groups: int = 1     # independent parts side by side (the hybrid's candidates): cores split among them
+    #: its floor once the parts :data:`NOT_YET` names are spread too (None: no estimate)
+    later_floor_s: float | None = None
 
     def seconds(self, cores: int) -> float:
         c = max(1, min(int(cores), self.cap))
@@ -138,7 +139,15 @@ def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
         return _ea_model(base, spec.task, cfg, steps, single, lay)
     if spec.method == "hybrid":
         return _hybrid_model(base, spec, get_task(spec.task), cfg, steps, single, rates, lay)
-    return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0)
+    later = None
+    if spec.method == "ppo" and spec.task in lay.ppo_learner_share:
+        later = _spread_ppo(single, lay.ppo_learner_share[spec.task], int(cfg.get("traj_per_batch", 32)))
+    return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0, later_floor_s=later)
+
+
+def _spread_ppo(seconds: float, learner_share: float, actors: int) -> float:
+    """A PPO run with its rollouts over ``actors`` actors and the learner serial (its measured share)."""
+    return seconds * (learner_share + (1.0 - learner_share) / max(1, actors))
 
 
 def _ea_model(base: dict, task: str, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
@@ -171,7 +180,12 @@ def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, secon
     scale = seconds / (t_ea + t_ppo)            # the hybrid's own measured rate, split by the phases' rates
     ea = _ea_model(dict(base, single_s=t_ea * scale), spec.task, cfg.get("ea", {}), int(f * steps), t_ea * scale, lay)
     serial = ea.serial_s + t_ppo * scale
-    return RunModel(**base, serial_s=serial, cap=ea.cap, syncs=ea.syncs, sync_s=ea.sync_s)
+    later = None
+    share = lay.ppo_learner_share.get(spec.task)
+    if share is not None:   # candidates side by side, each with its rollouts spread
+        k = max(1, int(cfg.get("n_candidates", 5)))
+        later = ea.floor_s + _spread_ppo(t_ppo * scale / k, share, int(cfg.get("ppo", {}).get("traj_per_batch", 32)))
+    return RunModel(**base, serial_s=serial, cap=ea.cap, syncs=ea.syncs, sync_s=ea.sync_s, later_floor_s=later)
 
 
 @dataclasses.dataclass
@@ -243,7 +257,9 @@ def cluster_lines(cp: ClusterPlan, lay: LayoutTable) -> list[str]:
              f"it can use ({crit.method}: spread today: {', '.join(SPREADS.get(crit.method, ())) or 'nothing'})"]
     if crit.method in NOT_YET:
         lines.append(f"what would move it: {NOT_YET[crit.method]}")
-    lines.append(f"cores asked for at once: up to {used} of {cp.total_cores} (runs start as cores free up)")
+    per = sorted(cp.cores.values())
+    lines.append(f"cores per run: {per[0]}-{per[-1]} ({used} in all for {len(per)} runs on {cp.total_cores} cores: "
+                 "runs start longest first as cores free up)")
     lines += ["", "slowest run of each method (on its cores here; floor = at the most cores it can use):"]
     for m in slowest_by_method(cp):
         what = what_if(m, lay)
@@ -267,9 +283,8 @@ def slowest_by_method(cp: ClusterPlan) -> list[RunModel]:
 
 
 def what_if(m: RunModel, lay: LayoutTable) -> str:
-    """What spreading the part :data:`NOT_YET` names would give this run, where a measured learner share
-    allows the estimate (PPO: rollouts over ``traj_per_batch`` actors, the learner serial)."""
-    share = lay.ppo_learner_share.get(m.task)
-    if m.method == "ppo" and share is not None:
-        return f"with rollouts spread over 32 actors (learner share {share:.2f}): {fmt_duration(m.single_s * (share + (1 - share) / 32))}"
-    return ""
+    """The run's floor once the parts :data:`NOT_YET` names are spread, where measured numbers allow it."""
+    if m.later_floor_s is None:
+        return ""
+    how = {"ppo": "rollouts over actors", "hybrid": "candidates in parallel, rollouts over actors"}[m.method]
+    return f"with {how} (not built yet): {fmt_duration(m.later_floor_s)}"
