@@ -203,6 +203,8 @@ def checkpoint_every(profile: Any, task: str, label: str, budget: dict) -> int:
     return max(1, steps)
 
 
+#: times Ray reruns a run whose node was lost before it is recorded as failed
+RAY_NODE_RETRIES = 3
 #: work a killed run may lose at most, in seconds at the committed rates (the default interval)
 CHECKPOINT_WORK_S = 600.0
 
@@ -399,7 +401,8 @@ class _Driver:
         rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
         try:
             store.write_record(rd, record["files"], record["status"])
-            store.drop_checkpoint(rd)   # the record is complete: nothing to resume
+            if record["status"]["state"] == "done":
+                store.drop_checkpoint(rd)   # nothing to resume; a failed run's attempt again resumes from it
         finally:
             self.locks.pop(spec.run_id).release()
             self.started.pop(spec.run_id, None)
@@ -501,7 +504,9 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
         else:
             ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env})
         owned = True
-    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(_ray_compute)
+    # a task whose node is lost is retried elsewhere (Ray's system-failure retries; exceptions are not
+    # retried): it resumes from its last checkpoint
+    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=RAY_NODE_RETRIES)(_ray_compute)
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
     io = ray.remote(num_cpus=0)(_RecordIO).options(scheduling_strategy=here).remote()   # on this (the head) node
