@@ -140,6 +140,27 @@ class StepMeter:
         self.count += int(n)
 
 
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where one run may spread its work: given by the runner, never part of the run id (a method's numbers
+    do not depend on it). ``backend`` "local": this machine's processes (``cores`` None: the method's own
+    default); "ray": actors on the Ray cluster the run executes in, ``cores`` of them."""
+
+    backend: str = "local"
+    cores: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("local", "ray"):
+            raise ValueError(f"layout backend={self.backend!r} is not allowed; allowed values: ['local', 'ray']")
+        if self.cores is not None and (not isinstance(self.cores, int) or self.cores < 1):
+            raise ValueError(f"layout cores={self.cores!r} must be a positive integer or None")
+
+    @property
+    def spread(self) -> bool:
+        """True when the run's parallel parts go to Ray actors."""
+        return self.backend == "ray" and (self.cores or 1) > 1
+
+
 @dataclasses.dataclass
 class Budget:
     """A run's compute budget plus the harness's metered environment factory.
@@ -156,6 +177,8 @@ class Budget:
     _env_factory: Callable[..., Any] | None = dataclasses.field(default=None, repr=False)
     _t0: float = dataclasses.field(default_factory=time.monotonic, repr=False)
     _stopped_by: str | None = dataclasses.field(default=None, repr=False)
+    #: where the run may spread its work (the runner sets it; not part of the budget's numbers)
+    layout: Layout = dataclasses.field(default_factory=Layout, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.env_steps, (int, np.integer)) or self.env_steps <= 0:
@@ -344,6 +367,25 @@ class RunLog:
         self.meta: dict[str, Any] = {}
         self._next_eval: dict[str, int] = {}
         self._clock: dict[str, tuple[int, int, str | None]] = {}  # curve -> (origin, every, origin column)
+        from algorithms.checkpoint import Checkpoint
+
+        #: mid-run checkpoints (algorithms.checkpoint): off unless the runner enables them for the run
+        self.checkpoint = Checkpoint().attach(self)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything this log has recorded and its evaluation schedule (for a checkpoint)."""
+        return {"curve": [dict(r) for r in self.curve], "scalar_rows": [dict(r) for r in self.scalar_rows],
+                "extras": {k: [dict(r) for r in v] for k, v in self.extras.items()}, "meta": dict(self.meta),
+                "next_eval": dict(self._next_eval), "clock": dict(self._clock)}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Continue from :meth:`state_dict`'s record (replacing what this log holds)."""
+        self.curve = [dict(r) for r in state["curve"]]
+        self.scalar_rows = [dict(r) for r in state["scalar_rows"]]
+        self.extras = {k: [dict(r) for r in v] for k, v in state["extras"].items()}
+        self.meta = dict(state["meta"])
+        self._next_eval = dict(state["next_eval"])
+        self._clock = dict(state["clock"])
 
     def start_curve(self, curve: str, every: int | None = None, origin_column: str | None = None) -> None:
         """Clock curve ``curve`` from the current meter count: points every ``every`` steps from here
@@ -465,6 +507,10 @@ class Method:
     def __post_init__(self) -> None:
         if self.config_model is not None and self.default_config is _no_config:
             object.__setattr__(self, "default_config", self.config_model.defaults_for)
+    #: True: ``train`` restores ``log.checkpoint.restore()`` at its start and offers its state at its
+    #: boundaries (``log.checkpoint.offer``), so a killed run resumes to the same numbers
+    #: (algorithms/checkpoint.py); False: a killed run starts again from zero
+    checkpoints: bool = False
 
     def resolve_config(self, task: Any, overrides: Mapping[str, Any] | None) -> dict:
         """The defaults for ``task`` with ``overrides`` merged on top, checked (the model, ``check``)."""

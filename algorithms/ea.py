@@ -57,6 +57,7 @@ from algorithms.ea_config import EAConfig
 from algorithms.niches import NicheConfig, NicheSet, pairwise_distances
 from algorithms.policies import NetworkPolicy, PolicySpec
 from algorithms.population_eval import ChunkResult, PopulationEvaluator, episode_seed
+from algorithms.population_ray import population_evaluator
 from algorithms.registry import register
 
 #: Bumped whenever the EA's numbers change for a given config (it is part of every run id); what each
@@ -507,7 +508,8 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     off: Offspring | None = None
     state: EAState | None = None
     g = 0
-    with PopulationEvaluator(body, spec, task.horizon, cfg["workers"], int(cfg["lockstep_batch"])) as evaluator:
+    with population_evaluator(budget.layout, body, spec, task.horizon, cfg["workers"],
+                              int(cfg["lockstep_batch"])) as evaluator:
         while True:
             ev = _evaluate_generation(evaluator, X, state, off, g, seed, cfg, worst, budget, record)
             fitness, lengths, observations = ev.fitness, ev.lengths, ev.observations
@@ -530,6 +532,8 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             off = breed(state, cfg, rng)
             X, M, labels, counts = off.X, off.M, off.labels, off.counts
             g += 1
+        # the run's parallel part, for the cluster planner (bench.run.cluster): provenance.json "method"
+        log.meta.update(population_eval_s=round(evaluator.seconds, 3), generations=g + 1)
     return EAResult(best_policy(state), niche_elites(state, elitism=int(cfg["elitism"])), state, g + 1)
 
 

@@ -69,6 +69,9 @@ class RunSpec:
     budget: dict
     versions: dict
     overrides: dict = dataclasses.field(default_factory=dict)
+    #: env steps between mid-run checkpoints (methods that opt in); not in the run id: a resumed run
+    #: ends with the numbers of an uninterrupted one
+    checkpoint_every: int | None = None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -133,7 +136,8 @@ def expand(experiment: Experiment | str | Path, profile: str) -> list[RunSpec]:
                 rid = run_id(t, m.method, m.row, id_cfg, seed, budget, vers)
                 out.append(RunSpec(run_id=rid, experiment=exp.name, profile=profile, task=t, method=m.method,
                                    label=m.row, variant=variant, seed=seed, config=config, budget=budget,
-                                   versions=vers, overrides=canonical(m.config)))
+                                   versions=vers, overrides=canonical(m.config),
+                                   checkpoint_every=checkpoint_every(prof, t, m.row, budget)))
     return out
 
 
@@ -255,6 +259,60 @@ def _seed_everything(seed: int) -> None:
     torch.set_num_threads(1)
 
 
+def checkpoint_every(profile: Any, task: str, label: str, budget: dict) -> int:
+    """Env steps between a run's checkpoints: the profile's ``checkpoint_every`` for the cell, else
+    :data:`CHECKPOINT_WORK_S` seconds of work at the committed rate table's rate for the cell (the same
+    on every host), else a tenth of the budget."""
+    from bench.run import plan
+    from bench.run.spec import checkpoint_every_for
+
+    chosen = checkpoint_every_for(profile, task, label)
+    if chosen:
+        return chosen
+    try:
+        rate = plan.load_rates().rate(task, label)
+    except plan.RateTableError:
+        rate = None
+    steps = int(rate * CHECKPOINT_WORK_S) if rate else int(budget["env_steps"]) // 10
+    return max(1, steps)
+
+
+#: times Ray reruns a run whose node was lost before it is recorded as failed
+RAY_NODE_RETRIES = 3
+#: work a killed run may lose at most, in seconds at the committed rates (the default interval)
+CHECKPOINT_WORK_S = 600.0
+
+
+def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None, io: Any = None) -> Any:
+    """The run's :class:`algorithms.checkpoint.Checkpoint`: on for a method that opts in and a run folder.
+    ``io``: a :class:`_RecordIO` actor on the head node (Ray backend: no shared file system needed)."""
+    from algorithms.checkpoint import FILENAME, Checkpoint
+
+    if run_dir is None or not getattr(method, "checkpoints", False) or not spec.checkpoint_every:
+        return Checkpoint()
+    path = Path(run_dir) / FILENAME
+    if io is None:
+        return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id, write=store.atomic_write_bytes)
+    import ray
+    return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id,
+                      write=lambda p, data: ray.get(io.write.remote(str(p), data)),
+                      read=lambda p: ray.get(io.read.remote(str(p))))
+
+
+class _RecordIO:
+    """The Ray backend's file access on the head node (where the results folder is): checkpoints of runs
+    on other nodes are written and read through it."""
+
+    def write(self, path: str, data: bytes) -> None:
+        store.atomic_write_bytes(path, data)
+
+    def read(self, path: str) -> bytes | None:
+        try:
+            return Path(path).read_bytes()
+        except FileNotFoundError:
+            return None
+
+
 @dataclasses.dataclass
 class _Attempt:
     """One run's record while it is made: the files and status so far, and what training left behind
@@ -267,8 +325,13 @@ class _Attempt:
     stopped_by: str | None = None
 
 
-def compute_record(spec_d: dict) -> dict:
-    """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises)."""
+def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None = None, io: Any = None) -> dict:
+    """Execute one run; return ``{"files": {relpath: bytes}, "status": {...}}`` (never raises).
+
+    ``run_dir`` (the run's folder, on a file system this process can write): where a method that
+    opts in saves its mid-run checkpoints and finds the last one after a restart. ``layout``: the
+    :class:`algorithms.base.Layout` fields of the run (how many cores, on which backend); ``io``: where
+    checkpoints are read and written when the run executes on another node (:class:`_RecordIO`)."""
     from algorithms.base import TrainingDiverged
     from bench.run.provenance import Clock, collect
 
@@ -279,7 +342,7 @@ def compute_record(spec_d: dict) -> dict:
                            "diverged": False})
     try:
         with seeded_run(spec.seed):
-            _train_and_evaluate(spec, run)
+            _train_and_evaluate(spec, run, run_dir, layout, io)
     except Exception as e:  # a failed run is recorded (error and traceback in status.json), the matrix goes on
         run.status.update(state="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
                           diverged=isinstance(e, TrainingDiverged))
@@ -296,6 +359,8 @@ def compute_record(spec_d: dict) -> dict:
     prov = collect(clock, steps)
     if run.log is not None and run.log.meta:   # what the method reports about how it ran (e.g. PPO's learner)
         prov["method"] = dict(run.log.meta)
+    if run.log is not None and run.log.checkpoint.enabled:
+        prov["checkpoint"] = run.log.checkpoint.summary()
     run.files["provenance.json"] = store.json_bytes(prov)
     return {"files": run.files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
 
@@ -312,11 +377,13 @@ def _checked_config(spec: RunSpec, task: Any, method: Any) -> dict:
     return config
 
 
-def _train_and_evaluate(spec: RunSpec, run: _Attempt) -> None:
-    """Train, then the harness's final evaluation and the validation episodes; the policies into ``run``."""
+def _train_and_evaluate(spec: RunSpec, run: _Attempt, run_dir: str | None, layout: dict | None, io: Any) -> None:
+    """Train, then the harness's final evaluation and the validation episodes; the policies into ``run``
+    (``run_dir``, ``layout``, ``io``: :func:`compute_record`'s)."""
     from algorithms.base import (
         VALIDATION_EPISODES_MAX,
         Budget,
+        Layout,
         RunLog,
         eval_seeds,
         evaluate_policy,
@@ -328,9 +395,10 @@ def _train_and_evaluate(spec: RunSpec, run: _Attempt) -> None:
     task = get_task(spec.task)
     method = get_method(spec.method)
     config = _checked_config(spec, task, method)
-    budget = run.budget = Budget(**spec.budget).bind(lambda s: task.make_env(s))
+    budget = run.budget = Budget(**spec.budget, layout=Layout(**(layout or {}))).bind(lambda s: task.make_env(s))
     seeds = eval_seeds(spec.seed, int(spec.budget["eval_episodes"]))
     log = run.log = RunLog(budget, lambda pol: evaluate_policy(lambda s: task.make_env(s), pol, seeds))
+    log.checkpoint = _checkpoint(spec, method, run_dir, io).attach(log)
     policy = method.train(task, budget, spec.seed, copy.deepcopy(config), log)
     run.stopped_by = budget.stopped_by or "method"   # read before the final evaluation's wall time
     final = log.evaluate(policy)  # the harness's final point: last row of curve "main"
@@ -409,6 +477,11 @@ class _Driver:
         self.started: dict[str, float] = {}
         self.names: dict[str, str] = {}
         self.res = MatrixResult({}, [], [], [])
+        self.layout: dict = {}   # algorithms.base.Layout fields every run gets (run_specs' run_cores)
+
+    def run_args(self, spec: RunSpec) -> tuple[str, dict]:
+        """:func:`compute_record`'s arguments beside the spec: the run's folder and its layout."""
+        return str(store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)), dict(self.layout)
 
     def claim(self, spec: RunSpec) -> bool:
         """Lock the run dir and clear an earlier attempt; False if done or locked elsewhere."""
@@ -437,6 +510,8 @@ class _Driver:
         rd = store.run_dir(self.results, spec.experiment, spec.profile, spec.run_id)
         try:
             store.write_record(rd, record["files"], record["status"])
+            if record["status"]["state"] == "done":
+                store.drop_checkpoint(rd)   # nothing to resume; a failed run's attempt again resumes from it
         finally:
             self.locks.pop(spec.run_id).release()
             self.started.pop(spec.run_id, None)
@@ -505,7 +580,7 @@ def _run_local(todo: list[RunSpec], jobs: int, drv: _Driver, share: int | None =
                 while batch and len(inflight) < (1 if solo else jobs):
                     spec = batch.pop(0)
                     if drv.claim(spec):
-                        inflight[pool.submit(compute_record, spec.to_dict())] = spec
+                        inflight[pool.submit(compute_record, spec.to_dict(), *drv.run_args(spec))] = spec
                 if not inflight:
                     continue
                 done, _ = wait(list(inflight), timeout=PROGRESS_POLL_S, return_when=FIRST_COMPLETED)
@@ -554,7 +629,12 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
         else:
             ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env})
         owned = True
-    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(_ray_compute)
+    # a task whose node is lost is retried elsewhere (Ray's system-failure retries; exceptions are not
+    # retried): it resumes from its last checkpoint
+    remote = ray.remote(num_cpus=1, max_calls=1, max_retries=RAY_NODE_RETRIES)(_ray_compute)
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
+    io = ray.remote(num_cpus=0)(_RecordIO).options(scheduling_strategy=here).remote()   # on this (the head) node
     queue = list(todo)
     inflight: dict[Any, RunSpec] = {}
     try:
@@ -562,7 +642,7 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             while queue and len(inflight) < jobs:
                 spec = queue.pop(0)
                 if drv.claim(spec):
-                    inflight[remote.remote(spec.to_dict())] = spec
+                    inflight[remote.remote(spec.to_dict(), *drv.run_args(spec), io)] = spec
             if not inflight:
                 continue
             ready, _ = ray.wait(list(inflight), num_returns=1, timeout=PROGRESS_POLL_S)
@@ -579,21 +659,22 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
             ray.shutdown()
 
 
-def _ray_compute(spec_d: dict) -> dict:
+def _ray_compute(spec_d: dict, run_dir: str | None = None, layout: dict | None = None, io: Any = None) -> dict:
     worker_init(False)
-    return compute_record(spec_d)
+    return compute_record(spec_d, run_dir, layout, io)
 
 
 def _run_inline(todo: list[RunSpec], drv: _Driver) -> None:
     for spec in todo:
         if drv.claim(spec):
-            drv.finish(spec, compute_record(spec.to_dict()))
+            drv.finish(spec, compute_record(spec.to_dict(), *drv.run_args(spec)))
 
 
 def run_matrix(experiment: Experiment | str | Path, profile: str, results: str | Path = "results",
                jobs: int | None = None, backend: str = "local", address: str | None = None,
                only_task: Iterable[str] | None = None, only_method: Iterable[str] | None = None,
-               progress: bool = True, log: Callable[[str], None] | None = None) -> MatrixResult:
+               progress: bool = True, log: Callable[[str], None] | None = None,
+               run_cores: int | None = None) -> MatrixResult:
     """Run every unfinished run of (experiment, profile); finished ones are skipped.
 
     ``backend``: ``local`` (process pool of ``jobs`` spawn workers, one fresh
@@ -607,13 +688,18 @@ def run_matrix(experiment: Experiment | str | Path, profile: str, results: str |
         raise ValueError(f"jobs={jobs} must be >= 1")
     exp = _experiment(experiment)
     specs = select(expand(exp, profile), only_task, only_method)
-    return run_specs(specs, results, jobs, backend, address, desc=f"{exp.name}/{profile}", progress=progress, log=log)
+    return run_specs(specs, results, jobs, backend, address, desc=f"{exp.name}/{profile}", progress=progress, log=log,
+                     run_cores=run_cores)
 
 
 def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str = "local",
               address: str | None = None, desc: str = "runs", progress: bool = True,
-              log: Callable[[str], None] | None = None) -> MatrixResult:
-    """Compute every run of ``specs`` not yet done under ``results`` on ``backend`` (``run_matrix``'s engine)."""
+              log: Callable[[str], None] | None = None, run_cores: int | None = None) -> MatrixResult:
+    """Compute every run of ``specs`` not yet done under ``results`` on ``backend`` (``run_matrix``'s engine).
+
+    ``run_cores``: cores each run may use for its parallel parts (with ``backend="ray"``: Ray actors on
+    the cluster, e.g. the EA's population evaluation; local: its worker processes); None: the methods'
+    defaults. It changes no number (:class:`algorithms.base.Layout`)."""
     from tqdm import tqdm
 
     before = states(specs, results)
@@ -623,6 +709,8 @@ def run_specs(specs: list[RunSpec], results: str | Path, jobs: int, backend: str
     say = log or (lambda m: tqdm.write(m, file=sys.stderr))
     drv = _Driver(results, bar, say)
     drv.mark_done(r for r, s in before.items() if s == "done")
+    if run_cores is not None:
+        drv.layout = {"backend": "ray" if backend == "ray" else "local", "cores": int(run_cores)}
     try:
         # inherited by spawned workers (and the forkserver) before they import numpy; the inline
         # backend's runs read LOCOBENCH_JOBS here; restored when the runs are done
