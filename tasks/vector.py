@@ -16,14 +16,18 @@ to controls (a plain clip is a copy; verified additive Gaussian motor noise is p
 blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
 env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
 :func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
-stacked ``sensordata``. Actions, observations, rewards and the commands travel through one block of
-shared memory: per worker a command counter and a reply counter (32-bit words). A waiting side first
-makes one episode start ahead (plain-clip bodies: the reset's work off the step), then busy-waits up to
-``spin_s`` (2 ms, yielding the core to any waiting process) on the other's counter, which saves a
-sleeping process's wake-up at every step, then blocks on it (Linux futex; every 0.5 s it checks that the
-other process lives). The pipe carries start-up replies and tracebacks (and, on CPUs without x86's store
-order, a byte per command and reply, whose kernel locks order the memory). Results do not depend on
+stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
+the commands and replies through a :class:`tasks.ipc.WorkerPool`. A waiting side first makes one episode
+start ahead (plain-clip bodies: the reset's work off the step). Results do not depend on
 ``workers`` or the split (each env's arithmetic is independent of the rows beside it).
+
+Fast and portable path (``ipc``: "auto", "fast", "portable"; :mod:`tasks.ipc`). The fast path, taken
+by "auto" on Linux x86-64 where the futex syscall works, signals commands and replies through 32-bit
+counters in shared memory (busy-wait up to ``spin_s``, then a futex; it relies on x86's store order)
+and calls the guarded private APIs of :mod:`tasks.fastpath` (numpy's clip ufunc, ``mujoco.batch``'s C
+step). The portable path, taken elsewhere, sends every command and reply as a ``multiprocessing`` pipe
+message (correct on any CPU's memory model and start method) and calls only ``np.clip`` and
+``Batch.step``. Both give the same numbers, bit for bit (tested); the fast path saves a wake-up per step.
 
 RNG. Every env has its own ``numpy.random.Generator`` (:func:`tasks.base.make_rng`, as Gymnasium seeds
 ``np_random``), drawn from in the single env's order: the reset noise at each reset, then the motor
@@ -65,13 +69,8 @@ Stable-Baselines3 ``VecEnv`` over a SAME_STEP vector env (``terminal_observation
 from __future__ import annotations
 
 import collections
-import dataclasses
-import mmap
 import multiprocessing as mp
 import os
-import platform
-import time
-import traceback
 import weakref
 from collections.abc import Sequence
 from typing import Any
@@ -84,14 +83,11 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from mujoco import batch as mjbatch
 
+from tasks import fastpath
 from tasks.base import Body, make_rng, reset_episode
+from tasks.ipc import Layout, SharedBlock, WorkerPool, resolve_ipc
+from tasks.lockstep import NOISE_BLOCK, EpisodeQueue, RewindableNoise, StepTimer, motor_noise, timed
 
-try:  # the ufunc np.clip calls (np.clip itself costs two Python-level wrappers per call)
-    from numpy._core.umath import clip as _clip
-except ImportError:  # pragma: no cover - numpy 1.x
-    from numpy.core.umath import clip as _clip
-
-NOISE_BLOCK = 256  # motor-noise draws per block and env (any block size gives the same numbers)
 PARENT_WEIGHT = 0.85  # the calling process's share of envs relative to a worker's (it also runs the API)
 PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
 SPIN_S = 0.002  # seconds a process busy-waits for the other side before it blocks (default)
@@ -208,36 +204,13 @@ class BatchedBody:
 
 # --- the vector env --------------------------------------------------------------------------------
 
-@dataclasses.dataclass(frozen=True)
-class _Layout:
-    """Names, dtypes and shapes of the arrays in the shared block (rows = envs)."""
-
-    n: int
-    obs_dim: int
-    act_dim: int
-    n_terms: int
-    workers: int
-
-    def fields(self) -> list[tuple[str, Any, tuple[int, ...]]]:
-        n = self.n
-        # seq / ack: per worker, [0] the count of commands sent / replies done (32-bit futex words), seq[1]
-        # the command, ack[1] 0 = done / 1 = failed (traceback on the pipe); a cache line apart
-        return [("seq", np.int32, (self.workers, 16)), ("ack", np.int32, (self.workers, 16)),
-                ("actions", np.float64, (n, self.act_dim)), ("obs", np.float64, (n, self.obs_dim)),
-                ("final_obs", np.float64, (n, self.obs_dim)), ("reward", np.float64, (n,)),
-                ("terms", np.float64, (max(1, self.n_terms), n)), ("seed", np.int64, (n,)),
-                ("term", np.bool_, (n,)), ("trunc", np.bool_, (n,)), ("do_step", np.bool_, (n,)),
-                ("do_reset", np.bool_, (n,)), ("has_seed", np.bool_, (n,))]
-
-    def nbytes(self) -> int:
-        return max(8, sum(-(-int(np.prod(s)) * np.dtype(d).itemsize // 8) * 8 for _, d, s in self.fields()))
-
-    def views(self, buf: Any) -> dict[str, np.ndarray]:
-        out, off = {}, 0
-        for name, dtype, shape in self.fields():
-            out[name] = np.ndarray(shape, dtype=dtype, buffer=buf, offset=off)
-            off += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // 8) * 8
-        return out
+def _layout(n: int, obs_dim: int, act_dim: int, n_terms: int) -> Layout:
+    """The shared block's arrays (rows = envs)."""
+    return Layout([("actions", np.float64, (n, act_dim)), ("obs", np.float64, (n, obs_dim)),
+                   ("final_obs", np.float64, (n, obs_dim)), ("reward", np.float64, (n,)),
+                   ("terms", np.float64, (max(1, n_terms), n)), ("seed", np.int64, (n,)),
+                   ("term", np.bool_, (n,)), ("trunc", np.bool_, (n,)), ("do_step", np.bool_, (n,)),
+                   ("do_reset", np.bool_, (n,)), ("has_seed", np.bool_, (n,))])
 
 
 class _Share:
@@ -247,21 +220,24 @@ class _Share:
     physics step runs with caches the physics has evicted): the clip writes straight into the batch's
     controls for a plain-clip body, ``lockstep_plan`` writes the observations straight into the shared
     block, and time-limit truncation is checked only at the step where the earliest one is due.
+    ``fast``: the guarded private calls of :mod:`tasks.fastpath` (else ``np.clip`` and ``Batch.step``);
+    ``timer``: a :class:`tasks.lockstep.StepTimer` for perf breakdowns.
     """
 
     def __init__(self, body: Body, horizon: int, lo: int, hi: int, seed: int | None,
-                 views: dict[str, np.ndarray], info_terms: bool) -> None:
+                 views: dict[str, np.ndarray], info_terms: bool, fast: bool = True,
+                 timer: StepTimer | None = None) -> None:
         self.lo, self.hi, self.k = lo, hi, hi - lo
         self.horizon = int(horizon)
         self.bb = bb = BatchedBody(body, self.k)
         self.body = body
-        self.v = v = {name: a[:, lo:hi] if name == "terms" else a[lo:hi] for name, a in views.items()
-                      if name not in ("seq", "ack")}
+        self.v = v = {name: a[:, lo:hi] if name == "terms" else a[lo:hi] for name, a in views.items()}
         self.info_terms = info_terms
         self.ids = np.arange(self.k, dtype=np.int32)
         self.first_seed = [None if seed is None else int(seed) + i for i in range(lo, hi)]
         self.rngs: list[np.random.Generator | None] = [None] * self.k
-        self.ready: list[collections.deque] = [collections.deque() for _ in range(self.k)]  # starts made ahead
+        # per env, its episode starts made ahead from its own (continuing) stream
+        self.ready = [EpisodeQueue(lambda r=r: self.rngs[r], bb.reset_state, PREFETCH) for r in range(self.k)]
         self.low: collections.deque = collections.deque()  # envs whose queue top_up fills (in turn)
         self.in_low = [False] * self.k
         # steps taken so far (by every env in the share) and the count at each env's episode start
@@ -270,31 +246,16 @@ class _Share:
         self.trunc_set = False         # some v["trunc"] rows are True
         # clipped float64 actions: a plain clip writes them straight into the batch's controls
         self.a = bb.ctrl if bb.plain_clip else np.zeros((self.k, body.act_dim))
-        self.plan = body.lockstep_plan(bb.sensordata, self.a, v["obs"])  # observations into the block
-        # Batch.step without its Python argument checks (ids None = every env): the C call, status checked
-        self.raw_step = getattr(getattr(bb.sim, "_b", None), "step", None) if hasattr(bb.sim, "_check") else None
-        if self.raw_step is None:  # pragma: no cover - another mujoco.batch
-            self.raw_step = lambda ids, nstep, stage: bb.sim.step(ids, nstep, stage) or 0
-        if bb.noise_std is not None:  # pre-drawn motor noise: the block, the generator state before it, draws used
-            self.noise = np.zeros((self.k, NOISE_BLOCK, body.act_dim))
-            self.noise_state: list[Any] = [None] * self.k
-            self.used = np.zeros(self.k, dtype=np.int64)
-
-    # -- generators -------------------------------------------------------------------------------
-    def _new_block(self, r: int) -> None:
-        rng = self.rngs[r]
-        self.noise_state[r] = rng.bit_generator.state
-        self.noise[r] = rng.normal(0.0, self.bb.noise_std, size=(NOISE_BLOCK, self.body.act_dim))
-        self.used[r] = 0
-
-    def _sync(self, r: int) -> None:
-        """Put env ``r``'s generator where the single env's is: rewind the pre-drawn block, redraw the used part."""
-        if self.bb.noise_std is not None and self.noise_state[r] is not None:
-            rng = self.rngs[r]
-            rng.bit_generator.state = self.noise_state[r]
-            if self.used[r]:
-                rng.normal(0.0, self.bb.noise_std, size=(int(self.used[r]), self.body.act_dim))
-            self.noise_state[r] = None
+        self.clip = fastpath.clip if fast else np.clip
+        raw = fastpath.raw_step(bb.sim) if fast else (lambda ids, nstep, stage: bb.sim.step(ids, nstep, stage) or 0)
+        # (the body's plan writes the observations into the block)
+        self.plan = timed(timer, body.lockstep_plan(bb.sensordata, self.a, v["obs"]), "body_functions")
+        self.raw_step = timed(timer, raw, "mujoco_step")
+        self.reward_terms = timed(timer, body.reward_terms, "body_functions")
+        if timer is not None:
+            self._resets = timer.wrap(self._resets, "resets")
+            self.step = timer.wrap(self.step, "share")
+        self.noise = None if bb.noise_std is None else RewindableNoise(self.k, body.act_dim, motor_noise(bb.noise_std))
 
     def reset_env(self, r: int, seed: int | None) -> None:
         """Reset env ``r`` (share row) into its slot: a new generator from ``seed``, else its stream continued.
@@ -302,18 +263,15 @@ class _Share:
         if seed is not None:
             self.rngs[r] = make_rng(int(seed))
             self.ready[r].clear()
-            if self.bb.noise_std is not None:
-                self.noise_state[r] = None
+            if self.noise is not None:
+                self.noise.forget(r)
         elif self.rngs[r] is None:
             self.rngs[r] = make_rng(self.first_seed[r])
-        else:
-            self._sync(r)
+        elif self.noise is not None:   # the single env's generator has drawn only the steps taken
+            self.noise.rewind(r, self.rngs[r])
         if self.bb.plain_clip:
-            # the generator is drawn from only at resets: the next episodes' starts can be made ahead,
-            # back to back (one warm code path instead of a reset between two physics steps)
-            if not self.ready[r]:
-                self.ready[r].extend(self.bb.reset_state(self.rngs[r]) for _ in range(PREFETCH))
-            state, obs = self.ready[r].popleft()
+            # the generator is drawn from only at resets: the next episodes' starts can be made ahead
+            state, obs = self.ready[r].pop()
             if not self.in_low[r]:
                 self.low.append(r)
                 self.in_low[r] = True
@@ -322,22 +280,14 @@ class _Share:
         self.bb.sim.state[r] = state
         self.v["obs"][r] = obs
         self.start[r] = self.clock
-        if self.bb.noise_std is not None:
-            self._new_block(r)
+        if self.noise is not None:
+            self.noise.start(r, self.rngs[r])
 
     def top_up(self) -> None:
         """Make one episode start ahead for the env first in line whose queue is short: run while this
         process waits for another, it takes the resets' work off the step (plain-clip bodies)."""
-        low = self.low
-        if low:
-            r = low[0]
-            q = self.ready[r]
-            if len(q) < PREFETCH:
-                q.append(self.bb.reset_state(self.rngs[r]))
-                if len(q) < PREFETCH:
-                    return
-            low.popleft()
-            self.in_low[r] = False
+        if self.low and self.ready[self.low[0]].ahead():
+            self.in_low[self.low.popleft()] = False
 
     def _resets(self, rows: list[int], seeds: list[int | None] | None = None) -> None:
         for i, r in enumerate(rows):
@@ -351,6 +301,13 @@ class _Share:
         rows = np.flatnonzero(v["do_reset"]).tolist()
         self._resets(rows, [int(v["seed"][r]) if v["has_seed"][r] else None for r in rows])
 
+    def run(self, code: int) -> None:
+        """Carry out command ``code`` (:data:`_CMDS`) on this share."""
+        if code == _CMDS[b"r"]:
+            self.reset()
+        else:
+            self.step(code == _CMDS[b"A"], code != _CMDS[b"s"])
+
     def step(self, same_step: bool, everyone: bool) -> None:
         """Step every row (``everyone``) or the ``do_step`` rows and reset the ``do_reset`` rows (NEXT_STEP,
         after the step: they were not stepped); autoreset the rows that ended if ``same_step``."""
@@ -360,12 +317,12 @@ class _Share:
             return
         if self.k == 0:
             return
-        _clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's np.clip, float64
+        self.clip(v["actions"], -1.0, 1.0, out=self.a)  # = BodyEnv.step's np.clip, float64
         if not bb.plain_clip:
             self._controls(None)
         nfail = self.raw_step(None, 1, STAGE_VEL_INT)  # per env in C: mj_step2, then mj_step1 at the new state
         if nfail:
-            bb.sim._check(None, nfail)  # raises mujoco.batch.SimulationError, as Batch.step
+            fastpath.check_step(bb.sim, None, nfail)  # raises mujoco.batch.SimulationError, as Batch.step
         reward, term = self.plan()       # observations written into the block
         np.copyto(v["reward"], reward)
         np.copyto(v["term"], term)
@@ -373,7 +330,7 @@ class _Share:
         if self.clock >= self.due or self.trunc_set:
             self._truncations(None)
         if self.info_terms:
-            for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
+            for row, val in zip(v["terms"], self.reward_terms(bb.sensordata, self.a).values()):
                 np.copyto(row, val)
         if self.trunc_set or np.count_nonzero(term):
             if same_step:
@@ -413,7 +370,7 @@ class _Share:
             v["reward"][:] = np.where(stepping, reward, 0.0)
             v["term"][:] = term & stepping
             if self.info_terms:
-                for row, val in zip(v["terms"], self.body.reward_terms(bb.sensordata, self.a).values()):
+                for row, val in zip(v["terms"], self.reward_terms(bb.sensordata, self.a).values()):
                     row[:] = val
         else:
             v["reward"][:], v["term"][:] = 0.0, False
@@ -426,78 +383,28 @@ class _Share:
         """``data.ctrl`` of the stepping rows from their clipped actions (module doc: motor noise)."""
         bb, a = self.bb, self.a
         idx = np.arange(self.k) if rows is None else rows
-        if bb.noise_std is not None:
-            for r in idx[self.used[idx] >= NOISE_BLOCK].tolist():  # the next block of this env's draws
-                self._new_block(r)
-            bb.ctrl[idx] = a[idx] + self.noise[idx, self.used[idx]]
-            self.used[idx] += 1
+        if self.noise is not None:
+            bb.ctrl[idx] = a[idx] + self.noise.rows(idx, self.rngs)
             return
         for r in idx.tolist():
             bb.ctrl[r] = np.asarray(self.body.ctrl_from_action(a[r], self.rngs[r]), dtype=np.float64).reshape(-1)
 
 
-#: stores become visible to other cores in program order (x86 TSO): a counter seen in the shared block
-#: implies the data written before it. Elsewhere every command and reply also goes through the pipe,
-#: whose kernel locks order the memory (the counters then only decide when to read it).
-_ORDERED = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
-_CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4, b"q": 5}  # command codes in seq[w, 1]
-_WAIT_S = 0.5  # a blocked side wakes this often to check that the other process is alive
+_CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4}  # command codes: reset; step every env SAME_STEP / other
+                                             # modes; step the do_step rows and reset the do_reset rows
 
 
-class _Futex:
-    """Linux futex wait/wake on 32-bit words of the shared block (``syscall(SYS_futex)`` through ctypes):
-    a blocked process sleeps in the kernel until the other side changes the word and wakes it. Falls back
-    to short sleeps where there is no futex (non-Linux, unknown architecture)."""
+class _ShareWorker:
+    """A worker process's handler (:class:`tasks.ipc.WorkerPool`): its share of the envs, one command at a time."""
 
-    _NR = {"x86_64": 202, "aarch64": 98, "arm64": 98}
+    def __init__(self, w: int, layout: Layout, block_ref: Any, body: Body, horizon: int, bounds: list[int],
+                 seed: int | None, info_terms: bool, fast: bool) -> None:
+        self._keep, buf = SharedBlock.attach(block_ref)
+        self.share = _Share(body, horizon, bounds[w + 1], bounds[w + 2], seed, layout.views(buf), info_terms, fast)
+        self.idle = self.share.top_up
 
-    def __init__(self) -> None:
-        import ctypes
-        self.nr = self._NR.get(platform.machine())
-        self.call = None
-        if self.nr is not None and os.uname().sysname == "Linux":
-            libc = ctypes.CDLL(None, use_errno=True)
-            self.call = libc.syscall
-            self.call.restype = ctypes.c_long
-            self.call.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p,
-                                  ctypes.c_void_p, ctypes.c_int]
-            self.ts = (ctypes.c_long * 2)(int(_WAIT_S), int((_WAIT_S % 1) * 1e9))
-            self.ts_p = ctypes.addressof(self.ts)
-
-    def wait(self, addr: int, value: int) -> None:
-        """Sleep while the word at ``addr`` equals ``value`` (at most ``_WAIT_S``; may return early)."""
-        if self.call is None:
-            time.sleep(0.0001)
-        else:
-            self.call(self.nr, addr, 0, value, self.ts_p, None, 0)  # FUTEX_WAIT (shared: no PRIVATE flag)
-
-    def wake(self, addr: int) -> None:
-        if self.call is not None:
-            self.call(self.nr, addr, 1, 1, None, None, 0)  # FUTEX_WAKE one waiter
-
-
-def _await(word: np.ndarray, old: int, seconds: float, futex: _Futex, alive: Any, idle: Any = None) -> bool:
-    """Wait until ``word[0] != old``: first ``idle()`` once (work made ahead), then busy-wait up to
-    ``seconds`` (saves a sleeping process's wake-up), then block on the futex. False if ``alive()``
-    turns False first."""
-    if word[0] != old:
-        return True
-    if idle is not None:
-        idle()
-    if seconds > 0.0:
-        deadline = time.perf_counter() + seconds
-        while word[0] == old and time.perf_counter() < deadline:
-            os.sched_yield()  # a waiting process on this core runs first
-    addr = word.__array_interface__["data"][0]
-    while word[0] == old:
-        futex.wait(addr, old)
-        if word[0] == old and not alive():
-            return False
-    return True
-
-
-def _next(count: int) -> int:
-    return (count + 1) & 0x7FFFFFFF  # the counters are 32-bit futex words
+    def handle(self, code: int, payload: Any) -> None:
+        self.share.run(code)
 
 
 def share_bounds(n: int, workers: int, parent_weight: float = PARENT_WEIGHT) -> list[int]:
@@ -510,72 +417,33 @@ def share_bounds(n: int, workers: int, parent_weight: float = PARENT_WEIGHT) -> 
     return [0] + [k0 + rest * w // (workers - 1) for w in range(workers)]
 
 
-def _worker_main(conn: Any, layout: _Layout, buf: Any, w: int, body: Body, horizon: int, lo: int, hi: int,
-                 seed: int | None, info_terms: bool, spin_s: float) -> None:
-    """A worker process: its share of the envs, one command at a time (seq[w, 1]: r reset, q quit, step: A =
-    every env, SAME_STEP; N = every env, other modes; s = the do_step/do_reset rows).
-
-    ``seq[w, 0]`` counts commands and ``ack[w, 0]`` replies, in the shared block; either side spins briefly
-    on the other's counter, then blocks on it (futex). The pipe carries the start-up reply and tracebacks."""
-    views = layout.views(buf)
-    seq, ack = views["seq"][w], views["ack"][w]
-    futex, parent = _Futex(), os.getppid()
-    try:
-        share = _Share(body, horizon, lo, hi, seed, views, info_terms)
-        reply = b"k"
-    except Exception:
-        share, reply = None, b"e" + traceback.format_exc().encode()
-    conn.send_bytes(reply)
-    if share is None:
-        return
-    done, names = 0, {v: k for k, v in _CMDS.items()}
-    ack_addr = ack.__array_interface__["data"][0]
-    while True:
-        if not _await(seq, done, spin_s, futex, lambda: os.getppid() == parent, share.top_up):
-            return
-        done = _next(done)
-        if not _ORDERED:
-            try:
-                conn.recv_bytes()  # the command's byte: orders the parent's writes before ours
-            except EOFError:
-                return
-        cmd = names.get(int(seq[1]), b"q")
-        if cmd == b"q":
-            return
-        try:
-            if cmd == b"r":
-                share.reset()
-            else:
-                share.step(cmd == b"A", cmd != b"s")
-            ack[1] = 0
-            if not _ORDERED:
-                conn.send_bytes(b"k")
-        except Exception:
-            conn.send_bytes(b"e" + traceback.format_exc().encode())
-            ack[1] = 1
-        ack[0] = done
-        futex.wake(ack_addr)
+def _check_arguments(n: Any, seed: Any, workers: Any, autoreset_mode: Any, horizon: Any,
+                     spin_s: Any) -> tuple[int, AutoresetMode]:
+    """(worker count, autoreset mode) of :class:`ThesisVectorEnv`'s arguments; a ValueError names a bad one."""
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"argument 'n'={n!r} must be a positive int (the number of envs)")
+    if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
+        raise ValueError(f"argument 'seed'={seed!r} must be a non-negative int or None")
+    w = default_workers() if workers is None else workers
+    if not isinstance(w, (int, np.integer)) or isinstance(w, bool) or w < 1:
+        raise ValueError(f"argument 'workers'={workers!r} must be a positive int or None (all cores)")
+    mode = _MODES.get(autoreset_mode, autoreset_mode) if isinstance(autoreset_mode, str) else autoreset_mode
+    if mode not in tuple(AutoresetMode):
+        raise ValueError(f"argument 'autoreset_mode'={autoreset_mode!r} is not allowed; allowed values: "
+                         f"{[m.value for m in AutoresetMode]}, their names (e.g. 'same_step') or "
+                         f"gymnasium.vector.AutoresetMode members")
+    if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ValueError(f"argument 'horizon'={horizon!r} must be a positive int")
+    if not (isinstance(spin_s, (int, float)) and 0.0 <= spin_s <= 1.0):
+        raise ValueError(f"argument 'spin_s'={spin_s!r} must be a number of seconds in [0, 1]")
+    return int(w), mode
 
 
-def _stop_workers(conns: list[Any], procs: list[Any], seq: np.ndarray | None = None) -> None:
-    if seq is not None and procs:
-        futex = _Futex()
-        for w in range(1, len(procs) + 1):
-            seq[w, 1] = _CMDS[b"q"]
-            if not _ORDERED:
-                try:
-                    conns[w - 1].send_bytes(b"c")
-                except (BrokenPipeError, OSError):
-                    pass
-            seq[w, 0] = _next(int(seq[w, 0]))
-            futex.wake(seq[w].ctypes.data)
-    for p in procs:
-        p.join(timeout=5)
-        if p.is_alive():
-            p.terminate()
-            p.join(timeout=5)
-    for c in conns:
-        c.close()
+def _close_pool(pool: WorkerPool | None, block: SharedBlock) -> None:
+    """Stop the workers, then free the shared block (a finalizer: holds no reference to the env)."""
+    if pool is not None:
+        pool.close()
+    block.release()
 
 
 class ThesisVectorEnv(gymnasium.vector.VectorEnv):
@@ -588,119 +456,83 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
     def __init__(self, body: Body, n: int, seed: int | None, *, horizon: int, workers: int | None = None,
                  meter: Any = None, autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
-                 info_terms: bool = True, spin_s: float = SPIN_S, name: str | None = None) -> None:
-        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
-            raise ValueError(f"argument 'n'={n!r} must be a positive int (the number of envs)")
-        if seed is not None and not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
-            raise ValueError(f"argument 'seed'={seed!r} must be a non-negative int or None")
-        w = default_workers() if workers is None else workers
-        if not isinstance(w, (int, np.integer)) or isinstance(w, bool) or w < 1:
-            raise ValueError(f"argument 'workers'={workers!r} must be a positive int or None (all cores)")
-        mode = _MODES.get(autoreset_mode, autoreset_mode) if isinstance(autoreset_mode, str) else autoreset_mode
-        if mode not in tuple(AutoresetMode):
-            raise ValueError(f"argument 'autoreset_mode'={autoreset_mode!r} is not allowed; allowed values: "
-                             f"{[m.value for m in AutoresetMode]}, their names (e.g. 'same_step') or "
-                             f"gymnasium.vector.AutoresetMode members")
-        if not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"argument 'horizon'={horizon!r} must be a positive int")
+                 info_terms: bool = True, spin_s: float = SPIN_S, name: str | None = None,
+                 ipc: str | None = None, timer: StepTimer | None = None) -> None:
+        w, mode = _check_arguments(n, seed, workers, autoreset_mode, horizon, spin_s)
         self.body, self.num_envs, self.horizon = body, int(n), int(horizon)
         self.workers = min(int(w), self.num_envs)
-        if not (isinstance(spin_s, (int, float)) and 0.0 <= spin_s <= 1.0):
-            raise ValueError(f"argument 'spin_s'={spin_s!r} must be a number of seconds in [0, 1]")
         self.autoreset_mode, self.meter, self.info_terms = mode, meter, bool(info_terms)
         self._limited = meter is not None and hasattr(meter, "left")   # a meter with a budget to enforce
         self.spin_s = float(spin_s)
+        self.ipc = resolve_ipc(ipc)
         self.name = name or getattr(body, "harness_name", type(body).__name__)
-        self.metadata = {"autoreset_mode": mode, "render_modes": []}
+        self._make_spaces(seed)
+        self._start(seed, timer)
+        self._actions = self._v["actions"]
+        self._all_true = np.ones((max(1, len(self.term_names)), self.num_envs), dtype=bool)
+        self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
+        self._needs_reset = True
+
+    def _make_spaces(self, seed: int | None) -> None:
+        """The single env's spaces, their batches, and the info terms' names (from one evaluation of the
+        body's reward terms)."""
+        body = self.body
+        self.metadata = {"autoreset_mode": self.autoreset_mode, "render_modes": []}
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(body.obs_dim,), dtype=np.float64)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(body.act_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         if seed is not None:
             self.action_space.seed(int(seed))
-        # the names of the info terms, from one evaluation of the body's reward terms
         with np.errstate(all="ignore"):
             probe = np.zeros((1, body.make_model().nsensordata))
             self.term_names = [f"reward_{k}" for k in body.reward_terms(probe, np.zeros((1, body.act_dim)))]
-        self._layout = _Layout(self.num_envs, body.obs_dim, body.act_dim, len(self.term_names), self.workers)
-        # MAP_SHARED anonymous memory: shared with the workers forked below
-        self._mm = mmap.mmap(-1, self._layout.nbytes())
-        self._v = self._layout.views(self._mm)
+
+    def _start(self, seed: int | None, timer: StepTimer | None) -> None:
+        """The shared block, the worker processes with their shares, and this process's share (share 0)."""
+        body, fast = self.body, self.ipc == "fast"
+        layout = _layout(self.num_envs, body.obs_dim, body.act_dim, len(self.term_names))
         bounds = share_bounds(self.num_envs, self.workers)
-        self._conns: list[Any] = []
-        self._procs: list[Any] = []
+        self._pool: WorkerPool | None = None
         if self.workers > 1:
-            if "fork" not in mp.get_all_start_methods():
-                raise ValueError(f"argument 'workers'={workers!r}: more than one worker needs the 'fork' start method")
-            ctx = mp.get_context("fork")
-            for w in range(1, self.workers):
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, daemon=True,
-                                args=(child, self._layout, self._mm, w, body, self.horizon, bounds[w],
-                                      bounds[w + 1], seed, self.info_terms, self.spin_s))
-                p.start()
-                child.close()
-                self._procs.append(p)
-                self._conns.append(parent)
-        self._finalizer = weakref.finalize(self, _stop_workers, self._conns, self._procs, self._v["seq"])
-        self._futex = _Futex()
-        self._seq_addr = [row.__array_interface__["data"][0] for row in self._v["seq"]]
-        self._sent = self._acked = 0  # commands sent to every worker, replies received
+            # anonymous shared memory where the workers are forked, else one they open by name
+            forked = "fork" in mp.get_all_start_methods()
+            self._block = SharedBlock.anonymous(layout.nbytes) if forked else SharedBlock.named(layout.nbytes)
+            self._pool = WorkerPool(self.workers - 1, _ShareWorker,
+                                    (layout, self._block.ref, body, self.horizon, bounds, seed, self.info_terms, fast),
+                                    ipc=self.ipc, spin_s=self.spin_s, what="vector env worker",
+                                    start_method="fork" if forked else None)
+            self._finalizer = weakref.finalize(self, _close_pool, self._pool, self._block)
+        else:
+            self._block = SharedBlock.anonymous(layout.nbytes)
+            self._finalizer = weakref.finalize(self, _close_pool, None, self._block)
+        self._v = layout.views(self._block.buf)
         try:
             try:
-                self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms)
+                self._share = _Share(body, self.horizon, 0, bounds[1], seed, self._v, self.info_terms, fast, timer)
             finally:
-                self._wait(spin=False)  # the workers' "ready" (raises if one failed)
+                if self._pool is not None:
+                    self._pool.started()  # the workers' "ready" (raises if one failed)
         except BaseException:
             self._finalizer()
             raise
-        self._actions = self._v["actions"]
-        self._all_true = np.ones((max(1, len(self.term_names)), self.num_envs), dtype=bool)
-        self._ended = np.zeros(self.num_envs, dtype=bool)   # episode over, no reset yet (NEXT_STEP / DISABLED)
-        self._needs_reset = True
 
-    # -- process round trips --------------------------------------------------------------------------
-    def _wait(self, spin: bool = True) -> None:
-        """One reply from every worker (all are read before an error is raised, to stay in step)."""
-        errors = []
-        if not spin:  # the workers' start-up replies
-            for c in self._conns:
-                try:
-                    msg = c.recv_bytes()
-                except EOFError:
-                    msg = b"eworker process died"
-                if msg != b"k":
-                    errors.append(msg[1:].decode(errors="replace"))
-        else:
-            ack = self._v["ack"]
-            for w, (c, p) in enumerate(zip(self._conns, self._procs), start=1):
-                if not _await(ack[w], self._acked, self.spin_s, self._futex, p.is_alive, self._share.top_up):
-                    errors.append("worker process died")
-                elif ack[w, 1] or not _ORDERED:
-                    msg = c.recv_bytes()
-                    if msg != b"k":
-                        errors.append(msg[1:].decode(errors="replace"))
-            self._acked = self._sent
-        if errors:
-            raise RuntimeError(f"vector env worker failed:\n{errors[0]}")
+    @property
+    def _procs(self) -> list[Any]:
+        """The worker processes (none with one worker)."""
+        return [] if self._pool is None else self._pool.procs
 
     def _run(self, cmd: bytes) -> None:
-        seq, futex = self._v["seq"], self._futex
-        self._sent = _next(self._sent)
+        """Command ``cmd`` on every share: the workers' first, then this process's, then every reply."""
         code = _CMDS[cmd]
-        for w in range(1, self.workers):
-            seq[w, 1] = code  # before the counter: a worker that sees the counter finds the command
-            if not _ORDERED:
-                self._conns[w - 1].send_bytes(b"c")
-            seq[w, 0] = self._sent
-            futex.wake(self._seq_addr[w])
+        if self._pool is None:
+            self._share.run(code)
+            return
+        self._pool.send(code)
         try:
-            if cmd == b"r":
-                self._share.reset()
-            else:
-                self._share.step(cmd == b"A", cmd != b"s")
+            self._share.run(code)
         finally:
-            self._wait()
+            self._pool.replies(self._share.top_up)
 
     # -- Gymnasium API --------------------------------------------------------------------------------
     @property
@@ -867,7 +699,6 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         self._needs_reset = True  # step() now raises "closed"
         self._finalizer()
-        self._conns, self._procs = [], []
 
     def __enter__(self) -> "ThesisVectorEnv":
         return self
@@ -881,13 +712,14 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
 def make_vector_env(task: Any, n: int, seed: int | None, *, workers: int | None = None, meter: Any = None,
                     autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP, horizon: int | None = None,
-                    info_terms: bool = True, spin_s: float = SPIN_S) -> ThesisVectorEnv:
+                    info_terms: bool = True, spin_s: float = SPIN_S, ipc: str | None = None) -> ThesisVectorEnv:
     """``n`` batched copies of a thesis task (name, :class:`~tasks.registry.TaskSpec` or :class:`Body`).
 
     ``horizon`` defaults to the task's (a ``TaskSpec`` with a shorter ``horizon`` truncates there);
     ``workers`` processes (None: all cores, at most ``n``); ``meter.add(k)`` per step;
     ``info_terms=False`` leaves the reward terms out of the infos (fewer numpy calls per step); ``spin_s``:
-    seconds each process busy-waits for the other side before it blocks (0: always block).
+    seconds each process busy-waits for the other side before it blocks (0: always block); ``ipc``: "auto"
+    (None: the ``LOCOBENCH_IPC`` variable, else auto), "fast" or "portable" (module doc).
     """
     if isinstance(task, Body):
         body, name = task, getattr(task, "harness_name", None)
@@ -904,7 +736,7 @@ def make_vector_env(task: Any, n: int, seed: int | None, *, workers: int | None 
                              f"{sorted(THESIS_TASKS)}")
         name, horizon = spec.name, int(spec.horizon if horizon is None else horizon)
     return ThesisVectorEnv(body, n, seed, horizon=horizon, workers=workers, meter=meter,
-                           autoreset_mode=autoreset_mode, info_terms=info_terms, spin_s=spin_s, name=name)
+                           autoreset_mode=autoreset_mode, info_terms=info_terms, spin_s=spin_s, name=name, ipc=ipc)
 
 
 _NEUTRAL_WRAPPERS = ("OrderEnforcing", "PassiveEnvChecker")
@@ -928,107 +760,19 @@ def body_of_env(env: Any) -> tuple[Body, int] | None:
     return e.body, int(e.horizon) if limit is None else min(int(e.horizon), limit)
 
 
-# --- Stable-Baselines3 -----------------------------------------------------------------------------
-
-_SB3_DOC = """A Stable-Baselines3 ``VecEnv`` over a SAME_STEP :class:`ThesisVectorEnv` (``SB3VecEnv(venv)``).
-
-    ``step_wait`` returns (obs, rewards float64, dones, infos): a done env's obs is its next episode's
-    first, its info has ``terminal_observation`` and ``TimeLimit.truncated`` (truncated and not
-    terminated), as ``DummyVecEnv``/``SubprocVecEnv``; ``reset()`` uses the seeds given by ``seed()``
-    once, else continues every env's stream. Closing it closes the vector env. (Built on first access
-    of ``tasks.vector.SB3VecEnv``, so importing this module does not import SB3 and torch.)
-    """
-
-
-def _sb3_class() -> type:
-    if "SB3VecEnv" not in globals():
-        from stable_baselines3.common.vec_env import VecEnv
-        globals()["SB3VecEnv"] = _make_sb3_class(VecEnv)
-    return globals()["SB3VecEnv"]
-
+# --- Stable-Baselines3 (tasks/sb3_vec.py; imported on first use, so this module imports neither SB3 nor torch) ---
 
 def __getattr__(name: str) -> Any:
     if name == "SB3VecEnv":
-        return _sb3_class()
+        from tasks.sb3_vec import sb3_class
+        return sb3_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _make_sb3_class(VecEnv: type) -> type:
-    class _SB3VecEnv(VecEnv):
-        __doc__ = _SB3_DOC
-
-        def __init__(self, venv: ThesisVectorEnv) -> None:
-            if not isinstance(venv, ThesisVectorEnv):
-                raise TypeError(f"SB3VecEnv wraps a ThesisVectorEnv, got {type(venv).__name__}")
-            if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
-                raise ValueError(f"SB3VecEnv needs autoreset_mode SAME_STEP, the vector env has "
-                                 f"{venv.autoreset_mode.value}")
-            self.venv = venv
-            super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
-            self._actions: np.ndarray | None = None
-
-        def reset(self) -> np.ndarray:
-            seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-            obs, _ = self.venv.reset(seed=seeds)
-            self._reset_seeds()
-            self._reset_options()
-            self.reset_infos = [{} for _ in range(self.num_envs)]
-            return obs
-
-        def step_async(self, actions: np.ndarray) -> None:
-            self._actions = actions
-
-        def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
-            obs, rew, term, trunc, infos = self.venv.step(self._actions)
-            dones = term | trunc
-            names = self.venv.term_names
-            cols = [infos[k].tolist() for k in names] if names and names[0] in infos else None
-            final = infos.get("final_info", {})
-            fcols = [final[k].tolist() for k in names] if names and names[0] in final else None
-            out = []
-            for i in range(self.num_envs):
-                src = fcols if dones[i] else cols
-                info = {} if src is None else {k: c[i] for k, c in zip(names, src)}
-                info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-                if BUDGET_EXHAUSTED in infos:   # the step at which the meter's budget ran out
-                    info[BUDGET_EXHAUSTED] = True
-                    if infos[BUDGET_TRUNCATED][i]:
-                        info[BUDGET_TRUNCATED] = True
-                if dones[i]:
-                    info["terminal_observation"] = infos["final_obs"][i]
-                    self.reset_infos[i] = {}
-                out.append(info)
-            return obs, rew, dones, out
-
-        def close(self) -> None:
-            self.venv.close()
-
-        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
-
-        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-            raise AttributeError("SB3VecEnv: the sub-envs of a ThesisVectorEnv have no attributes to set")
-
-        def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list:
-            raise AttributeError(f"SB3VecEnv: the sub-envs of a ThesisVectorEnv have no method {method_name!r}")
-
-        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-            return [False for _ in self._get_indices(indices)]
-
-    _SB3VecEnv.__name__ = _SB3VecEnv.__qualname__ = "SB3VecEnv"
-    _SB3VecEnv.__module__ = __name__
-    return _SB3VecEnv
-
-
 def to_sb3(venv: Any) -> Any:
-    """An SB3 ``VecEnv`` of ``venv``: a :class:`ThesisVectorEnv` is wrapped in :class:`SB3VecEnv`; an SB3
-    ``VecEnv`` (what :meth:`Budget.make_vec_env` gives for gym/ and dmc/ tasks) is returned as it is."""
-    from stable_baselines3.common.vec_env import VecEnv
-    if isinstance(venv, ThesisVectorEnv):
-        return _sb3_class()(venv)
-    if isinstance(venv, VecEnv):
-        return venv
-    raise TypeError(f"to_sb3: expected a ThesisVectorEnv or an SB3 VecEnv, got {type(venv).__name__}")
+    """:func:`tasks.sb3_vec.to_sb3`: an SB3 ``VecEnv`` of ``venv``."""
+    from tasks.sb3_vec import to_sb3 as _to_sb3
+    return _to_sb3(venv)
 
 
 __all__ = ["BatchedBody", "ThesisVectorEnv", "additive_gaussian_noise_std", "body_of_env",
