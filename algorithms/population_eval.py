@@ -34,26 +34,22 @@ sequence); any other body is called per individual with its own generator.
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import itertools
-import mmap
 import multiprocessing as mp
-import os
-import tempfile
 import time
-import traceback
 from collections.abc import Callable
-from multiprocessing import resource_tracker, shared_memory
+from multiprocessing import resource_tracker
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from algorithms.policies import PolicySpec, forward_plan
 from tasks.base import Body, make_rng
-from tasks.vector import (INTEGRATION as _INTEGRATION, NOISE_BLOCK as _NOISE_BLOCK, STAGE_VEL as _STAGE_VEL,
-                          BatchedBody, additive_gaussian_noise_std, default_workers, fast_reset_is_exact)
+from tasks.ipc import Layout, SharedBlock, WorkerPool
+from tasks.lockstep import EpisodeQueue, NoiseBlocks, Slots, StepTimer, motor_noise, timed
+from tasks.vector import (STAGE_VEL as _STAGE_VEL, BatchedBody, additive_gaussian_noise_std, default_workers,
+                          fast_reset_is_exact)
 
 __all__ = ["PopulationEvaluator", "LockstepRunner", "episode_seed", "job_order", "job_totals",
            "additive_gaussian_noise_std", "fast_reset_is_exact", "default_workers"]
@@ -88,12 +84,13 @@ class LockstepRunner:
     ``0..n-1`` and every per-step operation works on prefix views.
     """
 
-    def __init__(self, body: Body, spec: PolicySpec, horizon: int, batch: int = 48) -> None:
-        self.body, self.spec, self.horizon = body, spec, int(horizon)
+    def __init__(self, body: Body, spec: PolicySpec, horizon: int, batch: int = 48,
+                 timer: StepTimer | None = None) -> None:
+        self.body, self.spec, self.horizon, self.timer = body, spec, int(horizon), timer
         self.batch = int(batch)
         if self.batch < 1:
             raise ValueError(f"lockstep 'batch'={batch!r} must be >= 1")
-        bb = BatchedBody(body, self.batch)  # model, reset scratch, Batch, and which reset / noise path
+        self.bb = bb = BatchedBody(body, self.batch)  # model, reset scratch, Batch, and which reset / noise path
         self.model, self.scratch, self.sim = bb.model, bb.scratch, bb.sim
         self.ctrl, self.sensordata = bb.ctrl, bb.sensordata
         self.ids = np.arange(self.batch, dtype=np.int32)
@@ -178,49 +175,38 @@ class _Jobs:
         self.obs = np.zeros((B, body.obs_dim), dtype=dt)
         self.h = np.zeros((B, spec.recurrent), dtype=dt) if spec.recurrent else None
         self.actions = np.zeros((B, body.act_dim))  # float64, as the Gym env casts them
-        self.job = np.full(B, -1, dtype=np.int64)  # the job (episode) in each slot
-        self.t = np.zeros(B, dtype=np.int64)       # steps taken in it
-        self.ret = np.zeros(B)                     # its return so far, summed step by step as the Gym loop does
-        self.rngs: list[Any] = [None] * B
-        self.noise = None if runner.noise_std is None else np.zeros((B, _NOISE_BLOCK, body.act_dim))
+        noise = None if runner.noise_std is None else NoiseBlocks(B, body.act_dim, motor_noise(runner.noise_std))
+        self.slots = Slots(B, EpisodeQueue(self._next_job, self._prepare, _PREFETCH), noise, self._place, self._move)
         self.returns, self.lengths = returns, lengths
         self.record = record is not None
         self.rec: dict[int, list[np.ndarray]] = {}  # individual -> inputs of its first episode
         self.rec_n, self.rec_stride = (0, 1) if record is None else (int(record[0]), max(1, int(record[1])))
         self.ctrl_log: dict[int, list[np.ndarray]] | None = {} if runner.log_ctrl else None
-        self.ready: collections.deque = collections.deque()  # reset episodes waiting for a slot
-        self.exhausted = False
 
-    def _prepare(self) -> None:
-        """Take up to ``_PREFETCH`` waiting episodes and reset each in the scratch data, back to back
-        (one warm code path instead of a reset between two physics steps); keep their start states."""
-        r, nstate = self.runner, self.runner.sim.state.shape[1]
-        for _ in range(_PREFETCH):
-            c = int(self.take())
-            if c >= self.n_jobs:
-                self.exhausted = True
-                return
-            j = c if self.order is None else int(self.order[c])
-            rng = make_rng(int(self.seeds[j % self.k, j // self.k]))
-            r.reset(r.body, r.model, r.scratch, rng)
-            state = np.empty(nstate)
-            mujoco.mj_getState(r.model, r.scratch, state, _INTEGRATION)
-            obs = r.body.observation(r.scratch.sensordata)
-            # the first motor-noise block is drawn right after the reset noise, as the Gym env does
-            noise = None if r.noise_std is None else rng.normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
-            self.ready.append((j, state, obs, rng, noise))
+    def _next_job(self) -> int | None:
+        """The next job handed out (None once every job is)."""
+        c = int(self.take())
+        if c >= self.n_jobs:
+            return None
+        return c if self.order is None else int(self.order[c])
 
-    def start(self, slot: int) -> bool:
-        """Put the next waiting episode, reset, into ``slot`` (False if none is left)."""
-        if not self.ready and not self.exhausted:
-            self._prepare()
-        if not self.ready:
-            return False
-        j, state, obs, rng, noise = self.ready.popleft()
-        i = j % self.k
+    def _prepare(self, j: int) -> tuple:
+        """Reset job ``j`` in the scratch data: (j, its generator, its first noise block, start state, obs)."""
+        r = self.runner
+        rng = make_rng(int(self.seeds[j % self.k, j // self.k]))
+        state, obs = r.bb.reset_state(rng)
+        # the first motor-noise block is drawn right after the reset noise, as the Gym env does
+        noise = None if self.slots.noise is None else self.slots.noise.new(rng)
+        return j, rng, noise, state, obs
+
+    def _place(self, slot: int, rest: tuple) -> None:
+        """The user part of :meth:`Slots.start`: the job's start state, weights, observation, hidden state."""
+        state, obs = rest
+        i = int(self.slots.episode[slot]) % self.k
         self.runner.sim.state[slot] = state
         for name, v in self.blocks.items():
             self.params[name][slot] = v[i]
+        j = int(self.slots.episode[slot])
         if self.record and j < self.k:
             self.rec[i] = []
         if self.ctrl_log is not None:
@@ -228,77 +214,77 @@ class _Jobs:
         self.obs[slot] = obs
         if self.h is not None:
             self.h[slot] = 0.0
-        self.job[slot], self.t[slot], self.ret[slot], self.rngs[slot] = j, 0, 0.0, rng
-        if noise is not None:
-            self.noise[slot] = noise
-        return True
 
-    def move(self, src: int, dst: int) -> None:
-        """Move the episode in slot ``src`` to slot ``dst``, physics state included."""
+    def _move(self, src: int, dst: int) -> None:
+        """Move the user part of slot ``src`` to slot ``dst``, physics state included."""
         state = self.runner.sim.state
         state[dst] = state[src]
-        for arr in (self.obs, self.h, self.noise, self.job, self.t, self.ret, *self.params.values()):
+        for arr in (self.obs, self.h, *self.params.values()):
             if arr is not None:
                 arr[dst] = arr[src]
-        self.rngs[dst] = self.rngs[src]
 
     def controls(self, a: np.ndarray, n: int) -> np.ndarray:
         """``data.ctrl`` of slots ``0..n-1`` from their clipped actions (module doc: motor noise)."""
-        r = self.runner
+        r, sl = self.runner, self.slots
         if r.plain_clip:
             return a
-        if self.noise is not None:
-            t = self.t[:n]
-            jj = t % _NOISE_BLOCK
-            for sl in np.flatnonzero((jj == 0) & (t > 0)).tolist():  # next block of this episode's draws
-                self.noise[sl] = self.rngs[sl].normal(0.0, r.noise_std, size=(_NOISE_BLOCK, r.body.act_dim))
-            return a + self.noise[np.arange(n), jj]
-        return np.stack([np.asarray(r.body.ctrl_from_action(a[sl], self.rngs[sl]), dtype=np.float64).reshape(-1)
-                         for sl in range(n)])
+        if sl.noise is not None:
+            t = sl.t[:n]
+            jj = t % sl.noise.block
+            sl.noise.refill((jj == 0) & (t > 0), sl.rngs)  # the next block of these episodes' draws
+            return a + sl.noise.buf[np.arange(n), jj]
+        return np.stack([np.asarray(r.body.ctrl_from_action(a[s], sl.rngs[s]), dtype=np.float64).reshape(-1)
+                         for s in range(n)])
 
     def end(self, ended: np.ndarray, n: int) -> int:
         """Book the episodes in slots ``ended``, refill or compact; returns the new live count."""
-        for sl in ended.tolist():
-            j = self.job[sl]
-            self.returns[j], self.lengths[j] = self.ret[sl], self.t[sl]
-        holes = [sl for sl in ended.tolist() if not self.start(sl)]
-        if holes:
-            live = np.ones(n, dtype=bool)
-            live[holes] = False
-            n -= len(holes)
-            for dst, src in zip([s for s in holes if s < n], np.flatnonzero(live[n:]) + n):
-                self.move(int(src), dst)
-        return n
+        sl = self.slots
+        for s in ended.tolist():
+            j = sl.episode[s]
+            self.returns[j], self.lengths[j] = sl.ret[s], sl.t[s]
+        holes = sl.refill(ended.tolist())
+        return sl.compact(holes, n) if holes else n
+
+    def _record(self, obs: np.ndarray, t: np.ndarray) -> None:
+        """Keep every ``rec_stride``-th input of the first episodes (job == individual), up to ``rec_n``."""
+        for s in np.flatnonzero(t % self.rec_stride == 0).tolist():
+            lst = self.rec.get(int(self.slots.episode[s]))
+            if lst is not None and len(lst) < self.rec_n:
+                lst.append(obs[s].copy())
+
+    def _plans(self, n: int) -> tuple:
+        """Prefix views of the live slots ``0..n-1`` and the plans on them (remade when ``n`` changes)."""
+        r, sl, timer = self.runner, self.slots, self.runner.timer
+        params = {k: v[:n] for k, v in self.params.items()}
+        obs, ctrl_out = self.obs[:n], r.ctrl[:n]
+        # a plain clip writes the actions straight into the batch's controls
+        actions = ctrl_out if r.plain_clip else self.actions[:n]
+        h = None if self.h is None else self.h[:n]
+        forward = timed(timer, forward_plan(r.spec, params, obs, h, out=actions), "forward")
+        outputs = timed(timer, r.body.lockstep_plan(r.sensordata[:n], actions, obs), "body_functions")
+        ids = None if n == r.sim.nsim else r.ids[:n]
+        return obs, sl.t[:n], sl.ret[:n], ctrl_out, h, forward, outputs, ids
 
     def run(self) -> None:
-        r = self.runner
-        body, spec, T, sim = r.body, r.spec, r.horizon, r.sim
-        n = sum(self.start(slot) for slot in range(self.B))
+        r, T = self.runner, self.runner.horizon
+        step = timed(r.timer, r.sim.step, "mujoco_step")
+        end = timed(r.timer, self.end, "resets_and_refills")
+        n = sum(self.slots.start(slot) for slot in range(self.B))
         size = -1
         while n:
-            if n != size:  # prefix views of the live slots, remade only when the live count changes
+            if n != size:
                 size = n
-                params = {k: v[:n] for k, v in self.params.items()}
-                obs, t, ret, ctrl_out, sd = self.obs[:n], self.t[:n], self.ret[:n], r.ctrl[:n], r.sensordata[:n]
-                # a plain clip writes the actions straight into the batch's controls
-                actions = ctrl_out if r.plain_clip else self.actions[:n]
-                h = None if self.h is None else self.h[:n]
-                forward = forward_plan(spec, params, obs, h, out=actions)
-                outputs = body.lockstep_plan(sd, actions, obs)
-                ids = None if n == sim.nsim else r.ids[:n]
+                obs, t, ret, ctrl_out, h, forward, outputs, ids = self._plans(n)
             if self.record:
-                for sl in np.flatnonzero(t % self.rec_stride == 0).tolist():
-                    lst = self.rec.get(int(self.job[sl]))  # first episodes only: job == individual
-                    if lst is not None and len(lst) < self.rec_n:
-                        lst.append(obs[sl].copy())
+                self._record(obs, t)
             a, h_new = forward()  # = forward_batch(spec, params, obs, h, out=actions): clipped, float64
             ctrl = self.controls(a, n)
             if self.ctrl_log is not None:
-                for sl in range(n):
-                    self.ctrl_log[self.job[sl]].append(ctrl[sl].copy())
+                for s in range(n):
+                    self.ctrl_log[self.slots.episode[s]].append(ctrl[s].copy())
             if ctrl is not ctrl_out:
                 ctrl_out[:] = ctrl
-            sim.step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
+            step(ids, 1, _STAGE_VEL)  # per slot in C: mj_step2, then mj_step1 at the new state
             reward, term = outputs()  # observation written into obs
             ret += reward
             t += 1
@@ -307,119 +293,51 @@ class _Jobs:
             term |= t >= T
             ended = term.nonzero()[0]
             if ended.size:
-                n = self.end(ended, n)
+                n = end(ended, n)
 
 
-def _layout(P: int, episodes: int, spec: PolicySpec) -> tuple[list[tuple[str, Any, tuple[int, ...], int]], int]:
-    """(name, dtype, shape, byte offset) of the shared block's arrays, and its size in bytes. The weights
-    are stored in the policy's inference dtype (the workers' slots copy them without a cast)."""
-    out, off = [], 0
-    for name, dtype, shape in (("flats", spec.np_dtype, (P, spec.n_params)), ("seeds", np.int64, (P, episodes)),
-                               ("order", np.int64, (P * episodes,)),
-                               ("returns", np.float64, (P * episodes,)), ("lengths", np.int64, (P * episodes,))):
-        out.append((name, dtype, shape, off))
-        off += -(-int(np.prod(shape)) * np.dtype(dtype).itemsize // 8) * 8  # 8-byte aligned
-    return out, max(off, 8)
+def _layout(P: int, episodes: int, spec: PolicySpec) -> Layout:
+    """The shared block's arrays. The weights are stored in the policy's inference dtype (the workers'
+    slots copy them without a cast)."""
+    return Layout([("flats", spec.np_dtype, (P, spec.n_params)), ("seeds", np.int64, (P, episodes)),
+                   ("order", np.int64, (P * episodes,)), ("returns", np.float64, (P * episodes,)),
+                   ("lengths", np.int64, (P * episodes,))])
 
 
-def _views(buf: Any, P: int, episodes: int, spec: PolicySpec) -> dict[str, np.ndarray]:
-    return {name: np.ndarray(shape, dtype=dtype, buffer=buf, offset=off)
-            for name, dtype, shape, off in _layout(P, episodes, spec)[0]}
+class _EvalWorker:
+    """A worker process's handler (:class:`tasks.ipc.WorkerPool`): per command, take jobs from the shared
+    counter until none is left; the payload names the block and its shape, the reply is (recorded inputs,
+    CPU seconds)."""
 
+    def __init__(self, w: int, counter: Any, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
+        self.runner, self.counter, self.spec = LockstepRunner(body, spec, horizon, batch), counter, spec
+        self.ref, self.handle_, self.buf = None, None, None
 
-def _free_bytes(path: str) -> int:
-    try:
-        st = os.statvfs(path)
-    except OSError:
-        return 0
-    return int(st.f_bavail) * int(st.f_frsize)
-
-
-class _Block:
-    """The parent's shared block: POSIX shared memory where ``/dev/shm`` has room for it, else a
-    memory-mapped file in the temp directory (a container's ``/dev/shm`` is often 64 MB, and writing
-    past a full tmpfs kills the process with SIGBUS). ``ref`` is what a worker attaches with."""
-
-    def __init__(self, nbytes: int) -> None:
-        self.size = int(nbytes)
-        self.shm: shared_memory.SharedMemory | None = None
-        self.mm: mmap.mmap | None = None
-        self.path: str | None = None
-        if _free_bytes("/dev/shm") > self.size + (64 << 20):
-            self.shm = shared_memory.SharedMemory(create=True, size=self.size)
-            self.buf: Any = self.shm.buf
-            self.ref = ("shm", self.shm.name)
-        else:
-            tmp = tempfile.gettempdir()
-            if _free_bytes(tmp) < self.size:
-                raise MemoryError(f"population evaluation needs {self.size / 2**20:.0f} MB of shared memory for "
-                                  f"the population's weights; neither /dev/shm nor {tmp} has that much free")
-            fd, self.path = tempfile.mkstemp(prefix="locobench-population-", dir=tmp)
-            try:
-                os.ftruncate(fd, self.size)
-                self.mm = mmap.mmap(fd, self.size)
-            finally:
-                os.close(fd)
-            self.buf = self.mm
-            self.ref = ("file", self.path)
-
-    @staticmethod
-    def attach(ref: tuple[str, str]) -> Any:
-        """A worker's view of the block: (an object to keep alive and close, its buffer)."""
-        kind, name = ref
-        if kind == "shm":
-            shm = shared_memory.SharedMemory(name=name)  # registers with the parent's tracker: a no-op
-            return shm, shm.buf
-        with open(name, "r+b") as f:
-            mm = mmap.mmap(f.fileno(), 0)
-        return mm, mm
-
-    def release(self) -> None:
-        self.buf = None
-        if self.shm is not None:
-            self.shm.close()
-            self.shm.unlink()
-        if self.mm is not None:
-            self.mm.close()
-            os.unlink(self.path)
-
-
-def _worker_main(conn, counter, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
-    """A persistent worker: per message, take jobs from the shared counter until none is left."""
-    try:
-        runner = LockstepRunner(body, spec, horizon, batch)
-    except Exception:
-        conn.send(("error", traceback.format_exc()))
-        return
-    conn.send(("ready", None))
-
-    def take() -> int:
-        with counter.get_lock():
-            c = counter.value
-            counter.value = c + 1
+    def take(self) -> int:
+        with self.counter.get_lock():
+            c = self.counter.value
+            self.counter.value = c + 1
         return c
 
-    ref, handle, buf = None, None, None
-    while True:
-        msg = conn.recv()
-        if msg is None:
-            break
-        v = None  # views of the block from a call that failed must not keep it open
+    def handle(self, code: int, payload: Any) -> tuple[dict[int, np.ndarray], float]:
+        block_ref, P, episodes, record = payload
+        if block_ref != self.ref:  # the parent grew the block
+            self.buf = None
+            if self.handle_ is not None:
+                self.handle_.close()
+            self.handle_, self.buf = SharedBlock.attach(block_ref)
+            self.ref = block_ref
+        v = _layout(P, episodes, self.spec).views(self.buf)
+        cpu0 = time.process_time()
         try:
-            block_ref, P, episodes, record = msg
-            if block_ref != ref:  # the parent grew the block
-                buf = None
-                if handle is not None:
-                    handle.close()
-                handle, buf = _Block.attach(block_ref)
-                ref = block_ref
-            v = _views(buf, P, episodes, spec)
-            cpu0 = time.process_time()
-            rec = runner.run_jobs(v["flats"], v["seeds"], take, v["returns"], v["lengths"], record, v["order"])
-            v = None
-            conn.send(("ok", (rec, time.process_time() - cpu0)))
-        except Exception:
-            conn.send(("error", traceback.format_exc()))
+            rec = self.runner.run_jobs(v["flats"], v["seeds"], self.take, v["returns"], v["lengths"], record,
+                                       v["order"])
+        finally:
+            v = None  # views of the block must not keep it open
+        return rec, time.process_time() - cpu0
+
+
+_EVALUATE = 1  # the workers' one command: run the jobs of the block named in the payload
 
 
 class PopulationEvaluator:
@@ -428,49 +346,37 @@ class PopulationEvaluator:
     With several workers, weights and seeds are written once into a shared-memory
     block (grown as the population grows) and each worker takes the next waiting
     episode from a shared counter whenever one of its slots frees up; use as a
-    context manager or call :meth:`close`.
+    context manager or call :meth:`close`. ``ipc``: the workers' transport, "auto" / "fast" /
+    "portable" (:mod:`tasks.ipc`; None: the ``LOCOBENCH_IPC`` variable, else auto).
     """
 
     def __init__(self, body: Body, spec: PolicySpec, horizon: int, workers: int | None = None,
-                 batch: int = 48) -> None:
+                 batch: int = 48, ipc: str | None = None) -> None:
         self.body, self.spec, self.horizon = body, spec, int(horizon)
         self.workers = default_workers() if workers is None else int(workers)
         if self.workers < 1:
             raise ValueError(f"config 'workers'={workers!r} must be >= 1 (or null for all cores)")
         self._local: LockstepRunner | None = None
-        self._procs: list[Any] = []
-        self._conns: list[Any] = []
-        self._shared: _Block | None = None
+        self._pool: WorkerPool | None = None
+        self._shared: SharedBlock | None = None
         if self.workers == 1:
             self._local = LockstepRunner(body, spec, horizon, batch)
         else:
             # fork: no re-import of the caller's __main__ and nothing to pickle; spawn elsewhere
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            start = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
             # the workers must share this process's resource tracker: one started by a worker would
             # unlink the shared block when that worker exits
             resource_tracker.ensure_running()
-            self._counter = ctx.Value("q", 0)
-            for _ in range(self.workers):
-                parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(child, self._counter, body, spec, horizon, batch),
-                                daemon=True)
-                p.start()
-                self._procs.append(p)
-                self._conns.append(parent)
-            self._replies()
+            self._counter = mp.get_context(start).Value("q", 0)
+            self._pool = WorkerPool(self.workers, _EvalWorker, (self._counter, body, spec, horizon, batch), ipc=ipc,
+                                    what="population evaluation worker", start_method=start)
+            self._pool.started()
 
-    def _replies(self) -> list[Any]:
-        """One reply from every worker (all are read before an error is raised, to stay in step)."""
-        msgs = [c.recv() for c in self._conns]
-        errors = [payload for kind, payload in msgs if kind == "error"]
-        if errors:
-            raise RuntimeError(f"population evaluation worker failed:\n{errors[0]}")
-        return [payload for _, payload in msgs]
-
-    def _block(self, nbytes: int) -> _Block:
+    def _block(self, nbytes: int) -> SharedBlock:
         if self._shared is None or self._shared.size < nbytes:
             self._release_block()
-            self._shared = _Block(nbytes + nbytes // 4)
+            self._shared = SharedBlock.named(nbytes + nbytes // 4, "population evaluation (the population's weights)",
+                                             "locobench-population-")
         return self._shared
 
     def _release_block(self) -> None:
@@ -489,13 +395,13 @@ class PopulationEvaluator:
             return self._local.run(flats, seeds, record, priority)
         order = job_order(priority, P, seeds.shape[1])  # checked before any work
         episodes = seeds.shape[1]
-        block = self._block(_layout(P, episodes, self.spec)[1])
-        v = _views(block.buf, P, episodes, self.spec)
+        layout = _layout(P, episodes, self.spec)
+        block = self._block(layout.nbytes)
+        v = layout.views(block.buf)
         v["flats"][:], v["seeds"][:], v["order"][:] = flats, seeds, order  # flats cast as the slots would
         self._counter.value = 0
-        for c in self._conns:
-            c.send((block.ref, P, episodes, record))
-        replies = self._replies()
+        self._pool.send(_EVALUATE, (block.ref, P, episodes, record))
+        replies = self._pool.replies()
         returns, lengths = job_totals(v["returns"].copy(), v["lengths"].copy(), P)
         del v
         obs: list[np.ndarray] | None = None
@@ -505,16 +411,9 @@ class PopulationEvaluator:
         return ChunkResult(returns, lengths, obs, float(sum(cpu for _, cpu in replies)))
 
     def close(self) -> None:
-        for c in self._conns:
-            try:
-                c.send(None)
-            except (BrokenPipeError, OSError):
-                pass
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.terminate()
-        self._procs, self._conns = [], []
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
         self._release_block()
 
     def __enter__(self) -> "PopulationEvaluator":

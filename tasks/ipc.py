@@ -93,9 +93,10 @@ class SharedBlock:
         return cls(len(mm), mm, ("anon", mm), mm)
 
     @classmethod
-    def named(cls, nbytes: int, what: str = "shared data") -> "SharedBlock":
+    def named(cls, nbytes: int, what: str = "shared data", prefix: str = "locobench-shared-") -> "SharedBlock":
         """Memory any process can open by name: POSIX shared memory where ``/dev/shm`` has room for it
-        (and :data:`SHM_HEADROOM`), else a memory-mapped file in the temp directory."""
+        (and :data:`SHM_HEADROOM`), else a memory-mapped file ``prefix...`` in the temp directory; ``what``
+        names the block's use in the error when neither has room."""
         size = max(ALIGN, int(nbytes))
         if _free_bytes("/dev/shm") > size + SHM_HEADROOM:
             shm = shared_memory.SharedMemory(create=True, size=size)
@@ -104,7 +105,7 @@ class SharedBlock:
         if _free_bytes(tmp) < size:
             raise MemoryError(f"{what} needs {size / 2**20:.0f} MB of shared memory; neither /dev/shm nor "
                               f"{tmp} has that much free")
-        fd, path = tempfile.mkstemp(prefix="locobench-shared-", dir=tmp)
+        fd, path = tempfile.mkstemp(prefix=prefix, dir=tmp)
         try:
             os.ftruncate(fd, size)
             mm = mmap.mmap(fd, size)
@@ -316,7 +317,10 @@ class WorkerPool:
         """Command ``code`` (with ``payload``, picklable) to every worker."""
         if self.transport == "portable":
             for c in self.conns:
-                c.send((code, payload))
+                try:
+                    c.send((code, payload))
+                except (BrokenPipeError, ConnectionResetError):   # that worker died: replies() reports it
+                    pass
             return
         seq, futex = self._ctrl["seq"], self._futex
         self._sent = sent = _next(self._sent)

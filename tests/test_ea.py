@@ -128,9 +128,9 @@ def test_file_backed_block_when_dev_shm_is_full(monkeypatch):
     import glob
     import tempfile
 
-    from algorithms import population_eval as pe
-    real = pe._free_bytes
-    monkeypatch.setattr(pe, "_free_bytes", lambda path: 0 if path == "/dev/shm" else real(path))
+    from tasks import ipc
+    real = ipc._free_bytes
+    monkeypatch.setattr(ipc, "_free_bytes", lambda path: 0 if path == "/dev/shm" else real(path))
     spec = ea.policy_spec(SHORT, ea.resolve_config(SHORT, {}))
     X = spec.xavier(np.random.default_rng(3), 12)
     seeds = np.array([episode_seed(0, 0, i) for i in range(12)])
@@ -145,7 +145,7 @@ def test_file_backed_block_when_dev_shm_is_full(monkeypatch):
     assert set(glob.glob(pattern)) == before
     assert np.array_equal(got.returns, want.returns) and np.array_equal(got.lengths, want.lengths)
     assert np.array_equal(got2.returns, np.concatenate([want.returns, want.returns]))
-    monkeypatch.setattr(pe, "_free_bytes", lambda path: 0)
+    monkeypatch.setattr(ipc, "_free_bytes", lambda path: 0)
     with PopulationEvaluator(SHORT.body(), spec, SHORT.horizon, workers=2) as ev:
         with pytest.raises(MemoryError, match="MB of shared memory"):
             ev.evaluate(X, seeds)
