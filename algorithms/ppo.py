@@ -91,10 +91,10 @@ from algorithms.metering import own_ends
 from algorithms.policies import NetworkPolicy, PolicySpec, forward_plan, make_torch_policy
 from algorithms.population_eval import episode_seed
 from algorithms.registry import register
+from algorithms import ppo_rollout
+from algorithms.ppo_rollout import Batch, _EnvPool, _VectorPool  # noqa: F401  (algorithms.ppo.Batch: the batch type)
 
 VERSION = "2"
-
-_NOISE_BLOCK = 256  # exploration-noise draws per block (any block size gives the same numbers)
 
 #: Appendix B, tables B.1-B.4, per thesis task: (PPO_max_iterations, PPO_traj_per_batch, simulated steps
 #: per trajectory). Table B.4 lists 2000 steps for the humanoid, whose 10 s horizon is 2500.
@@ -204,88 +204,6 @@ def resolve_config(task: Any, config: dict | None) -> dict:
 
 def _is_int(v: Any) -> bool:
     return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-@dataclasses.dataclass
-class Batch:
-    """One iteration's samples, flat: episode-major on thesis tasks, env-major on reference tasks (each
-    episode's or env's steps contiguous, in time order)."""
-
-    obs: np.ndarray          # (N, obs_dim)
-    actions: np.ndarray      # (N, act_dim) unclipped samples
-    hidden: np.ndarray | None  # (N, R) policy state before each step (RNN)
-    advantages: np.ndarray   # (N,)
-    targets: np.ndarray      # (N,) value targets
-    ends: np.ndarray         # (N,) segment ends (episode end or batch cut)
-    episode_returns: list[float]
-    episode_lengths: list[int]
-    sigma: float | None      # the one sigma of the batch (decay mode or an override), else None
-
-    @property
-    def n(self) -> int:
-        return len(self.targets)
-
-
-class _EnvPool:
-    """Rollout slots on single metered Gym envs (``budget.make_env``), stepping only the slots asked for:
-    the per-env reference of :class:`_VectorPool` (the same numbers, tests/test_ppo.py)."""
-
-    def __init__(self, budget: Budget, n: int) -> None:
-        self.n = int(n)
-        self.envs = [budget.make_env(None) for _ in range(self.n)]
-
-    def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
-        """Reset env ``slots[k]`` with seed ``seeds[k]``; their first observations."""
-        return np.asarray([self.envs[s].reset(seed=int(sd))[0] for s, sd in zip(slots, seeds)],
-                          dtype=np.float64).reshape(len(slots), -1)
-
-    def step(self, live: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step the envs where ``live`` with their rows of ``actions`` (n, act_dim): (obs, reward, terminated,
-        truncated), each (n, ...); the other rows are zero / False."""
-        obs = np.zeros((self.n,) + self.envs[0].observation_space.shape)
-        r, term, trunc = np.zeros(self.n), np.zeros(self.n, dtype=bool), np.zeros(self.n, dtype=bool)
-        for s in np.flatnonzero(live).tolist():
-            obs[s], r[s], term[s], trunc[s], info = self.envs[s].step(actions[s])
-            trunc[s] &= not info.get(BUDGET_TRUNCATED, False)   # the budget's end is this batch's own cut
-        return obs, r, term, trunc
-
-    def close(self) -> None:
-        for env in self.envs:
-            env.close()
-
-
-class _VectorPool:
-    """Rollout slots on the harness's batched vector env (``Budget.make_vec_env``, a
-    :class:`tasks.vector.ThesisVectorEnv`) in ``AutoresetMode.DISABLED``: an env whose episode ended is not
-    stepped (nor metered) until it is reset, so the live slots are exactly the envs that step."""
-
-    def __init__(self, budget: Budget, n: int, seed: int, workers: int | None) -> None:
-        self.n = int(n)
-        self.venv = budget.make_vec_env(self.n, int(seed), batched=True, workers=workers,
-                                        autoreset_mode="Disabled", info_terms=False)
-
-    def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
-        all_seeds: list[int | None] = [None] * self.n
-        for s, sd in zip(slots, seeds):
-            all_seeds[s] = int(sd)
-        if len(slots) == self.n:
-            obs, _ = self.venv.reset(seed=all_seeds)
-        else:
-            mask = np.zeros(self.n, dtype=bool)
-            mask[slots] = True
-            obs, _ = self.venv.reset(seed=all_seeds, options={"reset_mask": mask})
-        return obs[slots]
-
-    def step(self, live: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The envs that did not end step (``live`` is exactly them); the others' rows are their final
-        observation, reward 0 and False flags (DISABLED autoreset), their actions ignored."""
-        obs, r, term, trunc, info = self.venv.step(actions)
-        if BUDGET_TRUNCATED in info:   # the budget's end is this batch's own cut (the step cap)
-            trunc = trunc & ~info[BUDGET_TRUNCATED]
-        return obs, np.asarray(r, dtype=np.float64), term, trunc
-
-    def close(self) -> None:
-        self.venv.close()
 
 
 class PPO:
@@ -438,205 +356,31 @@ class PPO:
         mu, u = out[..., : self.act_dim], out[..., self.act_dim:]
         return mu, lo + (u + 1.0) * 0.5 * (hi - lo)
 
-    # -- rollouts ---------------------------------------------------------------
+    # -- rollouts (algorithms/ppo_rollout.py) ---------------------------------
     def _np_forward(self, obs: np.ndarray, h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        """The policy net on (n, obs) in numpy: a :func:`forward_plan` per row count n on broadcast views of
-        the shared weights (one stacked matrix-vector product per env, as the EA's lockstep loop; each row's
-        result is independent of the others). Returns fresh arrays."""
-        n = obs.shape[0]
-        plan = self._plans.get(n)
-        if plan is None:
-            dt = self.net_spec.np_dtype
-            params = {k: np.broadcast_to(v, (n,) + v.shape) for k, v in self._np.items()}
-            x = np.zeros((n, self.net_spec.obs_dim), dtype=dt)
-            hb = np.zeros((n, self.spec.recurrent), dtype=dt) if self.spec.recurrent else None
-            plan = self._plans[n] = (forward_plan(self.net_spec, params, x, hb), x, hb)
-        run, x, hb = plan
-        x[...] = obs
-        if hb is not None:
-            hb[...] = 0.0 if h is None else h
-        out, h_new = run()
-        return out.copy(), (None if h_new is None else h_new.copy())
+        return ppo_rollout.np_forward(self, obs, h)
 
     def _step_cap(self) -> int:
-        """Env steps this batch may take: what the budget (and ``learn``'s ``until``) leaves, and the batch cap."""
-        cap = self.budget.remaining
-        if self._until is not None:
-            cap = min(cap, int(self._until) - self.budget.meter.count)
-        if self.cfg["max_steps_per_batch"] is not None:
-            cap = min(cap, int(self.cfg["max_steps_per_batch"]))
-        return max(0, int(cap))
+        return ppo_rollout.step_cap(self)
 
     def _fixed_sigma(self, sigma: float | None) -> np.ndarray | None:
-        if sigma is not None:
-            return np.full(self.act_dim, float(sigma))
-        if self.sigma_mode == "decay":
-            return np.full(self.act_dim, self._decay_sigma())
-        if self.sigma_mode == "param":
-            return np.exp(self._np_log_sigma)
-        return None
+        return ppo_rollout.fixed_sigma(self, sigma)
 
     def collect(self, sigma: float | None = None) -> Batch | None:
-        """One batch with the stochastic policy (module doc), advantages estimated; None if the budget
-        leaves no step. ``sigma`` overrides the sigma mode (decay schedule / learned / network) for this batch."""
-        fixed = self._fixed_sigma(sigma)
-        rows = self._collect_episodes(fixed) if self.episodic else self._collect_continuing(fixed)
-        if rows is None:
-            return None
-        obs, act, rew, nobs, term, ends, hidden, ep_returns, ep_lengths = rows
-        cfg = self.cfg
-        v = self._values(obs)
-        nv = self._values(nobs) * (~term)
-        adv, tgt = estimate(cfg["advantage"], rew, v, nv, ends, float(cfg["gamma"]), float(cfg["gae_lambda"]))
-        if cfg["normalize_advantages"] and len(adv) > 1:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        return Batch(obs, act, hidden, adv, tgt, ends, ep_returns, ep_lengths,
-                     None if fixed is None or self.sigma_mode == "param" and sigma is None else float(fixed[0]))
+        """One batch with the stochastic policy, advantages estimated (:func:`algorithms.ppo_rollout.collect`)."""
+        return ppo_rollout.collect(self, sigma)
 
     def _ensure_pool(self):
-        if self._pool is None:
-            n = min(self.n_envs, int(self.cfg["traj_per_batch"]))
-            body = getattr(self.task, "body", None)
-            if self.rollout_envs == "vector" and callable(body) and body() is not None:
-                self._pool = _VectorPool(self.budget, n, self.env_seed, self.cfg["workers"])
-            else:
-                self._pool = _EnvPool(self.budget, n)
-        return self._pool
+        return ppo_rollout.ensure_pool(self)
 
     def _collect_episodes(self, fixed: np.ndarray | None):
-        """Thesis tasks: ``traj_per_batch`` whole episodes, episode-major (module doc). If the step cap is
-        smaller than the number of live envs, the batch ends there, cutting every live episode."""
-        T, R = int(self.cfg["traj_per_batch"]), self.spec.recurrent
-        pool = self._ensure_pool()
-        S, b, cap = pool.n, self.n_batches, self._step_cap()
-        if cap < min(S, T):
-            return None
-        self.n_batches += 1
-        dt = self.net_spec.np_dtype
-        slot_ep = np.zeros(S, dtype=np.int64)
-        t, ret = np.zeros(S, dtype=np.int64), np.zeros(S)
-        obs = np.zeros((S, int(self.task.obs_dim)))
-        h = np.zeros((S, R), dtype=dt) if R else None
-        noise = np.zeros((S, _NOISE_BLOCK, self.act_dim))
-        rngs: list[Any] = [None] * S
-        finished: dict[int, tuple[float, int]] = {}
-        rec: list[tuple] = []
-        next_ep = 0
-
-        def start(slots: list[int]) -> None:
-            """Reset ``slots`` into the next waiting episodes (each with its seed and noise generator)."""
-            nonlocal next_ep
-            js = list(range(next_ep, next_ep + len(slots)))
-            next_ep += len(slots)
-            obs[slots] = pool.reset(slots, [episode_seed(self.env_seed, b, j) for j in js])
-            for s, j in zip(slots, js):
-                slot_ep[s], t[s], ret[s] = j, 0, 0.0
-                if h is not None:
-                    h[s] = 0.0
-                rngs[s] = np.random.default_rng([self.env_seed, b, j])   # this episode's exploration noise
-                noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
-
-        live = np.zeros(S, dtype=bool)   # the envs whose episode runs (the others idle, not stepped)
-        live[: min(S, T)] = True
-        start(list(range(min(S, T))))
-        n_live, rows = int(live.sum()), np.arange(S)
-        while n_live and cap >= n_live:
-            # every row is computed (each is independent of the others); idle rows are discarded
-            out, h_new = self._np_forward(obs, h)
-            mu, log_sig = self._split_out(out)
-            sig = fixed if fixed is not None else np.exp(log_sig)
-            a = mu + sig * noise[rows, t % _NOISE_BLOCK]
-            # the envs clip to [-1, 1] themselves (clip and float32 rounding commute)
-            nobs, r, term, trunc = pool.step(live, a.astype(np.float32))
-            done = (term | trunc) & live
-            rec.append((live.copy(), slot_ep.copy(), obs, a, r, nobs, term, done, h))
-            cap -= n_live
-            ret += r   # idle envs return reward 0
-            t += live
-            for s in np.flatnonzero(live & (t % _NOISE_BLOCK == 0)).tolist():   # this episode's next noise block
-                noise[s] = rngs[s].standard_normal((_NOISE_BLOCK, self.act_dim))
-            obs, h = nobs, h_new
-            if done.any():
-                obs = nobs.copy()   # the recorded final observations stay as they are
-                ended = np.flatnonzero(done)
-                for s in ended.tolist():
-                    finished[int(slot_ep[s])] = (float(ret[s]), int(t[s]))
-                refill = ended[: max(0, T - next_ep)].tolist()
-                live[ended[len(refill):]] = False
-                n_live = int(live.sum())
-                if refill:
-                    start(refill)
-        stack = lambda i: np.stack([x[i] for x in rec])   # noqa: E731  (steps, envs, ...)
-        mask = stack(0)
-        ep = stack(1)[mask]   # rows in time order
-        order = np.argsort(ep, kind="stable")   # episode-major, each episode's steps in time order
-        ep = ep[order]
-        obs_b, act, rew, nobs_b, term, ends = (stack(i)[mask][order] for i in range(2, 8))
-        ends[np.r_[ep[1:] != ep[:-1], True]] = True   # an episode's last step ends its segment (done or cut)
-        hidden = stack(8)[mask][order] if R else None
-        js = sorted(finished)
-        return (obs_b, act, rew, nobs_b, term, ends, hidden,
-                [finished[j][0] for j in js], [finished[j][1] for j in js])
+        return ppo_rollout.collect_episodes(self, fixed)
 
     def _ensure_env(self) -> None:
-        if self.venv is None:
-            # reference tasks: Stable-Baselines3's DummyVecEnv / SubprocVecEnv
-            self.venv = self.budget.make_vec_env(self.n_envs, self.env_seed, subprocess=self.cfg["subprocess_envs"],
-                                                 batched=False)
-            self._obs = np.asarray(self.venv.reset(), dtype=np.float64)
-            n = self.venv.num_envs
-            self._h = np.zeros((n, self.spec.recurrent), dtype=self.net_spec.np_dtype) if self.spec.recurrent else None
-            self._ep_ret, self._ep_len = np.zeros(n), np.zeros(n, dtype=np.int64)
+        ppo_rollout.ensure_env(self)
 
     def _collect_continuing(self, fixed: np.ndarray | None):
-        """Reference tasks: step all envs until ``traj_per_batch`` episodes finished or the step cap."""
-        self._ensure_env()
-        venv, n = self.venv, self.venv.num_envs
-        cap = self._step_cap()
-        if cap < n:
-            return None
-        self.n_batches += 1
-        obs_l, act_l, rew_l, nobs_l, term_l, done_l, h_l = [], [], [], [], [], [], []
-        ep_returns, ep_lengths = [], []
-        steps = 0
-        while len(ep_returns) < int(self.cfg["traj_per_batch"]) and steps + n <= cap:
-            out, h_new = self._np_forward(self._obs, self._h)
-            mu, log_sig = self._split_out(out)
-            sig = fixed if fixed is not None else np.exp(log_sig)
-            a = mu + sig * self.rng.standard_normal(mu.shape)
-            nobs, r, dones, infos = venv.step(np.clip(a, -1.0, 1.0).astype(np.float32))
-            dones = own_ends(dones, infos)   # the budget's end is this batch's own cut (the step cap)
-            nobs = np.asarray(nobs, dtype=np.float64)
-            next_obs, term = nobs, np.zeros(n, dtype=bool)
-            if dones.any():
-                next_obs = nobs.copy()
-                for i in np.flatnonzero(dones):
-                    next_obs[i] = infos[i]["terminal_observation"]
-                    term[i] = not infos[i].get("TimeLimit.truncated", False)
-            obs_l.append(self._obs); act_l.append(a); rew_l.append(np.asarray(r, dtype=np.float64))
-            nobs_l.append(next_obs); term_l.append(term); done_l.append(np.asarray(dones, dtype=bool))
-            if self._h is not None:
-                h_l.append(self._h)
-            self._ep_ret += r
-            self._ep_len += 1
-            for i in np.flatnonzero(dones):
-                ep_returns.append(float(self._ep_ret[i])); ep_lengths.append(int(self._ep_len[i]))
-                self._ep_ret[i], self._ep_len[i] = 0.0, 0
-            if h_new is not None:
-                h_new = h_new.copy()
-                h_new[dones] = 0.0
-            self._obs, self._h = nobs, h_new
-            steps += n
-
-        def flat(xs: list) -> np.ndarray:   # (T, n, ...) -> env-major (n*T, ...)
-            x = np.stack(xs)
-            return np.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])
-
-        T = len(obs_l)
-        ends = flat(done_l)
-        ends[T - 1::T] = True   # the batch cut ends every env's segment (bootstrapped)
-        return (flat(obs_l), flat(act_l), flat(rew_l), flat(nobs_l), flat(term_l), ends,
-                flat(h_l) if h_l else None, ep_returns, ep_lengths)
+        return ppo_rollout.collect_continuing(self, fixed)
 
     def _values(self, obs: np.ndarray) -> np.ndarray:
         with self.torch.no_grad():

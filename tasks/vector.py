@@ -86,7 +86,7 @@ from mujoco import batch as mjbatch
 from tasks import fastpath
 from tasks.base import Body, make_rng, reset_episode
 from tasks.ipc import Layout, SharedBlock, WorkerPool, resolve_ipc
-from tasks.lockstep import NOISE_BLOCK, EpisodeQueue, RewindableNoise, StepTimer, motor_noise, timed
+from tasks.lockstep import NOISE_BLOCK, EpisodeQueue, RewindableNoise, StepTimer, motor_noise, timed  # noqa: F401
 
 PARENT_WEIGHT = 0.85  # the calling process's share of envs relative to a worker's (it also runs the API)
 PREFETCH = 8  # episode starts an env makes ahead, plain-clip bodies (any number gives the same numbers)
