@@ -127,52 +127,22 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
     return steps, steps / rate, cpu
 
 
-def _timed(fn: Any, key: str, spent: dict[str, float]) -> Any:
-    """``fn`` that adds the seconds of each call to ``spent[key]``."""
-    def wrapper(*a: Any, **k: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return fn(*a, **k)
-        finally:
-            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
-    return wrapper
-
-
 def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> dict[str, float]:
     """Microseconds per individual-step of each part of one in-process lockstep evaluation of a Xavier
     population: MuJoCo stepping, forward pass, resets and refills, the body's functions, the rest."""
-    import contextlib
-
     import numpy as np
 
     from algorithms import population_eval as pe
+    from tasks.lockstep import StepTimer
 
-    body = task.body()  # this body, runner and their patched methods are thrown away afterwards
-    runner = pe.LockstepRunner(body, spec, task.horizon, batch)
-    spent: dict[str, float] = {}
-
-    def timed(fn, key):
-        return _timed(fn, key, spent)
-
-    def timed_plan(key):  # the lockstep loop runs the forward pass and body functions through plans it makes
-        def patch(make_plan):
-            def wrapper(*a, **k):
-                return timed(make_plan(*a, **k), key)
-            return wrapper
-        return patch
-
-    targets = [(pe, "forward_plan", timed_plan("forward")), (runner.sim, "step", "mujoco_step"),
-               (pe._Jobs, "end", "resets_and_refills"), (body, "lockstep_plan", timed_plan("body_functions"))]
+    timer = StepTimer()  # the runner wraps its parts with it: forward, mujoco_step, resets_and_refills, body_functions
+    runner = pe.LockstepRunner(task.body(), spec, task.horizon, batch, timer=timer)
     X = spec.xavier(np.random.default_rng(0), population)
     seeds = np.array([pe.episode_seed(0, 0, i) for i in range(population)])
-    with contextlib.ExitStack() as stack:
-        for obj, name, key in targets:
-            orig = getattr(obj, name)
-            setattr(obj, name, key(orig) if callable(key) else timed(orig, key))
-            stack.callback(setattr, obj, name, orig)
-        t0 = time.perf_counter()
-        res = runner.run(X, seeds)
-        total = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = runner.run(X, seeds)
+    total = time.perf_counter() - t0
+    spent = timer.spent
     steps = float(res.lengths.sum())
     out = {k: round(v / steps * 1e6, 2) for k, v in spent.items()}
     out["loop_rest"] = round((total - sum(spent.values())) / steps * 1e6, 2)
@@ -326,58 +296,42 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
     observation, reward, termination; and ``reward_terms`` for the infos), ``resets`` (autoresets, starts
     made ahead included), ``share_rest`` (the action clip, copies, truncation checks), ``api`` (``step``
     outside the share: the action cast, the returned copies, the infos; and the timed loop's own count of
-ended episodes, as in the main measurement). ``total`` is their sum, ``limit``
+    ended episodes, as in the main measurement). ``total`` is their sum, ``limit``
     the replay's us per step, and ``bound_ratio`` = limit / total: the ratio a spread over the cores with
     no waiting and each process as fast as this one would reach -- the ceiling of any barrier design
     around this per-step code.
     """
     import numpy as np
 
+    from tasks.lockstep import StepTimer
     from tasks.vector import ThesisVectorEnv
 
     parts = ("mujoco_step", "body_functions", "resets", "share_rest", "api")
     pool = np.random.default_rng(2).uniform(-1.0, 1.0, size=(1024, n, task.act_dim))
     per_round: dict[str, list[float]] = {k: [] for k in (*parts, "total", "limit")}
-    spent: dict[str, float] = {}
-
-    def timed(fn: Any, key: str) -> Any:
-        return _timed(fn, key, spent)
-
+    timer = StepTimer()  # the env's own share wraps its parts with it: mujoco_step, body_functions, resets, share
+    spent = timer.spent
     with ThesisVectorEnv(body, n, 0, horizon=task.horizon, workers=1, info_terms=info_terms,
-                         name=task.name) as env:
-        share = env._share  # instance attributes shadow the methods: this env's calls only
-        share.raw_step = timed(share.raw_step, "mujoco_step")
-        share.plan = timed(share.plan, "body_functions")
-        share._resets = timed(share._resets, "resets")
-        share.step = timed(share.step, "share")
-        own = "reward_terms" in vars(body)  # (a method, normally: the patch is then an instance attribute)
-        terms = body.reward_terms
-        body.reward_terms = timed(terms, "body_functions")
-        try:
-            env.reset()
-            k = 0
-            for _ in range(8):  # warm-up
-                env.step(pool[k])
-                k += 1
-            for _ in range(rounds):
-                spent.clear()
-                steps, total, _, k = _step_random(env, pool, k, seconds / rounds)
-                us = {key: v / steps * 1e6 for key, v in spent.items()}
-                inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
-                per_round["mujoco_step"].append(us["mujoco_step"])
-                per_round["body_functions"].append(us["body_functions"])
-                per_round["resets"].append(us["resets"])
-                per_round["share_rest"].append(us["share"] - inner)
-                per_round["api"].append(total / steps * 1e6 - us["share"])
-                per_round["total"].append(total / steps * 1e6)
-                box = _Box()
-                _limit_worker(body, episodes, seconds / rounds, box)
-                per_round["limit"].append(box.item[1] / box.item[0] * 1e6)
-        finally:
-            if own:
-                body.reward_terms = terms
-            else:
-                del body.reward_terms
+                         name=task.name, timer=timer) as env:
+        env.reset()
+        k = 0
+        for _ in range(8):  # warm-up
+            env.step(pool[k])
+            k += 1
+        for _ in range(rounds):
+            spent.clear()
+            steps, total, _, k = _step_random(env, pool, k, seconds / rounds)
+            us = {key: v / steps * 1e6 for key, v in spent.items()}
+            inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
+            per_round["mujoco_step"].append(us["mujoco_step"])
+            per_round["body_functions"].append(us["body_functions"])
+            per_round["resets"].append(us["resets"])
+            per_round["share_rest"].append(us["share"] - inner)
+            per_round["api"].append(total / steps * 1e6 - us["share"])
+            per_round["total"].append(total / steps * 1e6)
+            box = _Box()
+            _limit_worker(body, episodes, seconds / rounds, box)
+            per_round["limit"].append(box.item[1] / box.item[0] * 1e6)
     out = {k: round(float(np.median(v)), 2) for k, v in per_round.items()}
     ratios = np.array(per_round["limit"]) / np.array(per_round["total"])
     out["bound_ratio"] = round(float(np.median(ratios)), 3)

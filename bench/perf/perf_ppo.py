@@ -88,6 +88,7 @@ def run_thesis(args: Any) -> dict:
     from algorithms import ppo as our_ppo
     from algorithms.base import Budget
     from tasks.registry import get_task
+    from tasks.lockstep import StepTimer
     from tasks.vector import available_cores
 
     task = get_task(_opt(args, "task"))
@@ -102,20 +103,10 @@ def run_thesis(args: Any) -> dict:
     _warm_up()
     b = Budget(env_steps=steps, eval_every=10 * steps).bind(lambda s: task.make_env(s))
     learner = our_ppo.PPO(task, b, seed, cfg, _noop_log(b))
-    spent = {"collect": 0.0, "update": 0.0}
-
-    def timed(name: str):
-        fn = getattr(learner, name)
-
-        def wrapper(*a: Any, **k: Any) -> Any:
-            t = time.perf_counter()
-            try:
-                return fn(*a, **k)
-            finally:
-                spent[name] += time.perf_counter() - t
-        return wrapper
-
-    learner.collect, learner.update = timed("collect"), timed("update")
+    timer = StepTimer()
+    spent = timer.spent
+    spent.update(collect=0.0, update=0.0)
+    learner.collect, learner.update = timer.wrap(learner.collect, "collect"), timer.wrap(learner.update, "update")
     t0 = time.perf_counter()
     try:
         learner.learn()
