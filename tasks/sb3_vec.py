@@ -39,6 +39,28 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def _step_infos(names: list[str], dones: np.ndarray, term: np.ndarray, trunc: np.ndarray,
+                infos: dict[str, Any]) -> list[dict]:
+    """SB3's per-env info dicts of a vector env step: the reward terms (a done env's from ``final_info``),
+    ``TimeLimit.truncated``, ``terminal_observation`` and the budget flags."""
+    cols = [infos[k].tolist() for k in names] if names and names[0] in infos else None
+    final = infos.get("final_info", {})
+    fcols = [final[k].tolist() for k in names] if names and names[0] in final else None
+    out = []
+    for i in range(len(dones)):
+        src = fcols if dones[i] else cols
+        info = {} if src is None else {k: c[i] for k, c in zip(names, src)}
+        info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        if BUDGET_EXHAUSTED in infos:   # the step at which the meter's budget ran out
+            info[BUDGET_EXHAUSTED] = True
+            if infos[BUDGET_TRUNCATED][i]:
+                info[BUDGET_TRUNCATED] = True
+        if dones[i]:
+            info["terminal_observation"] = infos["final_obs"][i]
+        out.append(info)
+    return out
+
+
 def _make_sb3_class(VecEnv: type) -> type:
     class _SB3VecEnv(VecEnv):
         __doc__ = _SB3_DOC
@@ -67,24 +89,9 @@ def _make_sb3_class(VecEnv: type) -> type:
         def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
             obs, rew, term, trunc, infos = self.venv.step(self._actions)
             dones = term | trunc
-            names = self.venv.term_names
-            cols = [infos[k].tolist() for k in names] if names and names[0] in infos else None
-            final = infos.get("final_info", {})
-            fcols = [final[k].tolist() for k in names] if names and names[0] in final else None
-            out = []
-            for i in range(self.num_envs):
-                src = fcols if dones[i] else cols
-                info = {} if src is None else {k: c[i] for k, c in zip(names, src)}
-                info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-                if BUDGET_EXHAUSTED in infos:   # the step at which the meter's budget ran out
-                    info[BUDGET_EXHAUSTED] = True
-                    if infos[BUDGET_TRUNCATED][i]:
-                        info[BUDGET_TRUNCATED] = True
-                if dones[i]:
-                    info["terminal_observation"] = infos["final_obs"][i]
-                    self.reset_infos[i] = {}
-                out.append(info)
-            return obs, rew, dones, out
+            for i in np.flatnonzero(dones).tolist():
+                self.reset_infos[i] = {}
+            return obs, rew, dones, _step_infos(self.venv.term_names, dones, term, trunc, infos)
 
         def close(self) -> None:
             self.venv.close()

@@ -116,8 +116,8 @@ def default_workers() -> int:
     runs sharing the machine (``LOCOBENCH_JOBS``, set by the matrix runner for ``--jobs``), at least 1.
 
     Only speed depends on it (results are identical for any worker count, tested). Two runs with two
-    workers each would put four busy processes in lockstep on two cores: measured under load, one
-    double-pendulum PPO run took 28.7 s for 400k env steps with 2 workers and 14.1 s with 1.
+    workers each would put four busy processes in lockstep on two cores, each waiting for the others
+    (docs/PERFORMANCE.md has the measurement).
     """
     try:
         jobs = max(1, int(os.environ.get("LOCOBENCH_JOBS", "1")))
