@@ -90,7 +90,9 @@ class SharedBlock:
     def anonymous(cls, nbytes: int) -> "SharedBlock":
         """Anonymous ``MAP_SHARED`` memory: the workers ``fork`` started afterwards share it."""
         mm = mmap.mmap(-1, max(ALIGN, int(nbytes)))
-        return cls(len(mm), mm, ("anon", mm), mm)
+        # no owner to close: the mapping lives as long as the arrays viewing it (closing it under them
+        # would leave them pointing at unmapped memory)
+        return cls(len(mm), mm, ("anon", mm))
 
     @classmethod
     def named(cls, nbytes: int, what: str = "shared data", prefix: str = "locobench-shared-") -> "SharedBlock":
@@ -127,7 +129,8 @@ class SharedBlock:
         return mm, mm
 
     def release(self) -> None:
-        """Unmap the parent's buffer and delete the block's name (views of it must be gone)."""
+        """Drop the parent's buffer; a named block is also unmapped and its name deleted (views of it must
+        be gone)."""
         self.buf = None
         owner, self._owner = self._owner, None
         if isinstance(owner, shared_memory.SharedMemory):
@@ -366,8 +369,7 @@ class WorkerPool:
         """Ask every worker to quit, wait for it (terminate one that does not), close the pipes."""
         stop_pool(self.conns, self.procs, self.transport, getattr(self, "_ctrl", None))
         self.conns, self.procs = [], []
-        if self._ctrl_block is not None:
-            self._ctrl, self._ctrl_block = None, None
+        self._ctrl_block = None
 
 
 def stop_pool(conns: list[Any], procs: list[Any], transport: str, ctrl: dict[str, np.ndarray] | None) -> None:

@@ -303,10 +303,10 @@ class _Share:
 
     def run(self, code: int) -> None:
         """Carry out command ``code`` (:data:`_CMDS`) on this share."""
-        if code == _CMDS[b"r"]:
+        if code == _RESET:
             self.reset()
         else:
-            self.step(code == _CMDS[b"A"], code != _CMDS[b"s"])
+            self.step(code == _STEP_SAME, code != _STEP_MASKED)
 
     def step(self, same_step: bool, everyone: bool) -> None:
         """Step every row (``everyone``) or the ``do_step`` rows and reset the ``do_reset`` rows (NEXT_STEP,
@@ -392,6 +392,7 @@ class _Share:
 
 _CMDS = {b"r": 1, b"A": 2, b"N": 3, b"s": 4}  # command codes: reset; step every env SAME_STEP / other
                                              # modes; step the do_step rows and reset the do_reset rows
+_RESET, _STEP_SAME, _STEP_MASKED = _CMDS[b"r"], _CMDS[b"A"], _CMDS[b"s"]
 
 
 class _ShareWorker:
