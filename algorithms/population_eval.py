@@ -18,7 +18,8 @@ episodes. With several workers the population's weights and seeds go into one
 shared-memory block (nothing is pickled) and the workers take episodes from a
 shared counter as their slots free up, so they finish together whatever the
 episode lengths; returns and lengths come back through the same block. There is
-one short message per worker per generation.
+one short message per worker per generation (:class:`tasks.ipc.WorkerPool`, either transport). The
+slots, the episode queue and the noise blocks are :mod:`tasks.lockstep`'s.
 
 Episode ``e`` of individual ``i`` in generation ``g`` of a run with seed ``s``
 uses the Gym seed :func:`episode_seed` ``(s, g, i, e)``: its return is exactly

@@ -452,7 +452,8 @@ class ThesisVectorEnv(gymnasium.vector.VectorEnv):
 
     Made by :func:`make_vector_env`. Spaces are the single env's (float64 observations, a float32
     ``Box(-1, 1)`` action space); actions of any float dtype are cast to float64, not rounded to float32,
-    exactly as ``BodyEnv.step`` does.
+    exactly as ``BodyEnv.step`` does. ``ipc``: the workers' transport (module doc: fast and portable path);
+    ``timer``: a :class:`tasks.lockstep.StepTimer` that times the parts of this process's share (perf).
     """
 
     def __init__(self, body: Body, n: int, seed: int | None, *, horizon: int, workers: int | None = None,

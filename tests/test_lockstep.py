@@ -107,7 +107,7 @@ def test_an_untimed_vector_env_calls_the_plain_parts():
 
 # --- portable == fast ---------------------------------------------------------------------------------
 
-def _vector_trace(name, mode, ipc, n=7, workers=3, steps=140):
+def _vector_trace(name, mode, ipc, n=7, workers=3, steps=140, seen=None):
     """Every step's returned arrays (and final observations) of a vector env under random actions,
     DISABLED resetting its ended envs with a reset_mask."""
     task = dataclasses.replace(get_task(name), horizon=HORIZON[name])
@@ -124,7 +124,9 @@ def _vector_trace(name, mode, ipc, n=7, workers=3, steps=140):
             done = term | trunc
             if mode == "disabled" and done.any():
                 out.append(env.reset(options={"reset_mask": done.copy()})[0])
-        assert env.ipc == ipc
+        assert ipc is None or env.ipc == ipc
+        if seen is not None:
+            seen.append((env.ipc, env._pool.start_method, env._block.ref[0] in ("shm", "file")))
     finally:
         env.close()
     return out
@@ -176,3 +178,18 @@ def test_ppo_collects_identical_batches_on_the_portable_and_the_fast_path(monkey
         for f in ("obs", "actions", "advantages", "targets", "ends"):
             np.testing.assert_array_equal(getattr(x, f), getattr(y, f), err_msg=f)
         assert x.episode_returns == y.episode_returns and x.episode_lengths == y.episode_lengths
+
+
+def test_the_portable_vector_env_runs_where_there_is_no_fork(monkeypatch):
+    """Without ``fork`` (macOS, Windows) the workers are spawned and open the block by name: same numbers."""
+    import multiprocessing as mp
+    want = _vector_trace("thesis/double_pendulum", "same_step", "portable", n=4, workers=2, steps=60)
+    real = mp.get_all_start_methods
+    monkeypatch.setattr(mp, "get_all_start_methods", lambda: [m for m in real() if m != "fork"])
+    monkeypatch.setattr(mp, "get_start_method", lambda allow_none=False: "spawn")
+    monkeypatch.setattr(fastpath, "fast_ipc_available", lambda: False)
+    monkeypatch.delenv("LOCOBENCH_IPC", raising=False)
+    seen = []
+    got = _vector_trace("thesis/double_pendulum", "same_step", None, n=4, workers=2, steps=60, seen=seen)
+    assert seen == [("portable", "spawn", True)]   # auto: portable here; the block opened by name
+    assert len(got) == len(want) and all(np.array_equal(a, b) for a, b in zip(want, got))
