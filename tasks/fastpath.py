@@ -10,6 +10,7 @@ each private call computes exactly what its public wrapper computes.
 """
 from __future__ import annotations
 
+import errno
 import os
 import platform
 import time
@@ -86,7 +87,7 @@ def _futex_works() -> bool:
         return False
     zero = (ctypes.c_long * 2)(0, 0)
     # FUTEX_WAIT with the word != value returns at once (EAGAIN): proves the call reaches the futex code
-    return fx.call(fx.nr, addr, 0, 1, ctypes.addressof(zero), None, 0) == -1 and ctypes.get_errno() == 11
+    return fx.call(fx.nr, addr, 0, 1, ctypes.addressof(zero), None, 0) == -1 and ctypes.get_errno() == errno.EAGAIN
 
 
 _FAST: bool | None = None
