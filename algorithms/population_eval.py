@@ -203,11 +203,11 @@ class _Jobs:
     def _place(self, slot: int, rest: tuple) -> None:
         """The user part of :meth:`Slots.start`: the job's start state, weights, observation, hidden state."""
         state, obs = rest
-        i = int(self.slots.episode[slot]) % self.k
+        j = int(self.slots.episode[slot])
+        i = j % self.k
         self.runner.sim.state[slot] = state
         for name, v in self.blocks.items():
             self.params[name][slot] = v[i]
-        j = int(self.slots.episode[slot])
         if self.record and j < self.k:
             self.rec[i] = []
         if self.ctrl_log is not None:
@@ -312,7 +312,7 @@ class _EvalWorker:
 
     def __init__(self, w: int, counter: Any, body: Body, spec: PolicySpec, horizon: int, batch: int) -> None:
         self.runner, self.counter, self.spec = LockstepRunner(body, spec, horizon, batch), counter, spec
-        self.ref, self.handle_, self.buf = None, None, None
+        self.ref, self.keep, self.buf = None, None, None   # the block's name, its handle, its buffer
 
     def take(self) -> int:
         with self.counter.get_lock():
@@ -324,9 +324,9 @@ class _EvalWorker:
         block_ref, P, episodes, record = payload
         if block_ref != self.ref:  # the parent grew the block
             self.buf = None
-            if self.handle_ is not None:
-                self.handle_.close()
-            self.handle_, self.buf = SharedBlock.attach(block_ref)
+            if self.keep is not None:
+                self.keep.close()
+            self.keep, self.buf = SharedBlock.attach(block_ref)
             self.ref = block_ref
         v = _layout(P, episodes, self.spec).views(self.buf)
         cpu0 = time.process_time()
