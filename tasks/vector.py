@@ -9,11 +9,12 @@ seeding is :meth:`algorithms.base.Budget.make_vec_env`'s. The body's own code ru
 
 How it steps. The envs are split into ``workers`` contiguous shares; share 0 runs in the calling
 process (0.85x a worker's envs, :func:`share_bounds`: it also runs the Gymnasium API), the others in
-forked worker processes that stay alive until :meth:`~ThesisVectorEnv.close`.
+worker processes (forked where the platform can fork, else spawned) that stay alive until
+:meth:`~ThesisVectorEnv.close`.
 Each share holds one persistent ``mujoco.batch.Batch`` of its envs, so a step is one Python call per
 share, not per env: clip the actions (``np.clip`` to [-1, 1] in float64, as ``BodyEnv.step``), map them
 to controls (a plain clip is a copy; verified additive Gaussian motor noise is pre-drawn per env in
-blocks, the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
+blocks (:class:`tasks.lockstep.RewindableNoise`), the exact numbers ``ctrl_from_action`` would draw; any other ``ctrl_from_action`` is called per
 env with its generator), one ``Batch.step`` (``mj_step2`` then ``mj_step1`` per env in C, the order of
 :func:`tasks.base.physics_step`), then the body's ``lockstep_plan`` and ``reward_terms`` on the share's
 stacked ``sensordata``. Actions, observations and rewards travel through one block of shared memory;
