@@ -12,20 +12,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 ROOTS = ("algorithms", "bench", "tasks")
 MAX_LINES = 60
-_OTHER_BRANCH = "being split in issue 24 (another branch)"
 
 #: ``path::qualified name`` -> why the function stays longer than MAX_LINES.
-ALLOWLIST: dict[str, str] = {
-    "algorithms/hybrid.py::run_hybrid": _OTHER_BRANCH,
-    "algorithms/ppo.py::PPO._collect_episodes": _OTHER_BRANCH,
-    "algorithms/ppo.py::PPO._update_ffnn_manual": _OTHER_BRANCH,
-    "algorithms/sb3.py::_train": _OTHER_BRANCH,
-    "tasks/vector.py::ThesisVectorEnv.__init__": _OTHER_BRANCH,
-    "tasks/vector.py::_make_sb3_class": _OTHER_BRANCH,
-    "bench/perf/perf.py::run_ea_perf": _OTHER_BRANCH,
-    "bench/perf/perf.py::vec_breakdown": _OTHER_BRANCH,
-    "bench/perf/perf_ppo.py::run_thesis": _OTHER_BRANCH,
-}
+ALLOWLIST: dict[str, str] = {}
 
 
 def function_lengths(root: Path = REPO) -> dict[str, int]:

@@ -130,52 +130,22 @@ def measure_limit(body: Any, episodes: list[tuple[int, Any]], seconds: float,
     return steps, steps / rate, cpu
 
 
-def _timed(fn: Any, key: str, spent: dict[str, float]) -> Any:
-    """``fn`` that adds the seconds of each call to ``spent[key]``."""
-    def wrapper(*a: Any, **k: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return fn(*a, **k)
-        finally:
-            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t0
-    return wrapper
-
-
 def loop_breakdown(task: Any, spec: Any, batch: int, population: int = 1024) -> dict[str, float]:
     """Microseconds per individual-step of each part of one in-process lockstep evaluation of a Xavier
     population: MuJoCo stepping, forward pass, resets and refills, the body's functions, the rest."""
-    import contextlib
-
     import numpy as np
 
     from algorithms import population_eval as pe
+    from tasks.lockstep import StepTimer
 
-    body = task.body()  # this body, runner and their patched methods are thrown away afterwards
-    runner = pe.LockstepRunner(body, spec, task.horizon, batch)
-    spent: dict[str, float] = {}
-
-    def timed(fn, key):
-        return _timed(fn, key, spent)
-
-    def timed_plan(key):  # the lockstep loop runs the forward pass and body functions through plans it makes
-        def patch(make_plan):
-            def wrapper(*a, **k):
-                return timed(make_plan(*a, **k), key)
-            return wrapper
-        return patch
-
-    targets = [(pe, "forward_plan", timed_plan("forward")), (runner.sim, "step", "mujoco_step"),
-               (pe._Jobs, "end", "resets_and_refills"), (body, "lockstep_plan", timed_plan("body_functions"))]
+    timer = StepTimer()  # the runner wraps its parts with it: forward, mujoco_step, resets_and_refills, body_functions
+    runner = pe.LockstepRunner(task.body(), spec, task.horizon, batch, timer=timer)
     X = spec.xavier(np.random.default_rng(0), population)
     seeds = np.array([pe.episode_seed(0, 0, i) for i in range(population)])
-    with contextlib.ExitStack() as stack:
-        for obj, name, key in targets:
-            orig = getattr(obj, name)
-            setattr(obj, name, key(orig) if callable(key) else timed(orig, key))
-            stack.callback(setattr, obj, name, orig)
-        t0 = time.perf_counter()
-        res = runner.run(X, seeds)
-        total = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = runner.run(X, seeds)
+    total = time.perf_counter() - t0
+    spent = timer.spent
     steps = float(res.lengths.sum())
     out = {k: round(v / steps * 1e6, 2) for k, v in spent.items()}
     out["loop_rest"] = round((total - sum(spent.values())) / steps * 1e6, 2)
@@ -195,13 +165,55 @@ def _thesis_setup(args: Any, which: str) -> tuple[Any, Any, int, int]:
     return task, body, args.workers or available_cores(), max(1, int(args.rounds))
 
 
+def _reference_episodes(body: Any, spec: Any, horizon: int, batch: int, n: int) -> list:
+    """(reset seed, applied controls) of ``n`` Xavier individuals' episodes: what the raw MuJoCo limit
+    replays (the same reset states and controls, so the same physics and episode lengths as the EA's)."""
+    import numpy as np
+
+    from algorithms.population_eval import LockstepRunner, episode_seed
+
+    runner = LockstepRunner(body, spec, horizon, batch)
+    runner.log_ctrl = True
+    runner.run(spec.xavier(np.random.default_rng(12345), n), np.array([episode_seed(1, 0, i) for i in range(n)]))
+    return runner.ctrl_log
+
+
+def _ea_round(evaluator: Any, spec: Any, rng: Any, args: Any, gens: int, r: int, rounds: int,
+              workers: int) -> tuple[int, float, float, float, int]:
+    """One round of the EA's evaluation: only ``evaluate()`` is timed (hand-out, stepping, results), not the
+    drawing of the benchmark's random populations. (steps, seconds, CPU s, workers' CPU s, generations)."""
+    import numpy as np
+
+    from algorithms.population_eval import episode_seed
+
+    r_steps, r_s, cpu, worker_cpu = 0, 0.0, 0.0, 0.0
+    while True:
+        X = spec.xavier(rng, args.population)
+        seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = evaluator.evaluate(X, seeds)
+        r_s += time.perf_counter() - t0
+        cpu += time.process_time() - c0  # this process's share (hand-out, waiting)
+        r_steps += int(res.lengths.sum())
+        if workers > 1:  # with one worker the evaluation ran in this process: counted above
+            cpu += res.cpu_s
+            worker_cpu += res.cpu_s
+        gens += 1
+        if args.generations is not None:
+            if gens >= args.generations * (r + 1) // rounds:
+                break
+        elif r_s >= args.seconds / rounds:
+            break
+    return r_steps, r_s, cpu, worker_cpu, gens
+
+
 def run_ea_perf(args: Any) -> dict:
     import os
 
     import numpy as np
 
     from algorithms import ea
-    from algorithms.population_eval import LockstepRunner, PopulationEvaluator, episode_seed
+    from algorithms.population_eval import PopulationEvaluator
 
     task, body, workers, rounds = _thesis_setup(args, "ea")
     cfg = ea.resolve_config(task, {"policy": args.policy, **({"precision": args.precision} if args.precision else {})})
@@ -209,38 +221,14 @@ def run_ea_perf(args: Any) -> dict:
     spec = ea.policy_spec(task, cfg)
     rng = np.random.default_rng(0)
     load = os.getloadavg()[0]
-    # the limit replays Xavier individuals' own episodes (the same reset states and applied controls, so
-    # the same physics and episode lengths as what the EA evaluates)
-    n_ref = min(args.population, 256)
-    runner = LockstepRunner(body, spec, task.horizon, batch)
-    runner.log_ctrl = True
-    runner.run(spec.xavier(np.random.default_rng(12345), n_ref), np.array([episode_seed(1, 0, i) for i in range(n_ref)]))
-    episodes = runner.ctrl_log
+    episodes = _reference_episodes(body, spec, task.horizon, batch, min(args.population, 256))
     steps, gens, cpu, elapsed, worker_cpu = 0, 0, 0.0, 0.0, 0.0
     lim_steps, lim_s, lim_cpu, per_round = 0.0, 0.0, 0.0, []
     with PopulationEvaluator(body, spec, task.horizon, workers, batch) as evaluator:
         evaluator.evaluate(spec.xavier(rng, min(8, args.population)), np.arange(min(8, args.population)))  # warm-up
         for r in range(rounds):
-            # (b) the EA's evaluation; only evaluate() is timed (hand-out, stepping, results), not the
-            # drawing of the benchmark's random populations
-            r_steps, r_s = 0, 0.0
-            while True:
-                X = spec.xavier(rng, args.population)
-                seeds = np.array([episode_seed(0, gens, i) for i in range(args.population)])
-                t0, c0 = time.perf_counter(), time.process_time()
-                res = evaluator.evaluate(X, seeds)
-                r_s += time.perf_counter() - t0
-                cpu += time.process_time() - c0  # this process's share (hand-out, waiting)
-                r_steps += int(res.lengths.sum())
-                if workers > 1:  # with one worker the evaluation ran in this process: counted above
-                    cpu += res.cpu_s
-                    worker_cpu += res.cpu_s
-                gens += 1
-                if args.generations is not None:
-                    if gens >= args.generations * (r + 1) // rounds:
-                        break
-                elif r_s >= args.seconds / rounds:
-                    break
+            r_steps, r_s, r_cpu, r_wcpu, gens = _ea_round(evaluator, spec, rng, args, gens, r, rounds, workers)
+            cpu, worker_cpu = cpu + r_cpu, worker_cpu + r_wcpu
             # (a) the raw MuJoCo limit, right after, so that drift in the machine's speed hits both
             l_steps, l_s, l_cpu = measure_limit(body, episodes, args.seconds / rounds, workers)
             steps, elapsed = steps + r_steps, elapsed + r_s
@@ -329,58 +317,42 @@ def vec_breakdown(task: Any, body: Any, n: int, episodes: list[tuple[int, Any]],
     observation, reward, termination; and ``reward_terms`` for the infos), ``resets`` (autoresets, starts
     made ahead included), ``share_rest`` (the action clip, copies, truncation checks), ``api`` (``step``
     outside the share: the action cast, the returned copies, the infos; and the timed loop's own count of
-ended episodes, as in the main measurement). ``total`` is their sum, ``limit``
+    ended episodes, as in the main measurement). ``total`` is their sum, ``limit``
     the replay's us per step, and ``bound_ratio`` = limit / total: the ratio a spread over the cores with
     no waiting and each process as fast as this one would reach -- the ceiling of any barrier design
     around this per-step code.
     """
     import numpy as np
 
+    from tasks.lockstep import StepTimer
     from tasks.vector import ThesisVectorEnv
 
     parts = ("mujoco_step", "body_functions", "resets", "share_rest", "api")
     pool = np.random.default_rng(2).uniform(-1.0, 1.0, size=(1024, n, task.act_dim))
     per_round: dict[str, list[float]] = {k: [] for k in (*parts, "total", "limit")}
-    spent: dict[str, float] = {}
-
-    def timed(fn: Any, key: str) -> Any:
-        return _timed(fn, key, spent)
-
+    timer = StepTimer()  # the env's own share wraps its parts with it: mujoco_step, body_functions, resets, share
+    spent = timer.spent
     with ThesisVectorEnv(body, n, 0, horizon=task.horizon, workers=1, info_terms=info_terms,
-                         name=task.name) as env:
-        share = env._share  # instance attributes shadow the methods: this env's calls only
-        share.raw_step = timed(share.raw_step, "mujoco_step")
-        share.plan = timed(share.plan, "body_functions")
-        share._resets = timed(share._resets, "resets")
-        share.step = timed(share.step, "share")
-        own = "reward_terms" in vars(body)  # (a method, normally: the patch is then an instance attribute)
-        terms = body.reward_terms
-        body.reward_terms = timed(terms, "body_functions")
-        try:
-            env.reset()
-            k = 0
-            for _ in range(8):  # warm-up
-                env.step(pool[k])
-                k += 1
-            for _ in range(rounds):
-                spent.clear()
-                steps, total, _, k = _step_random(env, pool, k, seconds / rounds)
-                us = {key: v / steps * 1e6 for key, v in spent.items()}
-                inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
-                per_round["mujoco_step"].append(us["mujoco_step"])
-                per_round["body_functions"].append(us["body_functions"])
-                per_round["resets"].append(us["resets"])
-                per_round["share_rest"].append(us["share"] - inner)
-                per_round["api"].append(total / steps * 1e6 - us["share"])
-                per_round["total"].append(total / steps * 1e6)
-                box = _Box()
-                _limit_worker(body, episodes, seconds / rounds, box)
-                per_round["limit"].append(box.item[1] / box.item[0] * 1e6)
-        finally:
-            if own:
-                body.reward_terms = terms
-            else:
-                del body.reward_terms
+                         name=task.name, timer=timer) as env:
+        env.reset()
+        k = 0
+        for _ in range(8):  # warm-up
+            env.step(pool[k])
+            k += 1
+        for _ in range(rounds):
+            spent.clear()
+            steps, total, _, k = _step_random(env, pool, k, seconds / rounds)
+            us = {key: v / steps * 1e6 for key, v in spent.items()}
+            inner = us["mujoco_step"] + us["body_functions"] + us["resets"]
+            per_round["mujoco_step"].append(us["mujoco_step"])
+            per_round["body_functions"].append(us["body_functions"])
+            per_round["resets"].append(us["resets"])
+            per_round["share_rest"].append(us["share"] - inner)
+            per_round["api"].append(total / steps * 1e6 - us["share"])
+            per_round["total"].append(total / steps * 1e6)
+            box = _Box()
+            _limit_worker(body, episodes, seconds / rounds, box)
+            per_round["limit"].append(box.item[1] / box.item[0] * 1e6)
     out = {k: round(float(np.median(v)), 2) for k, v in per_round.items()}
     ratios = np.array(per_round["limit"]) / np.array(per_round["total"])
     out["bound_ratio"] = round(float(np.median(ratios)), 3)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import json
-import math
 from pathlib import Path
 from typing import Any
 
