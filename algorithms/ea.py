@@ -488,6 +488,12 @@ def _is_last_generation(ev: _Evaluation, budget: Budget, worst: int, cfg: dict, 
                 or (cfg["max_generations"] is not None and g + 1 >= int(cfg["max_generations"])))
 
 
+#: what a checkpoint of :func:`run_ea` holds between generations: the next generation's genomes, momenta,
+#: niche labels and breeding counts, the offspring record, the last evaluated state, the niche set, the
+#: generator and the generation counter (pickled together, so ``state.niches is niches`` survives)
+_LOOP_STATE = ("X", "M", "labels", "counts", "off", "state", "niches", "rng", "g")
+
+
 def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> EAResult:
     """Algorithm 1 until the budget is spent (or ``max_generations``); see the module doc."""
     cfg = resolve_config(task, config)  # refuses a task without a Body
@@ -508,6 +514,10 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     off: Offspring | None = None
     state: EAState | None = None
     g = 0
+    saved = log.checkpoint.restore()   # a resumed run continues at the generation its checkpoint saved
+    if saved is not None:
+        X, M, labels, counts, off, state, niches, rng, g = (saved[k] for k in _LOOP_STATE)
+    eval_s = 0.0 if saved is None else float(saved["eval_s"])
     with population_evaluator(budget.layout, body, spec, task.horizon, cfg["workers"],
                               int(cfg["lockstep_batch"])) as evaluator:
         while True:
@@ -532,8 +542,11 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             off = breed(state, cfg, rng)
             X, M, labels, counts = off.X, off.M, off.labels, off.counts
             g += 1
+            log.checkpoint.offer(lambda: {"X": X, "M": M, "labels": labels, "counts": counts, "off": off,
+                                          "state": state, "niches": niches, "rng": rng, "g": g,
+                                          "eval_s": eval_s + evaluator.seconds})
         # the run's parallel part, for the cluster planner (bench.run.cluster): provenance.json "method"
-        log.meta.update(population_eval_s=round(evaluator.seconds, 3), generations=g + 1)
+        log.meta.update(population_eval_s=round(eval_s + evaluator.seconds, 3), generations=g + 1)
     return EAResult(best_policy(state), niche_elites(state, elitism=int(cfg["elitism"])), state, g + 1)
 
 
@@ -549,7 +562,7 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     return res.policy
 
 
-METHOD = register(Method(name="ea", train=train, config_model=EAConfig,
+METHOD = register(Method(name="ea", checkpoints=True, train=train, config_model=EAConfig,
                          check_budget=check_budget,
                          description="thesis EA: dynamic niches, directional/multi-parent crossover, "
                                      "creep mutation with momentum (algorithm 1)",

@@ -178,6 +178,9 @@ class PPO:
         self.n_batches = 0   # batches collected (burn-in included); seeds the episodes
         self._span: tuple[int, int] | None = None
         self._until: int | None = None
+        #: where :meth:`learn` offers its state after each iteration (the ppo method's ``train`` sets the
+        #: run's checkpoint; a PPO inside another method, the hybrid's candidates, offers nothing)
+        self.checkpoint: Any = None
 
     # -- parameters -----------------------------------------------------------
     def _make_optimizers(self) -> None:
@@ -378,7 +381,29 @@ class PPO:
                              **row, **stats, **_ret_stats(batch))
             self.log.maybe_evaluate(self.deterministic_policy(), curve=self.curve, iteration=self.iteration,
                                     **self.eval_tags)
+            if self.checkpoint is not None and self.episodic:   # whole-trajectory batches: nothing in flight
+                self.checkpoint.offer(self.state_dict)
         return self.deterministic_policy()
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything the next iterations read, for a checkpoint: both nets' weights (and log-sigma), Adam's
+        state, the generator and the counters. Thesis tasks only: their batches hold no episode in flight and
+        every episode is seeded from the batch counter, so the rollout envs carry no state between batches."""
+        return {"pol": self._pol_flat.detach().clone(), "val": self._val_flat.detach().clone(),
+                "log_sigma": self.log_sigma.detach().clone(), "opt": self.opt.state_dict(), "rng": self.rng,
+                "iteration": self.iteration, "n_batches": self.n_batches, "span": self._span}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict` (a fresh optimizer holding the saved Adam state)."""
+        with self.torch.no_grad():
+            self._pol_flat.copy_(state["pol"])
+            self._val_flat.copy_(state["val"])
+            self.log_sigma.copy_(state["log_sigma"])
+        self._make_optimizers()
+        self.opt.load_state_dict(state["opt"])
+        self.rng, self.iteration, self.n_batches = state["rng"], int(state["iteration"]), int(state["n_batches"])
+        self._span = None if state["span"] is None else tuple(state["span"])
+        self._sync_numpy()
 
     def close(self) -> None:
         for name in ("venv", "_pool"):
@@ -416,6 +441,10 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
     with torch_scope(threads=1, seed=seed):
         ppo = PPO(task, budget, seed, config, log)
         try:
+            saved = log.checkpoint.restore() if ppo.episodic else None   # a resumed run: its last iteration
+            if saved is not None:
+                ppo.load_state_dict(saved)
+            ppo.checkpoint = log.checkpoint
             return ppo.learn()
         finally:
             ppo.close()
@@ -428,6 +457,7 @@ def run_id_config(cfg: dict) -> dict:
     return {k: v for k, v in cfg.items() if k != "backward" or v == "manual"}
 
 
-METHOD = register(Method(name="ppo", train=train, config_model=PPOConfig, run_id_config=run_id_config,
+METHOD = register(Method(name="ppo", checkpoints=True, train=train, config_model=PPOConfig,
+                         run_id_config=run_id_config,
                          description="PPO as in the thesis (algorithm 2, appendix B; clip 0.2, MC advantages, "
                                      "sigma decay 0.5 -> 0.2)", version=VERSION))

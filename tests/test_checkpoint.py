@@ -95,6 +95,7 @@ def _run(exp: Path, results: Path, env: dict) -> subprocess.Popen:
                             start_new_session=True)
 
 
+@pytest.mark.slow
 def test_a_run_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path):
     """SIGKILL to the whole runner (driver and worker) after a random number of checkpoints and a random
     delay; the same command again resumes and ends with the uninterrupted run's tables and weights."""
@@ -128,3 +129,57 @@ def test_a_run_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path):
     assert prov["checkpoint"]["resumed_at_env_steps"] > 0
     a, b = np.load(rd / "policy.npz"), np.load(ref_rd / "policy.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files)
+
+
+REAL = """
+name: ckpt-{method}
+tasks: [thesis/walker2d]
+methods:
+  - method: {method}
+    config: {config}
+seeds: [1]
+profiles:
+  smoke:
+    budget: {{env_steps: {steps}, eval_every: 4000, eval_episodes: 1, checkpoint_every: {every}}}
+"""
+#: method -> (config, env steps, checkpoint interval): several checkpoints in a run of a few seconds
+REAL_RUNS = {"ea": ("{population: 48, lockstep_batch: 16}", 40000, 4000),
+             "ppo": ("{traj_per_batch: 8}", 24000, 3000)}
+
+
+@pytest.mark.parametrize("method", sorted(REAL_RUNS))
+def test_a_real_method_killed_after_a_random_checkpoint_resumes_to_identical_numbers(tmp_path, method):
+    """The EA (between generations) and PPO (between iterations): SIGKILL to the runner after a random number
+    of checkpoint writes and a random delay; the same command again ends with the uninterrupted record."""
+    config, steps, every = REAL_RUNS[method]
+    exp = tmp_path / f"ckpt-{method}.yaml"
+    exp.write_text(REAL.format(method=method, config=config, steps=steps, every=every))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL="egl")
+    ref = _run(exp, tmp_path / "ref", env)
+    assert ref.wait(timeout=300) == 0, ref.stderr.read().decode()
+    rd = _run_dir(tmp_path / "killed", exp)
+    rng = random.Random(os.getpid())
+    p = _run(exp, tmp_path / "killed", env)
+    _wait_for_checkpoints(rd / FILENAME, p, rng.randint(1, 2))
+    time.sleep(rng.uniform(0.0, 0.05))
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
+    resumed = _run(exp, tmp_path / "killed", env)
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
+    assert fingerprint(rd) == fingerprint(_run_dir(tmp_path / "ref", exp))
+    import json
+    assert json.loads((rd / "provenance.json").read_text())["checkpoint"]["resumed_at_env_steps"] > 0
+
+
+def _wait_for_checkpoints(path: Path, p: subprocess.Popen, n: int, timeout: float = 240.0) -> None:
+    """Until ``path`` has been written ``n`` times (each save replaces it: a new inode)."""
+    seen: set[int] = set()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and p.poll() is None and len(seen) < n:
+        try:
+            seen.add(path.stat().st_ino)
+        except FileNotFoundError:
+            pass
+        time.sleep(0.002)
