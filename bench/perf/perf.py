@@ -79,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         q.add_argument("--json", action="store_true")
     from bench.perf import rates
     rates.add_arguments(sub.add_parser("rates", help="the planner's rate table, from an experiment's finished runs"))
+    from bench.perf import cluster_perf
+    cluster_perf.add_arguments(sub.add_parser("cluster", help="one walker2d run spread over simulated Ray nodes "
+                                                         "vs the local backend: rate ratio, checkpoint cost"))
     from bench.perf import layout
     layout.add_arguments(sub.add_parser("layout", help="the cluster planner's numbers: serial shares, Ray round "
                                                        "trip and bandwidth (bench/experiments/layout.json)"))
@@ -460,6 +463,9 @@ def main(args: Any) -> int:
     if args.which == "rates":
         from bench.perf import rates
         return rates.main(args)
+    if args.which == "cluster":
+        from bench.perf import cluster_perf
+        return cluster_perf.main(args)
     if args.which == "layout":
         from bench.perf import layout
         return layout.main(args)
