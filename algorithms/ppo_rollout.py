@@ -79,10 +79,8 @@ class _VectorPool:
     :class:`tasks.vector.ThesisVectorEnv`) in ``AutoresetMode.DISABLED``: an env whose episode ended is not
     stepped (nor metered) until it is reset, so the live slots are exactly the envs that step."""
 
-    def __init__(self, budget: Budget, n: int, seed: int, workers: int | None) -> None:
-        self.n = int(n)
-        self.venv = budget.make_vec_env(self.n, int(seed), batched=True, workers=workers,
-                                        autoreset_mode="Disabled", info_terms=False)
+    def __init__(self, venv: Any) -> None:
+        self.venv, self.n = venv, int(venv.num_envs)
 
     def reset(self, slots: list[int], seeds: list[int]) -> np.ndarray:
         all_seeds: list[int | None] = [None] * self.n
@@ -174,7 +172,9 @@ def ensure_pool(ppo: Any) -> Any:
         n = min(ppo.n_envs, int(ppo.cfg["traj_per_batch"]))
         body = getattr(ppo.task, "body", None)
         if ppo.rollout_envs == "vector" and callable(body) and body() is not None:
-            ppo._pool = _VectorPool(ppo.budget, n, ppo.env_seed, ppo.cfg["workers"])
+            ppo._pool = _VectorPool(ppo.budget.make_vec_env(n, int(ppo.env_seed), batched=True,
+                                                            workers=ppo.cfg["workers"],
+                                                            autoreset_mode="Disabled", info_terms=False))
         else:
             ppo._pool = _EnvPool(ppo.budget, n)
     return ppo._pool
@@ -183,12 +183,18 @@ def ensure_pool(ppo: Any) -> Any:
 class _EpisodeCollector:
     """One whole-trajectory batch (thesis tasks): ``traj_per_batch`` episodes on the pool's slots, each
     seeded :func:`episode_seed` ``(env_seed, batch, j)`` with its own noise generator; an env whose episode
-    ended takes the next waiting one, or idles (is not stepped) once none is left."""
+    ended takes the next waiting one, or idles (is not stepped) once none is left. ``episodes``: the
+    batch's episode numbers this collector runs (default all ``traj_per_batch``; a Ray rollout actor runs
+    a part, :mod:`algorithms.ppo_rollout_ray`); ``ppo`` is the learner or anything with the attributes read
+    here (``env_seed``, ``act_dim``, ``task.obs_dim``, ``spec.recurrent``, ``net_spec``, ``_np_forward``,
+    ``_split_out``)."""
 
-    def __init__(self, ppo: Any, pool: Any, fixed: np.ndarray | None, b: int, cap: int) -> None:
+    def __init__(self, ppo: Any, pool: Any, fixed: np.ndarray | None, b: int, cap: int,
+                 episodes: list[int] | None = None) -> None:
         self.ppo, self.pool, self.fixed, self.b, self.cap = ppo, pool, fixed, b, cap
-        self.T, S = int(ppo.cfg["traj_per_batch"]), pool.n
-        episodes = iter(range(self.T))
+        mine = list(range(int(ppo.cfg["traj_per_batch"]))) if episodes is None else [int(j) for j in episodes]
+        self.T, S = len(mine), pool.n
+        episodes = iter(mine)
         queue = EpisodeQueue(lambda: next(episodes, None),
                              lambda j: (j, np.random.default_rng([ppo.env_seed, b, j]), None), 1)
         self.slots = Slots(S, queue, NoiseBlocks(S, ppo.act_dim, standard_normal, _NOISE_BLOCK))
@@ -266,7 +272,14 @@ class _EpisodeCollector:
 
 def collect_episodes(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     """Thesis tasks: ``traj_per_batch`` whole episodes, episode-major (module doc). If the step cap is
-    smaller than the number of live envs, the batch ends there, cutting every live episode."""
+    smaller than the number of live envs, the batch ends there, cutting every live episode. A run spread
+    over Ray (``budget.layout.spread``) collects the batches its budget surely pays for on rollout actors,
+    the same rows (:func:`algorithms.ppo_rollout_ray.spread_rows`)."""
+    from algorithms import ppo_rollout_ray
+
+    spread = ppo_rollout_ray.spread_rows(ppo, fixed)   # None: this batch is collected here
+    if spread is not None:
+        return spread
     pool = ppo._ensure_pool()
     cap = ppo._step_cap()
     if cap < min(pool.n, int(ppo.cfg["traj_per_batch"])):

@@ -1,0 +1,294 @@
+"""PPO's whole-trajectory rollouts spread over Ray rollout actors, the learner staying on the run's process.
+
+A thesis batch is ``traj_per_batch`` whole episodes with the policy fixed during the batch; episode ``j``
+of batch ``b`` is a pure function of the weights, sigma and its seed
+(:func:`~algorithms.population_eval.episode_seed` ``(env_seed, b, j)``, its own noise generator
+``default_rng([env_seed, b, j])``, a zero hidden state at its start): which env slot, process or node
+runs it does not matter, and the numpy inference (:func:`algorithms.ppo_rollout.np_forward`) computes
+each row independently of the others. So :class:`RayRollout` sends the flat weights and the batch's
+sigma once per iteration (``ray.put``), hands contiguous ranges of the episodes to ``cores`` actors
+(each running :class:`algorithms.ppo_rollout._EpisodeCollector` on its own vector env), and
+concatenates their rows in episode order: the local collector's rows bit for bit (tests).
+
+Only batches the budget surely pays for are spread: the batch at which the budget (or ``learn``'s
+``until``, or ``max_steps_per_batch``) leaves less than the worst case ``traj_per_batch x horizon`` is
+cut by global lockstep, so it (and anything after it) is collected locally as before. The actors'
+env steps go to the run's meter (``budget.meter.add``) when their rows are back.
+
+An actor lost mid-batch (its node removed: ``RayActorError``) has its episodes re-collected by the
+others, and a replacement actor joins once it has started, as in
+:class:`~algorithms.population_ray.RayPopulationEvaluator`.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import time
+import types
+import weakref
+from typing import Any
+
+import numpy as np
+
+from algorithms.policies import PolicySpec
+
+#: episode ranges per actor and batch: more balance the end of a batch (episodes differ in length),
+#: fewer keep more episodes in each actor's lockstep slots
+CHUNKS_PER_ACTOR = 2
+#: seconds to wait for an actor to start when none is running
+REPLACEMENT_TIMEOUT_S = 60.0
+
+
+class _CountingMeter:
+    """A meter that only counts (no budget to enforce: the driver spreads only batches the budget pays for)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def add(self, n: int) -> None:
+        self.count += int(n)
+
+
+class _ActorPolicy:
+    """What the episode collector reads of the learner, on an actor: the rollout net's numpy weights
+    (loaded per batch), the sigma split of network mode, the seeds' root and the dimensions."""
+
+    def __init__(self, net_spec: PolicySpec, act_dim: int, obs_dim: int, env_seed: int, sigma_mode: str,
+                 log_sigma_bounds: tuple[float, float]) -> None:
+        self.net_spec = self.spec = net_spec
+        self.act_dim, self.env_seed, self.sigma_mode = int(act_dim), int(env_seed), sigma_mode
+        self.task = types.SimpleNamespace(obs_dim=int(obs_dim))
+        self.lo, self.hi = log_sigma_bounds
+        dt = net_spec.np_dtype
+        self._np = {n: np.zeros(shape, dtype=dt) for n, shape in net_spec.shapes()}
+        self._plans: dict[int, Any] = {}   # forward plans by row count, reading self._np in place
+
+    def load(self, flat: np.ndarray) -> None:
+        """The learner's weights (:func:`flat_weights`), copied into the arrays the plans read."""
+        at = 0
+        for n, shape in self.net_spec.shapes():
+            size = int(np.prod(shape))
+            self._np[n][...] = flat[at:at + size].reshape(shape)
+            at += size
+
+    def _np_forward(self, obs: np.ndarray, h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        from algorithms.ppo_rollout import np_forward
+        return np_forward(self, obs, h)
+
+    def _split_out(self, out: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """As :meth:`algorithms.ppo.PPO._split_out` (the same expression, so the same numbers)."""
+        if self.sigma_mode != "network":
+            return out, None
+        lo, hi = self.lo, self.hi
+        mu, u = out[..., : self.act_dim], out[..., self.act_dim:]
+        return mu, lo + (u + 1.0) * 0.5 * (hi - lo)
+
+
+class _RolloutActor:
+    """One Ray rollout actor: vector envs of its body (one per slot count, made once) and a policy copy."""
+
+    def __init__(self, body: Any, horizon: int, policy: _ActorPolicy, slots: int) -> None:
+        self.body, self.horizon, self.policy, self.slots = body, int(horizon), policy, int(slots)
+        self.pools: dict[int, Any] = {}
+        self.meter = _CountingMeter()
+
+    def _pool(self, n: int) -> Any:
+        from algorithms.ppo_rollout import _VectorPool
+        from tasks.vector import make_vector_env
+
+        if n not in self.pools:
+            self.pools[n] = _VectorPool(make_vector_env(self.body, n, self.policy.env_seed, workers=1,
+                                                        meter=self.meter, autoreset_mode="Disabled",
+                                                        horizon=self.horizon, info_terms=False))
+        return self.pools[n]
+
+    def collect(self, weights: tuple, b: int, episodes: list[int]) -> tuple[tuple, int, float]:
+        """Episodes ``episodes`` of batch ``b`` with ``weights`` = (flat weights, fixed sigma or None): their
+        rows (as :meth:`_EpisodeCollector.rows_out`), the env steps taken and the CPU seconds spent."""
+        from algorithms.ppo_rollout import _EpisodeCollector
+
+        cpu0, steps0 = time.process_time(), self.meter.count
+        flat, fixed = weights
+        self.policy.load(flat)
+        pool = self._pool(min(self.slots, len(episodes)))
+        worst = len(episodes) * self.horizon   # the cap never binds: every episode runs to its end
+        c = _EpisodeCollector(self.policy, pool, fixed, int(b), worst, episodes)
+        c.run()
+        return c.rows_out(), self.meter.count - steps0, time.process_time() - cpu0
+
+    def pid(self) -> int:
+        import os
+        return os.getpid()
+
+    def close(self) -> None:
+        for p in self.pools.values():
+            p.close()
+        self.pools = {}
+
+
+def flat_weights(ppo: Any) -> np.ndarray:
+    """The rollout net's numpy weights as one flat vector (``net_spec.shapes()`` order, rollout dtype)."""
+    return np.concatenate([ppo._np[n].reshape(-1) for n, _ in ppo.net_spec.shapes()])
+
+
+def concat_rows(parts: list[tuple]) -> tuple:
+    """Rows of consecutive episode ranges, in episode order, as one batch's rows (episode-major)."""
+    cols = list(zip(*parts))
+    arrays = [np.concatenate(c) for c in cols[:6]]
+    hidden = None if cols[6][0] is None else np.concatenate(cols[6])
+    return (*arrays, hidden, [x for c in cols[7] for x in c], [x for c in cols[8] for x in c])
+
+
+def episode_ranges(T: int, n: int) -> list[list[int]]:
+    """Episodes 0..T-1 cut into at most ``n`` contiguous ranges of near-equal size."""
+    n = max(1, min(int(n), int(T)))
+    cuts = [T * k // n for k in range(n + 1)]
+    return [list(range(a, z)) for a, z in zip(cuts[:-1], cuts[1:])]
+
+
+class RayRollout:
+    """PPO's rollout actors (module doc); :meth:`collect` gives one batch's rows. Use as a context manager
+    or call :meth:`close`. Needs a running Ray instance (``ray.init``, as the harness's Ray backend)."""
+
+    def __init__(self, body: Any, horizon: int, policy: _ActorPolicy, actors: int, slots: int,
+                 cpus_per_actor: float = 1.0) -> None:
+        import ray
+
+        if int(actors) < 1:
+            raise ValueError(f"actors={actors!r} must be >= 1")
+        if not ray.is_initialized():
+            raise RuntimeError("RayRollout needs a running Ray instance (ray.init)")
+        self._ray, self.horizon, self.n_actors = ray, int(horizon), int(actors)
+        self._args = (body, int(horizon), policy, int(slots))
+        self._cls = ray.remote(num_cpus=cpus_per_actor, max_restarts=0)(_RolloutActor)
+        self.actors: list[Any] = []
+        self._pending: dict[Any, Any] = {}   # actors not yet started: their first call -> actor
+        for _ in range(self.n_actors):
+            self._request()
+        self.lost = 0   # actors lost so far (their episodes were re-collected elsewhere)
+        self.broadcast_s = self.gather_s = self.cpu_s = 0.0   # sums over the batches (measurements)
+        self.batches = 0
+
+    def _request(self) -> None:
+        """Ask the cluster for one more actor; it joins once it has started."""
+        actor = self._cls.remote(*self._args)
+        self._pending[actor.pid.remote()] = actor
+
+    def collect(self, flat: np.ndarray, fixed: np.ndarray | None, b: int, T: int) -> tuple[tuple, int]:
+        """Batch ``b``'s ``T`` episodes with these weights and sigma: (rows in episode order, env steps)."""
+        t0 = time.perf_counter()
+        ref = self._ray.put((np.asarray(flat), fixed))
+        self.broadcast_s += time.perf_counter() - t0
+        queue = collections.deque(episode_ranges(T, CHUNKS_PER_ACTOR * self.n_actors))
+        parts: dict[int, tuple] = {}
+        steps = self._drain(queue, ref, int(b), parts)
+        self.batches += 1
+        return concat_rows([parts[k] for k in sorted(parts)]), steps
+
+    def _drain(self, queue: collections.deque, ref: Any, b: int, parts: dict) -> int:
+        """Hand episode ranges to idle actors until every range is back; a lost actor's range is queued again."""
+        inflight: dict[Any, tuple[Any, list[int]]] = {}
+        idle = collections.deque(self.actors) if self.actors else collections.deque(self._wait_for_replacement())
+        steps = 0
+        while queue or inflight:
+            idle.extend(self._arrived())
+            while queue and idle:
+                actor, eps = idle.popleft(), queue.popleft()
+                inflight[actor.collect.remote(ref, b, eps)] = (actor, eps)
+            if not inflight:
+                idle.extend(self._wait_for_replacement())
+                continue
+            (done,), _ = self._ray.wait(list(inflight), num_returns=1)
+            actor, eps = inflight.pop(done)
+            t0 = time.perf_counter()
+            try:
+                rows, n, cpu = self._ray.get(done)
+            except self._ray.exceptions.RayActorError:
+                queue.appendleft(eps)   # re-collected elsewhere: the same episodes give the same rows
+                self._lose(actor)
+                continue
+            self.gather_s += time.perf_counter() - t0
+            parts[eps[0]] = rows
+            steps += int(n)
+            self.cpu_s += cpu
+            idle.append(actor)
+        return steps
+
+    def _lose(self, actor: Any) -> None:
+        """Forget a lost actor and request a replacement (it joins once it answers)."""
+        self.lost += 1
+        self.actors = [a for a in self.actors if a is not actor]
+        self._request()
+
+    def _arrived(self) -> list:
+        """Actors that have started since the last look."""
+        if not self._pending:
+            return []
+        ready, _ = self._ray.wait(list(self._pending), num_returns=len(self._pending), timeout=0)
+        out = [self._pending.pop(r) for r in ready]
+        self.actors.extend(out)
+        return out
+
+    def _wait_for_replacement(self) -> list:
+        """No actor is running (none started yet, or every one was lost): wait for one to start."""
+        ready, _ = self._ray.wait(list(self._pending), num_returns=1, timeout=REPLACEMENT_TIMEOUT_S)
+        if not ready:
+            raise RuntimeError(f"PPO rollouts: no Ray actor started within {REPLACEMENT_TIMEOUT_S:.0f} s "
+                               f"({self.lost} lost so far); does the cluster have a free CPU?")
+        return self._arrived()
+
+    def close(self) -> None:
+        if not self._ray.is_initialized():
+            return
+        for a in self.actors + list(self._pending.values()):
+            self._ray.kill(a)
+        self.actors, self._pending = [], {}
+
+    def __enter__(self) -> "RayRollout":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def actor_policy(ppo: Any) -> _ActorPolicy:
+    """The learner's rollout side as an actor holds it (weights zero until the first batch loads them)."""
+    bounds = (math.log(ppo.cfg["sigma_min"]), math.log(ppo.cfg["sigma_max"]))
+    return _ActorPolicy(ppo.net_spec, ppo.act_dim, int(ppo.task.obs_dim), ppo.env_seed, ppo.sigma_mode, bounds)
+
+
+def make_rollout(ppo: Any, actors: int) -> RayRollout | None:
+    """Rollout actors for this learner's thesis task (its env factory's body and horizon, as the local
+    vector env), or None where the task has no Body (then its batches stay local)."""
+    from tasks.vector import body_of_env
+
+    factory = ppo.budget._env_factory
+    if factory is None:
+        return None
+    probe = factory(ppo.env_seed)
+    found = body_of_env(probe)
+    probe.close()
+    if found is None:
+        return None
+    body, horizon = found
+    return RayRollout(body, horizon, actor_policy(ppo), actors, slots=ppo.n_envs)
+
+
+def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
+    """A thesis batch's rows from the rollout actors when the run is spread over Ray and the step cap
+    pays for the batch's worst case (module doc); None: collect it locally. The actors' env steps are
+    added to the run's meter."""
+    if not (ppo.budget.layout.spread and ppo.episodic and ppo.rollout_envs == "vector"):
+        return None
+    if not hasattr(ppo, "_ray_rollout"):
+        ppo._ray_rollout = make_rollout(ppo, int(ppo.budget.layout.cores))
+        if ppo._ray_rollout is not None:
+            weakref.finalize(ppo, ppo._ray_rollout.close)   # the actors end with the learner
+    rr, T = ppo._ray_rollout, int(ppo.cfg["traj_per_batch"])
+    if rr is None or ppo._step_cap() < T * rr.horizon:
+        return None
+    b = ppo.n_batches
+    ppo.n_batches += 1
+    rows, steps = rr.collect(flat_weights(ppo), fixed, b, T)
+    ppo.budget.meter.add(steps)
+    return rows
