@@ -63,6 +63,12 @@ class _ActorPolicy:
         self._np = {n: np.zeros(shape, dtype=dt) for n, shape in net_spec.shapes()}
         self._plans: dict[int, Any] = {}   # forward plans by row count, reading self._np in place
 
+    def __setstate__(self, state: dict) -> None:
+        """Unpickled on an actor: own, writable weight arrays (Ray's zero-copy arrays are read-only)."""
+        self.__dict__.update(state)
+        self._np = {n: np.array(v) for n, v in self._np.items()}
+        self._plans = {}
+
     def load(self, flat: np.ndarray) -> None:
         """The learner's weights (:func:`flat_weights`), copied into the arrays the plans read."""
         at = 0
@@ -291,4 +297,6 @@ def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     ppo.n_batches += 1
     rows, steps = rr.collect(flat_weights(ppo), fixed, b, T)
     ppo.budget.meter.add(steps)
+    done = ppo.log.meta.get("ppo_rollout", {}).get("spread_batches", 0) + 1
+    ppo.log.meta["ppo_rollout"] = {"actors": rr.n_actors, "spread_batches": done, "lost_actors": rr.lost}
     return rows

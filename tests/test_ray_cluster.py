@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 ray = pytest.importorskip("ray")
-from ray.cluster_utils import Cluster  # noqa: E402
 
 from algorithms.policies import PolicySpec  # noqa: E402
 from algorithms.population_eval import PopulationEvaluator, episode_seed  # noqa: E402
@@ -31,30 +30,6 @@ TASK = "thesis/walker2d"
 
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """A head and two worker nodes of one CPU each; their workers import this checkout (tests.plugins)
-    and see the resumable test method's marker file."""
-    mark = tmp_path_factory.mktemp("ray-mark") / "mark"
-    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "LOCOBENCH_TEST_MARK")}
-    os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([saved["PYTHONPATH"]] if saved["PYTHONPATH"] else []))
-    os.environ["LOCOBENCH_TEST_MARK"] = str(mark)
-    c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
-    workers = [c.add_node(num_cpus=1) for _ in range(2)]
-    ray.init(address=c.address, log_to_driver=False)
-    c.wait_for_nodes()
-    try:
-        yield c, workers, mark
-    finally:
-        ray.shutdown()
-        c.shutdown()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _population(p: int, episodes: int, generation: int):
