@@ -35,9 +35,10 @@ from bench.run.plan import RateTable, RateTableError, fmt_duration
 LAYOUT = Path(__file__).resolve().parents[1] / "experiments" / "layout.json"
 
 #: the parts of a run the harness spreads over a run's cores today, per method
-SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",), "hybrid": ("EA phase",)}
+SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",), "hybrid": ("EA phase",),
+                                       "ppo": ("whole-trajectory rollouts",)}
 #: parts that would move the floor once spread (named in the plan when they are the critical path)
-NOT_YET: dict[str, str] = {"ppo": "PPO's rollouts over actors (the learner stays serial)",
+NOT_YET: dict[str, str] = {"ppo": "nothing more: the learner is serial (a faster learner, or fewer iterations)",
                            "hybrid": "the hybrid's candidates as parallel tasks, and their PPO rollouts",
                            "sb3_ppo": "SB3's own rollouts (SubprocVecEnv) -- its learner stays serial",
                            "sb3_sac": "nothing: SAC updates after every step (serial by design)",
@@ -118,9 +119,27 @@ class RunModel:
 
 
 def _ppo_sync(task: Any, cfg: dict, steps: int, iterations: int, lay: LayoutTable) -> float:
+    """One PPO iteration's round trip: the weights out to every actor, the batch's rows back."""
     per_iter = steps / max(1, iterations)
-    row = (int(task.obs_dim) + int(task.act_dim) + 4) * 8   # obs, action, reward, value, flags as float64
-    return lay.rtt_s + per_iter * row / lay.bandwidth_bytes_s
+    # rows back: obs, next obs, action, reward, flags as float64 (algorithms.ppo_rollout_ray.concat_rows)
+    row = (2 * int(task.obs_dim) + int(task.act_dim) + 3) * 8
+    actors = int(cfg.get("traj_per_batch", 32))
+    weights = actors * 8.0 * _n_params(task.name)
+    return lay.rtt_s + (per_iter * row + weights) / lay.bandwidth_bytes_s
+
+
+def _ppo_model(base: dict, task: Any, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
+    """A thesis PPO run: its rollouts over up to ``traj_per_batch`` actors (:data:`SPREADS`), the learner
+    serial (its measured share); one synchronisation per iteration (``max_iterations``, else the fewest
+    the budget allows: every episode at the horizon). Reference tasks and unmeasured ones stay serial."""
+    share = lay.ppo_learner_share.get(base["task"])
+    if share is None or getattr(task, "kind", None) != "thesis":
+        return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
+    cap = max(1, int(cfg.get("traj_per_batch", 32)))
+    iterations = cfg.get("max_iterations") or steps / (cap * max(1, int(task.horizon)))
+    iterations = min(float(iterations), steps / cap)
+    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=iterations,
+                    sync_s=_ppo_sync(task, cfg, steps, int(iterations), lay))
 
 
 def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
@@ -138,10 +157,9 @@ def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
         return _ea_model(base, spec.task, cfg, steps, single, lay)
     if spec.method == "hybrid":
         return _hybrid_model(base, spec, get_task(spec.task), cfg, steps, single, rates, lay)
-    later = None
-    if spec.method == "ppo" and spec.task in lay.ppo_learner_share:
-        later = _spread_ppo(single, lay.ppo_learner_share[spec.task], int(cfg.get("traj_per_batch", 32)))
-    return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0, later_floor_s=later)
+    if spec.method == "ppo":
+        return _ppo_model(base, get_task(spec.task), cfg, steps, single, lay)
+    return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0)
 
 
 def _spread_ppo(seconds: float, learner_share: float, actors: int) -> float:
