@@ -120,7 +120,7 @@ class _RolloutActor:
         worst = len(episodes) * self.horizon   # the cap never binds: every episode runs to its end
         c = _EpisodeCollector(self.policy, pool, fixed, int(b), worst, episodes)
         c.run()
-        return c.rows_out(), self.meter.count - steps0, time.process_time() - cpu0
+        return pack_rows(c.rows_out()), self.meter.count - steps0, time.process_time() - cpu0
 
     def pid(self) -> int:
         import os
@@ -137,9 +137,27 @@ def flat_weights(ppo: Any) -> np.ndarray:
     return np.concatenate([ppo._np[n].reshape(-1) for n, _ in ppo.net_spec.shapes()])
 
 
+def pack_rows(rows: tuple) -> tuple:
+    """The rows to send back, without the next observations that the next row repeats: within an
+    episode ``next_obs[t]`` is ``obs[t + 1]`` (the same array in the collector), so only the rows that
+    end a segment keep theirs (about half the bytes back)."""
+    obs, act, rew, nobs, term, ends, *rest = rows
+    return (obs, act, rew, nobs[ends], term, ends, *rest)
+
+
+def unpack_rows(packed: tuple) -> tuple:
+    """:func:`pack_rows` undone: the collector's rows."""
+    obs, act, rew, end_nobs, term, ends, *rest = packed
+    nobs = np.empty(obs.shape, dtype=end_nobs.dtype)
+    nobs[:-1] = obs[1:]
+    nobs[ends] = end_nobs
+    return (obs, act, rew, nobs, term, ends, *rest)
+
+
 def concat_rows(parts: list[tuple]) -> tuple:
-    """Rows of consecutive episode ranges, in episode order, as one batch's rows (episode-major)."""
-    cols = list(zip(*parts))
+    """Packed rows (:func:`pack_rows`) of consecutive episode ranges, in episode order, as one batch's
+    rows (episode-major)."""
+    cols = list(zip(*[unpack_rows(p) for p in parts]))
     arrays = [np.concatenate(c) for c in cols[:6]]
     hidden = None if cols[6][0] is None else np.concatenate(cols[6])
     return (*arrays, hidden, [x for c in cols[7] for x in c], [x for c in cols[8] for x in c])

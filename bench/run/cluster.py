@@ -121,8 +121,9 @@ class RunModel:
 def _ppo_sync(task: Any, cfg: dict, steps: int, iterations: int, lay: LayoutTable) -> float:
     """One PPO iteration's round trip: the weights out to every actor, the batch's rows back."""
     per_iter = steps / max(1, iterations)
-    # rows back: obs, next obs, action, reward, flags as float64 (algorithms.ppo_rollout_ray.concat_rows)
-    row = (2 * int(task.obs_dim) + int(task.act_dim) + 3) * 8
+    # rows back: obs, action, reward, flags as float64 (the next obs only at episode ends:
+    # algorithms.ppo_rollout_ray.pack_rows)
+    row = (int(task.obs_dim) + int(task.act_dim) + 3) * 8
     actors = int(cfg.get("traj_per_batch", 32))
     weights = actors * 8.0 * _n_params(task.name)
     return lay.rtt_s + (per_iter * row + weights) / lay.bandwidth_bytes_s
