@@ -126,6 +126,10 @@ class _RolloutActor:
         import os
         return os.getpid()
 
+    def receive(self, weights: tuple) -> int:
+        """The weights' bytes (a probe: the broadcast's cost is this call's round trip)."""
+        return int(weights[0].nbytes)
+
     def close(self) -> None:
         for p in self.pools.values():
             p.close()
@@ -318,3 +322,57 @@ def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     done = ppo.log.meta.get("ppo_rollout", {}).get("spread_batches", 0) + 1
     ppo.log.meta["ppo_rollout"] = {"actors": rr.n_actors, "spread_batches": done, "lost_actors": rr.lost}
     return rows
+
+
+#: batches each side of :func:`measure_rollout_actors` times (after one warm-up batch)
+MEASURE_BATCHES = 3
+
+
+def _time_batches(collect: Any, n: int) -> tuple[float, int]:
+    """Seconds and env steps of ``n`` calls of ``collect()`` (each returning its env steps)."""
+    t0, steps = time.perf_counter(), 0
+    for _ in range(n):
+        steps += collect()
+    return time.perf_counter() - t0, steps
+
+
+def measure_rollout_actors(task: str, actors: int, batches: int = MEASURE_BATCHES) -> dict:
+    """Whole-trajectory batches of ``task``'s PPO (default config, initial weights) collected locally
+    and on ``actors`` rollout actors of the running Ray instance: the rates (env steps/s), their ratio,
+    and per iteration the broadcast's cost (weights out to every actor, a round trip) and the gather's
+    (the rows' transfer back, summed over the batch's episode ranges). For ``locobench perf``."""
+    from algorithms.base import Budget, RunLog
+    from algorithms.ppo import PPO
+    from algorithms import ppo_rollout
+    from algorithms.torch_private import torch_scope
+    from tasks.registry import get_task
+
+    spec = get_task(task)
+    b = Budget(env_steps=10**12).bind(lambda s: spec.make_env(s))
+    with torch_scope(threads=1, seed=0):
+        ppo = PPO(spec, b, 0, None, RunLog(b))
+    T, fixed = int(ppo.cfg["traj_per_batch"]), ppo._fixed_sigma(None)
+
+    def local() -> int:
+        return len(ppo_rollout.collect_episodes(ppo, fixed)[0])
+
+    local()   # the envs made, the plans built
+    local_s, local_steps = _time_batches(local, batches)
+    with make_rollout(ppo, actors) as rr:
+        flat = flat_weights(ppo)
+        spread = lambda: rr.collect(flat, fixed, 0, T)[1]   # noqa: E731
+        spread()   # the actors started, their envs made
+        gather0, n0 = rr.gather_s, rr.batches
+        spread_s, spread_steps = _time_batches(spread, batches)
+        gather = (rr.gather_s - gather0) / (rr.batches - n0)
+        t0 = time.perf_counter()
+        for _ in range(batches):
+            ref = rr._ray.put((flat, fixed))
+            rr._ray.get([a.receive.remote(ref) for a in rr.actors])
+        broadcast = (time.perf_counter() - t0) / batches
+        lost = rr.lost
+    ppo.close()
+    local_rate, spread_rate = local_steps / local_s, spread_steps / spread_s
+    return {"task": task, "actors": int(actors), "traj_per_batch": T, "batch_steps": spread_steps / batches,
+            "local_steps_per_s": local_rate, "spread_steps_per_s": spread_rate, "ratio": spread_rate / local_rate,
+            "broadcast_s": broadcast, "gather_s": gather, "weights_bytes": int(flat.nbytes), "lost_actors": lost}

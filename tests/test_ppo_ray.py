@@ -119,6 +119,13 @@ def test_the_last_batches_the_budget_may_cut_are_collected_locally(cluster):
     ppo.close()
 
 
+def test_measure_rollout_actors_reports_rates_and_communication(cluster):
+    got = ppo_rollout_ray.measure_rollout_actors(TASK, 2, batches=1)
+    assert got["actors"] == 2 and got["lost_actors"] == 0 and got["batch_steps"] > 0
+    assert got["ratio"] == pytest.approx(got["spread_steps_per_s"] / got["local_steps_per_s"])
+    assert got["broadcast_s"] > 0 and got["gather_s"] > 0 and got["weights_bytes"] > 0
+
+
 @pytest.mark.slow
 def test_a_node_removed_mid_run_changes_no_rows(cluster):
     """Batches on three actors (one per node); a worker node is removed during them. The lost actor's
