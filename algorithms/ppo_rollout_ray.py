@@ -12,8 +12,9 @@ concatenates their rows in episode order: the local collector's rows bit for bit
 
 Only batches the budget surely pays for are spread: the batch at which the budget (or ``learn``'s
 ``until``, or ``max_steps_per_batch``) leaves less than the worst case ``traj_per_batch x horizon`` is
-cut by global lockstep, so it (and anything after it) is collected locally as before. The actors'
-env steps go to the run's meter (``budget.meter.add``) when their rows are back.
+cut by global lockstep, so it (and anything after it) is collected locally as before; so is a batch
+that finds no actor running yet (the first, while they start, or on a cluster without a free CPU).
+The actors' env steps go to the run's meter (``budget.meter.add``) when their rows are back.
 
 An actor lost mid-batch (its node removed: ``RayActorError``) has its episodes re-collected by the
 others, and a replacement actor joins once it has started, as in
@@ -37,6 +38,8 @@ from algorithms.policies import PolicySpec
 CHUNKS_PER_ACTOR = 2
 #: seconds to wait for an actor to start when none is running
 REPLACEMENT_TIMEOUT_S = 60.0
+#: seconds the first batch waits for an actor to start before it is collected locally
+FIRST_ACTOR_WAIT_S = 30.0
 
 
 class _CountingMeter:
@@ -196,11 +199,21 @@ class RayRollout:
         self.lost = 0   # actors lost so far (their episodes were re-collected elsewhere)
         self.broadcast_s = self.gather_s = self.cpu_s = 0.0   # sums over the batches (measurements)
         self.batches = 0
+        self._waited = False   # ready() has waited for the first actor
 
     def _request(self) -> None:
         """Ask the cluster for one more actor; it joins once it has started."""
         actor = self._cls.remote(*self._args)
         self._pending[actor.pid.remote()] = actor
+
+    def ready(self) -> bool:
+        """Whether an actor is running. The first time, waits up to :data:`FIRST_ACTOR_WAIT_S` for one to
+        start; later, a cluster without room for any (all lost, none replaced yet) makes the caller
+        collect the batch itself rather than wait (the numbers are the same)."""
+        if not self.actors and self._pending and not self._waited:
+            self._waited = True
+            self._ray.wait(list(self._pending), num_returns=1, timeout=FIRST_ACTOR_WAIT_S)
+        return bool(self.actors or self._arrived())
 
     def collect(self, flat: np.ndarray, fixed: np.ndarray | None, b: int, T: int) -> tuple[tuple, int]:
         """Batch ``b``'s ``T`` episodes with these weights and sigma: (rows in episode order, env steps)."""
@@ -313,7 +326,7 @@ def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
         if ppo._ray_rollout is not None:
             weakref.finalize(ppo, ppo._ray_rollout.close)   # the actors end with the learner
     rr, T = ppo._ray_rollout, int(ppo.cfg["traj_per_batch"])
-    if rr is None or ppo._step_cap() < T * rr.horizon:
+    if rr is None or ppo._step_cap() < T * rr.horizon or not rr.ready():
         return None
     b = ppo.n_batches
     ppo.n_batches += 1
