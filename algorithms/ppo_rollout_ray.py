@@ -315,18 +315,34 @@ def make_rollout(ppo: Any, actors: int) -> RayRollout | None:
     return RayRollout(body, horizon, actor_policy(ppo), actors, slots=ppo.n_envs)
 
 
+def close(ppo: Any) -> None:
+    """End this learner's rollout actors, if any (a later spread batch would start new ones). Also run
+    when the learner is garbage-collected; :meth:`algorithms.ppo.PPO.close` may call it to end them at once."""
+    rr = getattr(ppo, "_ray_rollout", None)
+    if rr is not None:
+        rr.close()
+    if hasattr(ppo, "_ray_rollout"):
+        del ppo._ray_rollout
+
+
 def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     """A thesis batch's rows from the rollout actors when the run is spread over Ray and the step cap
     pays for the batch's worst case (module doc); None: collect it locally. The actors' env steps are
     added to the run's meter."""
     if not (ppo.budget.layout.spread and ppo.episodic and ppo.rollout_envs == "vector"):
         return None
+    T = int(ppo.cfg["traj_per_batch"])
     if not hasattr(ppo, "_ray_rollout"):
+        if ppo._step_cap() < T * int(getattr(ppo.task, "horizon", 0) or 0):
+            return None   # the task's horizon (>= the env's) already says this batch is local: no actors yet
         ppo._ray_rollout = make_rollout(ppo, int(ppo.budget.layout.cores))
         if ppo._ray_rollout is not None:
             weakref.finalize(ppo, ppo._ray_rollout.close)   # the actors end with the learner
-    rr, T = ppo._ray_rollout, int(ppo.cfg["traj_per_batch"])
-    if rr is None or ppo._step_cap() < T * rr.horizon or not rr.ready():
+    rr = ppo._ray_rollout
+    if rr is not None and ppo._step_cap() < T * rr.horizon:
+        close(ppo)   # the budget's last batches are local: the actors' CPUs go back to the cluster now
+        return None
+    if rr is None or not rr.ready():
         return None
     b = ppo.n_batches
     ppo.n_batches += 1

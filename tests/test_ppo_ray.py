@@ -35,8 +35,8 @@ def _assert_same_rows(got: tuple, want: tuple) -> None:
 
 
 def test_rollout_inference_does_not_depend_on_the_rows_grouped_with_it():
-    """np_forward on 7 rows equals each row alone and any subset of them, bit for bit (FFNN and RNN)."""
-    for cfg in ({}, {"policy": "rnn"}):
+    """np_forward on 7 rows equals each row alone and any subset of them, bit for bit (FFNN, RNN, float64)."""
+    for cfg in ({}, {"policy": "rnn"}, {"dtype": "float64"}):
         with torch_scope(threads=1, seed=0):
             ppo = _ppo(cfg)
         rng = np.random.default_rng(1)
@@ -111,12 +111,21 @@ def test_a_ppo_run_spread_over_the_cluster_gives_the_local_record(cluster, tmp_p
 
 
 def test_the_last_batches_the_budget_may_cut_are_collected_locally(cluster):
-    """A budget smaller than one batch's worst case (traj_per_batch x horizon): nothing is spread."""
+    """Batches spread while the budget pays for their worst case (traj_per_batch x horizon), then local
+    (the actors ended): the same rows as a local learner's."""
+    T, horizon = 6, get_task(TASK).horizon
     with torch_scope(threads=1, seed=0):
-        ppo = _ppo({}, Layout("ray", 2), steps=6 * 2000 - 1)
-    assert ppo_rollout.collect_episodes(ppo, ppo._fixed_sigma(None)) is not None
-    assert ppo._ray_rollout is not None and ppo._ray_rollout.batches == 0 and ppo._pool is not None
-    ppo.close()
+        steps = T * horizon + 1   # the first batch is spread, the next ones local
+        spread, local = _ppo({}, Layout("ray", 2), steps=steps), _ppo({}, steps=steps)
+    where = []
+    for _ in range(3):
+        got = ppo_rollout.collect_episodes(spread, spread._fixed_sigma(None))
+        _assert_same_rows(got, ppo_rollout.collect_episodes(local, local._fixed_sigma(None)))
+        where.append(spread.log.meta.get("ppo_rollout", {}).get("spread_batches", 0))
+    assert where == [1, 1, 1] and not hasattr(spread, "_ray_rollout") and spread._pool is not None
+    assert spread.budget.meter.count == local.budget.meter.count
+    spread.close()
+    local.close()
 
 
 def test_measure_rollout_actors_reports_rates_and_communication(cluster):
