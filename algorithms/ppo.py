@@ -406,6 +406,10 @@ class PPO:
         self._sync_numpy()
 
     def close(self) -> None:
+        """Close the rollout envs and end the rollout actors of a spread run, if any."""
+        from algorithms import ppo_rollout_ray
+
+        ppo_rollout_ray.close(self)
         for name in ("venv", "_pool"):
             env = getattr(self, name)
             if env is not None:

@@ -76,7 +76,8 @@ def measure(method: str, nodes: int) -> dict[str, Any]:
         provs = [json.loads((rd / "provenance.json").read_text()) for rd in rds]
         same = fingerprint(rds[0]) == fingerprint(rds[1])
     steps = int(provs[0]["env_steps"])
-    return {"method": method, "task": "thesis/walker2d", "nodes": nodes, "env_steps": steps,
+    model = _model_seconds(exp, nodes)
+    return {"model_spread_wall_s": round(model, 2), "model_over_measured": round(model / provs[1]["wall_s"], 3),"method": method, "task": "thesis/walker2d", "nodes": nodes, "env_steps": steps,
             "local_wall_s": round(provs[0]["wall_s"], 2), "spread_wall_s": round(provs[1]["wall_s"], 2),
             "local_steps_per_s": round(steps / provs[0]["wall_s"], 1),
             "spread_steps_per_s": round(steps / provs[1]["wall_s"], 1),
@@ -84,6 +85,15 @@ def measure(method: str, nodes: int) -> dict[str, Any]:
             "matrix_wall_s": {"local": round(local_s, 1), "ray": round(spread_s, 1)},
             "checkpoint": provs[1].get("checkpoint"), "generations": provs[1].get("method", {}).get("generations"),
             "population_eval_s": provs[1].get("method", {}).get("population_eval_s"), **net}
+
+
+def _model_seconds(exp: Path, cores: int) -> float:
+    """The cluster planner's time for the spread run (bench.run.cluster, committed rate and layout tables)."""
+    from bench.run import cluster, plan, runner
+
+    (spec,) = runner.expand(exp, "smoke")
+    m = cluster.model_run(spec, plan.load_rates(), cluster.load_layout())
+    return m.seconds(cores)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -97,6 +107,8 @@ def main(args: argparse.Namespace) -> int:
           f"records identical: {out['records_identical']}")
     print(f"checkpoints: {ck.get('checkpoints_saved')} saved, {ck.get('checkpoint_save_s')} s in all, "
           f"{ck.get('checkpoint_bytes')} bytes each (last)")
+    print(f"planner's model for the spread run: {out['model_spread_wall_s']} s ({out['model_over_measured']} x the "
+          "measured time)")
     print(f"cluster: round trip {out['rtt_s'] * 1e3:.2f} ms, bandwidth {out['bandwidth_bytes_s'] / 1e6:.0f} MB/s, "
           f"actor start {out['actor_start_s']} s")
     return 0 if out["records_identical"] else 1
