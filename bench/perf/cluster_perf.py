@@ -75,8 +75,8 @@ def measure(method: str, nodes: int) -> dict[str, Any]:
         rds = [store.run_dir(work / r, exp.stem, "smoke", rid) for r in ("local", "ray")]
         provs = [json.loads((rd / "provenance.json").read_text()) for rd in rds]
         same = fingerprint(rds[0]) == fingerprint(rds[1])
+        model = _model_seconds(exp, nodes)
     steps = int(provs[0]["env_steps"])
-    model = _model_seconds(exp, nodes)
     return {"model_spread_wall_s": round(model, 2), "model_over_measured": round(model / provs[1]["wall_s"], 3),"method": method, "task": "thesis/walker2d", "nodes": nodes, "env_steps": steps,
             "local_wall_s": round(provs[0]["wall_s"], 2), "spread_wall_s": round(provs[1]["wall_s"], 2),
             "local_steps_per_s": round(steps / provs[0]["wall_s"], 1),
