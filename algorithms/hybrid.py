@@ -278,10 +278,12 @@ class _Candidates:
             learner.close()
         return policy, handoff
 
-    def run(self, c: Candidate) -> tuple[NetworkPolicy, float]:
-        """Candidate ``c`` from hand-off to final validation; its row logged; (policy, final validation)."""
+    def run(self, c: Candidate, alloc: int | None = None) -> tuple[NetworkPolicy, float]:
+        """Candidate ``c`` from hand-off to final validation; its row logged; (policy, final validation).
+        ``alloc``: its PPO budget when the caller knows it (a parallel task, :mod:`algorithms.hybrid_ray`);
+        None: :meth:`allocation` at the hand-off."""
         handoff_val = self.validation(NetworkPolicy(self.spec, c.flat), c, "handoff")
-        alloc = self.allocation(c)
+        alloc = self.allocation(c) if alloc is None else int(alloc)
         start = int(self.budget.meter.count)
         policy, handoff = self.train(c, start, alloc)
         curve, tags = f"candidate-{c.index}", {"niche_id": c.niche_id}
@@ -304,10 +306,39 @@ def _ea_phase(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: Run
     return ea_mod.run_ea(task, _sub_budget(budget, int(budget.meter.count) + p.ea_steps), seed, ea_cfg, log)
 
 
+def candidates_in_parallel(run: _Candidates, ea_start: int) -> bool:
+    """True when the candidates may run as parallel tasks (:mod:`algorithms.hybrid_ray`) to the serial
+    path's numbers: the run spreads (``budget.layout.spread``); ``candidate_budget`` 'each' with an EA phase
+    that used at most its cap S - R, so every candidate's :meth:`_Candidates.allocation` is exactly P
+    whatever the others' validation episodes cost (each candidate's steps are at most 2 x
+    ``validation_one`` + P, and the run's rest covers that for all of them); no wall-clock limit (it
+    would cut a task where the serial run is not cut); and a validation's worst case of at least PPO's
+    ``n_envs`` steps, so the run's limit never closes the meter of a candidate's vector env (the
+    rest of the budget is never below that during a candidate's PPO)."""
+    b, p = run.budget, run.plan
+    return bool(b.layout.spread and p.candidate_budget == "each" and b.wall_s is None
+                and run.ea_used - ea_start <= p.ea_steps
+                and p.validation_one >= int(run.cfg["ppo"]["n_envs"] or run.cfg["ppo"]["traj_per_batch"]))
+
+
+def _candidate_results(run: _Candidates, cands: list[Candidate], ea_start: int) -> Iterator[tuple[NetworkPolicy, float]]:
+    """Each candidate's (policy, final validation), in candidate order, each one's rows already in the run's
+    log and meter when it is yielded: as Ray tasks replayed in order when :func:`candidates_in_parallel`,
+    else one after another on the run's budget."""
+    if candidates_in_parallel(run, ea_start):
+        from algorithms import hybrid_ray
+
+        yield from hybrid_ray.run_candidates(run, cands, int(run.budget.layout.cores))
+        return
+    for c in cands:
+        yield run.run(c)
+
+
 def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> tuple[NetworkPolicy, list[dict]]:
     """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows."""
     cfg = resolve_config(task, config)
     p = plan(task, cfg, int(budget.env_steps), int(budget.eval_every))  # before any compute
+    ea_start = int(budget.meter.count)
     ea_res = _ea_phase(task, budget, seed, cfg, p, log)
     # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
     cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
@@ -315,8 +346,7 @@ def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: R
                       validation_seeds(int(seed), int(cfg["validation_episodes"])))
     best_policy: NetworkPolicy = ea_res.policy
     best_val, best_k = -np.inf, None
-    for c in cands:
-        policy, final_val = run.run(c)
+    for c, (policy, final_val) in zip(cands, _candidate_results(run, cands, ea_start)):
         if final_val > best_val:  # the choice sees validation returns only, never the harness's evaluation
             best_val, best_policy, best_k = final_val, policy, c.index
         log.evaluate(best_policy, curve="main", phase=f"after-candidate-{c.index}")
