@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import pickle
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -120,12 +120,51 @@ class Checkpoint:
         self.resumed_at = int(budget.meter.count)
         return blob["method"]
 
+    def scoped(self, name: str, restored: Mapping[str, Any] | None = None,
+               also: Mapping[str, Any] | None = None) -> "ScopedCheckpoint":
+        """A view of this checkpoint for a part of a method that restores and offers its own state, as
+        ``run_ea`` does inside the hybrid's EA phase: the view's :meth:`~ScopedCheckpoint.offer` saves
+        ``{**also, name: state()}`` as the method state; its :meth:`~ScopedCheckpoint.restore` gives
+        ``restored[name]`` -- the method state of the one :meth:`restore` its owner made at the run's start,
+        which restored the run's harness state -- once, then None."""
+        return ScopedCheckpoint(self, name, None if restored is None else restored.get(name), also)
+
     def summary(self) -> dict[str, Any]:
         """What the run's provenance records about its checkpoints."""
         return {"checkpoint_every": self.every, "checkpoints_saved": self.saves,
                 "checkpoint_save_s": round(self.save_s, 4) if math.isfinite(self.save_s) else None,
                 "checkpoint_bytes": self.last_bytes,
                 "resumed_at_env_steps": self.resumed_at}
+
+
+class ScopedCheckpoint:
+    """One part's view of a run's :class:`Checkpoint` (:meth:`Checkpoint.scoped`): the part's state is
+    stored as ``{name: state}`` next to its owner's ``also`` in the one checkpoint of the run."""
+
+    def __init__(self, parent: Checkpoint, name: str, state: Any, also: Mapping[str, Any] | None) -> None:
+        self.parent, self.name, self._state, self.also = parent, str(name), state, dict(also or {})
+
+    @property
+    def enabled(self) -> bool:
+        return self.parent.enabled
+
+    def due(self) -> bool:
+        return self.parent.due()
+
+    def restore(self) -> Any | None:
+        """The part's restored state (the owner's restore already set the harness state), once."""
+        state, self._state = self._state, None
+        return state
+
+    def offer(self, state: Callable[[], Any]) -> bool:
+        """At the part's boundary: save ``{**also, name: state()}`` if a save is due."""
+        return self.parent.offer(lambda: {**self.also, self.name: state()})
+
+    def save(self, method_state: Any) -> None:
+        self.parent.save({**self.also, self.name: method_state})
+
+    def summary(self) -> dict[str, Any]:
+        return self.parent.summary()
 
 
 def _read_file(path: Path) -> bytes | None:

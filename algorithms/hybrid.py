@@ -300,10 +300,56 @@ class _Candidates:
         return policy, final_val
 
 
-def _ea_phase(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: RunLog) -> Any:
-    """Step 1: at most G whole generations of the EA within S - R steps."""
+def _ea_phase(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: RunLog, start: int) -> Any:
+    """Step 1: at most G whole generations of the EA within S - R steps from meter count ``start``."""
     ea_cfg = {**_ea_config(cfg), "max_generations": p.generations}
-    return ea_mod.run_ea(task, _sub_budget(budget, int(budget.meter.count) + p.ea_steps), seed, ea_cfg, log)
+    return ea_mod.run_ea(task, _sub_budget(budget, int(start) + p.ea_steps), seed, ea_cfg, log)
+
+
+@contextlib.contextmanager
+def _checkpoint_scope(log: RunLog, name: str, saved: Mapping[str, Any], also: Mapping[str, Any]) -> Iterator[None]:
+    """Run the block with ``log.checkpoint`` the run checkpoint's view for scope ``name``
+    (:meth:`algorithms.checkpoint.Checkpoint.scoped`): the EA phase's ``run_ea`` restores and offers its own
+    state through it, stored as ``{**also, name: state}``; the run's own checkpoint is put back after."""
+    root = log.checkpoint
+    log.checkpoint = root.scoped(name, saved, also)
+    try:
+        yield
+    finally:
+        log.checkpoint = root
+
+
+@dataclasses.dataclass
+class _Progress:
+    """The hybrid's state after the EA phase (what a checkpoint after a candidate holds, with the run's log
+    and meter): the selection, the candidates done and their rows, the choice so far."""
+
+    ea_start: int                 # meter count at the EA phase's start
+    ea_used: int                  # meter count at its end
+    spec: Any                     # the EA's PolicySpec
+    cands: list[Candidate]
+    best_policy: NetworkPolicy    # the EA's best until a candidate is validated
+    best_val: float = -np.inf
+    best_k: int | None = None
+    done: int = 0                 # candidates finished (a prefix of ``cands``)
+    rows: list[dict] = dataclasses.field(default_factory=list)
+    val_rows: list[dict] = dataclasses.field(default_factory=list)
+    finals: dict[str, NetworkPolicy] = dataclasses.field(default_factory=dict)
+
+
+def _progress(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: RunLog) -> _Progress:
+    """Steps 1 and 2, or the progress a checkpoint holds. The run's one ``restore`` happens here: its method
+    state is ``{"candidates": _Progress}`` after a candidate, ``{"ea_start": n, "ea": state}`` during the EA
+    phase (the EA resumes from its own state through the scoped view), or None (from scratch)."""
+    saved = log.checkpoint.restore() or {}
+    if "candidates" in saved:
+        return saved["candidates"]
+    ea_start = int(saved.get("ea_start", budget.meter.count))
+    with _checkpoint_scope(log, "ea", saved, {"ea_start": ea_start}):
+        ea_res = _ea_phase(task, budget, seed, cfg, p, log, ea_start)
+    # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
+    cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
+    return _Progress(ea_start, int(budget.meter.count), ea_res.state.spec, cands, ea_res.policy)
 
 
 def candidates_in_parallel(run: _Candidates, ea_start: int) -> bool:
@@ -335,26 +381,27 @@ def _candidate_results(run: _Candidates, cands: list[Candidate], ea_start: int) 
 
 
 def run_hybrid(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLog) -> tuple[NetworkPolicy, list[dict]]:
-    """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows."""
+    """Algorithm 3 on ``budget`` (module doc); returns the chosen policy and the candidates' rows. With
+    checkpoints on (``log.checkpoint``), the state is offered at the EA phase's generation boundaries (by
+    ``run_ea``, scoped) and after each candidate, and a restarted run resumes from the last one saved."""
     cfg = resolve_config(task, config)
     p = plan(task, cfg, int(budget.env_steps), int(budget.eval_every))  # before any compute
-    ea_start = int(budget.meter.count)
-    ea_res = _ea_phase(task, budget, seed, cfg, p, log)
-    # 2. candidates from distinct niches (by EA fitness: the EA's own training episodes)
-    cands = select_candidates(ea_res.niches, int(cfg["n_candidates"]), cfg["selection"])
-    run = _Candidates(task, budget, int(seed), cfg, p, log, ea_res.state.spec, int(budget.meter.count), len(cands),
-                      validation_seeds(int(seed), int(cfg["validation_episodes"])))
-    best_policy: NetworkPolicy = ea_res.policy
-    best_val, best_k = -np.inf, None
-    for c, (policy, final_val) in zip(cands, _candidate_results(run, cands, ea_start)):
-        if final_val > best_val:  # the choice sees validation returns only, never the harness's evaluation
-            best_val, best_policy, best_k = final_val, policy, c.index
-        log.evaluate(best_policy, curve="main", phase=f"after-candidate-{c.index}")
+    pr = _progress(task, budget, seed, cfg, p, log)
+    run = _Candidates(task, budget, int(seed), cfg, p, log, pr.spec, pr.ea_used, len(pr.cands),
+                      validation_seeds(int(seed), int(cfg["validation_episodes"])), pr.rows, pr.val_rows, pr.finals)
+    todo = pr.cands[pr.done:]
+    for c, (policy, final_val) in zip(todo, _candidate_results(run, todo, pr.ea_start)):
+        if final_val > pr.best_val:  # the choice sees validation returns only, never the harness's evaluation
+            pr.best_val, pr.best_policy, pr.best_k = final_val, policy, c.index
+        log.evaluate(pr.best_policy, curve="main", phase=f"after-candidate-{c.index}")
+        pr.done += 1
+        log.checkpoint.offer(lambda: {"candidates": pr})
     for r in run.rows:
-        r["selected"] = r["candidate"] == best_k
+        r["selected"] = r["candidate"] == pr.best_k
     log.extra("candidates", run.rows)
     log.extra("validation", run.val_rows)
-    best_policy.meta.update({"method": "hybrid", "candidate": best_k, "validation_return": best_val})
+    best_policy = pr.best_policy
+    best_policy.meta.update({"method": "hybrid", "candidate": pr.best_k, "validation_return": pr.best_val})
     best_policy.extra_policies = run.finals  # saved as policy-candidate-<k>-niche-<id>.npz (filmstrips)
     return best_policy, run.rows
 
@@ -377,4 +424,4 @@ METHOD = register(Method(name="hybrid", train=train, config_model=HybridConfig, 
                          description="thesis hybrid: EA, then PPO seeded from the best individuals of distinct "
                                      "niches after a value-only burn-in (algorithm 3); returns the candidate "
                                      "best on validation episodes",
-                         version=COMPOSED_VERSION))
+                         version=COMPOSED_VERSION, checkpoints=True))

@@ -37,8 +37,8 @@ STEPS, EVAL_EVERY = 30_000, 5_000
 
 @pytest.fixture(scope="module")
 def local_ray():
-    """A local Ray instance of 3 CPUs whose workers import this checkout and this test module."""
-    ray.init(num_cpus=3, log_to_driver=False, include_dashboard=False,
+    """A new local Ray instance (never a cluster already running here) of 3 CPUs whose workers import this checkout and this test module."""
+    ray.init(address="local", num_cpus=3, log_to_driver=False, include_dashboard=False,
              runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")]),
                                        "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}})
     try:
@@ -61,7 +61,8 @@ def _record(policy, rows, log, b):
     def nowall(table):
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
     return {"curve": nowall(log.curve), "scalars": nowall(log.scalar_rows), "extras": log.extras,
-            "meta": {k: v for k, v in log.meta.items() if not k.endswith("_s")},   # seconds: when, not what "rows": rows, "meter": (b.meter.count, b.meter.closed), "policy": policy.flat.tolist(),
+            "meta": {k: v for k, v in log.meta.items() if not k.endswith("_s")},   # seconds: when, not what
+            "rows": rows, "meter": (b.meter.count, b.meter.closed), "policy": policy.flat.tolist(),
             "policy_meta": {k: v for k, v in policy.meta.items()},
             "candidates": {k: p.flat.tolist() for k, p in policy.extra_policies.items()},
             "state": {k: v for k, v in log.state_dict().items() if k in ("next_eval", "clock")}}
