@@ -123,3 +123,124 @@ def test_shared_budget_and_a_wall_clock_limit_keep_the_serial_path(local_ea, mon
     _run(Layout("ray", cores=2), {**small, "candidate_budget": "shared"})
     _run(Layout("ray", cores=2), small, wall_s=1e6)
     _run(Layout("ray", cores=1), small)   # one core: nothing to spread
+
+
+# -- checkpoints: a hybrid interrupted after any of its checkpoints resumes to the uninterrupted record ---------
+
+class _Interrupted(Exception):
+    """Stands for a kill right after a checkpoint was written."""
+
+
+def _checkpointed(path, every=1, after=None, mark=None):
+    """A run's checkpoint on ``path``: ``after`` saves, an :class:`_Interrupted` right after the write;
+    ``mark``: a line appended to that file after each save (for the SIGKILL test)."""
+    from algorithms.checkpoint import Checkpoint
+    from bench.run import store
+
+    saves = []
+
+    def write(p, data):
+        store.atomic_write_bytes(p, data)
+        saves.append(len(data))
+        if mark is not None:
+            with open(mark, "a") as f:
+                f.write(f"{len(saves)}\n")
+        if after is not None and len(saves) >= after:
+            raise _Interrupted(f"after checkpoint {len(saves)}")
+    return Checkpoint(path, every, run_id="hybrid-test", write=write)
+
+
+def _run_checkpointed(ck, cfg=CFG):
+    b = Budget(env_steps=STEPS, eval_every=EVAL_EVERY, eval_episodes=1)
+    b.bind(lambda s: SHORT.make_env(s))
+    log = RunLog(b, evaluator=lambda p: evaluate_policy(lambda s: SHORT.make_env(s), p, [EVAL_SEED_BASE]))
+    log.checkpoint = ck.attach(log)
+    with torch_scope(threads=1, seed=3):
+        policy, rows = hybrid.run_hybrid(SHORT, b, 3, cfg, log)
+    return policy, rows, log, b
+
+
+def test_a_hybrid_interrupted_after_a_candidate_resumes_to_the_same_record(tmp_path):
+    """Interrupted right after the k-th checkpoint (every candidate's end is a boundary here), a fresh run on
+    the same checkpoint file resumes from it and ends with the uninterrupted record."""
+    import random
+
+    assert hybrid.METHOD.checkpoints
+    ref = _record(*_run(Layout()))
+    for k in (random.Random(os.getpid()).randint(1, 2),):   # after the first or the second candidate
+        path = tmp_path / f"ck{k}.pkl"
+        with pytest.raises(_Interrupted):
+            _run_checkpointed(_checkpointed(path, after=k))
+        resumed_ck = _checkpointed(path)
+        resumed = _record(*_run_checkpointed(resumed_ck))
+        assert resumed_ck.resumed_at is not None and resumed_ck.resumed_at > 0
+        assert resumed == ref, k
+
+
+def test_a_scoped_checkpoint_stores_its_part_next_to_the_owners_state(tmp_path):
+    """The hybrid's EA phase restores and offers through ``Checkpoint.scoped('ea', ...)``: its state is stored
+    as {**also, 'ea': state}, and its restore gives that part once."""
+    from algorithms.checkpoint import FILENAME, Checkpoint
+    from bench.run import store
+
+    b = Budget(env_steps=1000)
+    log = RunLog(b)
+    ck = Checkpoint(tmp_path / FILENAME, 10, run_id="r", write=store.atomic_write_bytes).attach(log)
+    view = ck.scoped("ea", None, {"ea_start": 0})
+    assert view.restore() is None and view.enabled
+    assert not view.offer(lambda: {"generation": 0})   # the first boundary schedules the first save
+    b.meter.add(20)
+    assert view.offer(lambda: {"generation": 2})
+    again = RunLog(Budget(env_steps=1000))
+    saved = Checkpoint(tmp_path / FILENAME, 10, run_id="r", write=store.atomic_write_bytes).attach(again).restore()
+    assert saved == {"ea_start": 0, "ea": {"generation": 2}} and again.budget.meter.count == 20
+    part = Checkpoint().scoped("ea", saved)
+    assert part.restore() == {"generation": 2} and part.restore() is None
+
+
+def _main(ck_path, mark, out):
+    """The SIGKILL test's run (a subprocess): the hybrid with checkpoints on ``ck_path``; its record (wall
+    times dropped) pickled to ``out`` at the end."""
+    import pickle
+
+    rec = _record(*_run_checkpointed(_checkpointed(ck_path, mark=mark)))
+    Path(out).write_bytes(pickle.dumps(rec))
+
+
+def _start(tmp_path, name, mark=None):
+    import subprocess
+    import sys
+
+    code = (f"import test_hybrid_parallel as t; t._main({str(tmp_path / 'ck.pkl')!r}, "
+            f"{None if mark is None else str(mark)!r}, {str(tmp_path / name)!r})")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]), MUJOCO_GL="egl")
+    return subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+
+
+@pytest.mark.slow
+def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path):
+    """SIGKILL to a hybrid run's process after a random number of checkpoints and a random delay; the same
+    run again resumes from its checkpoint and ends with the uninterrupted run's record."""
+    import pickle
+    import random
+    import signal
+    import time
+
+    rng = random.Random(os.getpid())
+    mark, want = tmp_path / "mark", rng.randint(1, 2)
+    p = _start(tmp_path, "killed.pkl", mark)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None:
+        if mark.exists() and len(mark.read_text().split()) >= want:
+            time.sleep(rng.uniform(0.0, 0.5))
+            break
+        time.sleep(0.005)
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    assert (tmp_path / "ck.pkl").is_file() and not (tmp_path / "killed.pkl").exists()
+    resumed = _start(tmp_path, "killed.pkl")
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
+    ref = _record(*_run(Layout()))
+    assert pickle.loads((tmp_path / "killed.pkl").read_bytes()) == ref
