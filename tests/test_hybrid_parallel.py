@@ -244,3 +244,31 @@ def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
     ref = _record(*_run(Layout()))
     assert pickle.loads((tmp_path / "killed.pkl").read_bytes()) == ref
+
+
+def test_the_planner_runs_each_budget_candidates_side_by_side():
+    """bench.run.cluster's hybrid: the EA phase spread like the EA, then K candidates as parallel tasks
+    (ceil(K / cores) after one another); 'shared' candidates stay serial."""
+    from bench.run.cluster import HybridModel, LayoutTable, model_run
+    from bench.run.plan import RateTable
+    from types import SimpleNamespace
+
+    t = "thesis/walker2d"
+    lay = LayoutTable(ea_serial_share={t: 0.1}, ea_steps_per_generation={t: 1000.0}, ea_population={t: 480.0},
+                      ppo_learner_share={t: 0.25}, rtt_s=0.0, bandwidth_bytes_s=1e12, actor_start_s=1.0)
+    rates = RateTable(rates={t: {"ea": 1000.0, "ppo": 1000.0, "hybrid": 1000.0}}, machine={}, jobs=1)
+    cfg = {"ea_fraction": 0.5, "n_candidates": 4, "candidate_budget": "each",
+           "ea": {"population": 480, "lockstep_batch": 48}, "ppo": {"traj_per_batch": 32}}
+
+    def spec(**over):
+        return SimpleNamespace(run_id="h", task=t, label="hybrid", method="hybrid", budget={"env_steps": 2_000_000},
+                               config={**cfg, **over})
+    m = model_run(spec(), rates, lay)
+    assert isinstance(m, HybridModel) and m.single_s == pytest.approx(2000.0)
+    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s   # noqa: E731 (EA phase: 1000 s, cap 10)
+    assert m.seconds(1) == pytest.approx(2000.0)
+    assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0)          # 4 candidates of 250 s, two at a time
+    assert m.seconds(4) == pytest.approx(ea(4) + 250.0)
+    assert m.seconds(64) == m.seconds(10) == pytest.approx(ea(10) + 250.0)
+    shared = model_run(spec(candidate_budget="shared"), rates, lay)
+    assert shared.seconds(10) == pytest.approx(ea(10) + 1000.0)     # one after another

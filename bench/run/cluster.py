@@ -13,7 +13,8 @@ today) and from measured numbers in ``bench/experiments/layout.json`` (``locoben
 
 A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x sync_s`` (``c`` = 1: the
 single-slot time, no synchronisation). The hybrid's EA phase spreads like the EA; its candidates,
-independent after the hand-off, run side by side, each as a PPO run. Methods whose runs are not
+independent after the hand-off, run side by side as parallel tasks ('each' budgets), each as a PPO
+run (:class:`HybridModel`). Methods whose runs are not
 spread (SB3, plugins, and any part :data:`SPREADS` does not list) take their single-slot time
 whatever the cores.
 
@@ -35,10 +36,12 @@ from bench.run.plan import RateTable, RateTableError, fmt_duration
 LAYOUT = Path(__file__).resolve().parents[1] / "experiments" / "layout.json"
 
 #: the parts of a run the harness spreads over a run's cores today, per method
-SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",), "hybrid": ("EA phase",)}
+SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",),
+                                       "hybrid": ("EA phase", "candidates as parallel tasks ('each' budgets)")}
 #: parts that would move the floor once spread (named in the plan when they are the critical path)
 NOT_YET: dict[str, str] = {"ppo": "PPO's rollouts over actors (the learner stays serial)",
-                           "hybrid": "the hybrid's candidates as parallel tasks, and their PPO rollouts",
+                           "hybrid": "the candidates' PPO rollouts over actors (each candidate's learner stays "
+                                     "serial)",
                            "sb3_ppo": "SB3's own rollouts (SubprocVecEnv) -- its learner stays serial",
                            "sb3_sac": "nothing: SAC updates after every step (serial by design)",
                            "sb3_td3": "nothing: TD3 updates after every step (serial by design)"}
@@ -167,10 +170,32 @@ def _n_params(task: str) -> int:
     return sum(a * b + b for a, b in zip(layers[:-1], layers[1:]))
 
 
+@dataclasses.dataclass(frozen=True)
+class HybridModel(RunModel):
+    """A hybrid run on ``c`` cores: the EA phase as an EA run (``ea_serial_s + ea_parallel_s / min(c,
+    ea_cap) + syncs x sync_s``), then its ``k`` candidates of ``candidate_s`` each as parallel tasks,
+    ``ceil(k / min(c, k))`` of them one after another (``k`` = 1 when they run serially, the 'shared'
+    budget). ``cap`` is the most cores either phase uses."""
+
+    ea_serial_s: float = 0.0
+    ea_parallel_s: float = 0.0
+    ea_cap: int = 1
+    candidate_s: float = 0.0
+    k: int = 1
+
+    def seconds(self, cores: int) -> float:
+        c = max(1, min(int(cores), self.cap))
+        if c == 1:
+            return self.single_s
+        ea = self.ea_serial_s + self.ea_parallel_s / min(c, self.ea_cap) + self.syncs * self.sync_s
+        waves = -(-self.k // min(c, self.k))
+        return ea + waves * self.candidate_s
+
+
 def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, seconds: float, rates: RateTable,
                   lay: LayoutTable) -> RunModel:
-    """The EA phase spreads like the EA; the candidates (PPO) run one after another on the run's cores
-    (:data:`SPREADS`): their time is serial."""
+    """The EA phase spreads like the EA; with ``candidate_budget`` 'each' the candidates (each a PPO run of
+    P steps) run side by side as parallel tasks, else one after another (:data:`SPREADS`)."""
     f = float(cfg.get("ea_fraction", 0.6))
     r_ea, r_ppo = rates.rate(spec.task, "ea", "ea"), rates.rate(spec.task, "ppo", "ppo")
     if not (r_ea and r_ppo):
@@ -178,13 +203,16 @@ def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, secon
     t_ea, t_ppo = f * steps / r_ea, (1 - f) * steps / r_ppo
     scale = seconds / (t_ea + t_ppo)            # the hybrid's own measured rate, split by the phases' rates
     ea = _ea_model(dict(base, single_s=t_ea * scale), spec.task, cfg.get("ea", {}), int(f * steps), t_ea * scale, lay)
-    serial = ea.serial_s + t_ppo * scale
+    n = max(1, int(cfg.get("n_candidates", 5)))
+    k = n if cfg.get("candidate_budget", "each") == "each" else 1
+    cand = t_ppo * scale / k                    # one task's time: one candidate ('each'), all of them ('shared')
     later = None
     share = lay.ppo_learner_share.get(spec.task)
     if share is not None:   # candidates side by side, each with its rollouts spread
-        k = max(1, int(cfg.get("n_candidates", 5)))
-        later = ea.floor_s + _spread_ppo(t_ppo * scale / k, share, int(cfg.get("ppo", {}).get("traj_per_batch", 32)))
-    return RunModel(**base, serial_s=serial, cap=ea.cap, syncs=ea.syncs, sync_s=ea.sync_s, later_floor_s=later)
+        later = ea.floor_s + _spread_ppo(t_ppo * scale / n, share, int(cfg.get("ppo", {}).get("traj_per_batch", 32)))
+    return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k), syncs=ea.syncs,
+                       sync_s=ea.sync_s, later_floor_s=later, ea_serial_s=ea.serial_s,
+                       ea_parallel_s=ea.single_s - ea.serial_s, ea_cap=ea.cap, candidate_s=cand, k=k)
 
 
 @dataclasses.dataclass
@@ -285,5 +313,5 @@ def what_if(m: RunModel, lay: LayoutTable) -> str:
     """The run's floor once the parts :data:`NOT_YET` names are spread, where measured numbers allow it."""
     if m.later_floor_s is None:
         return ""
-    how = {"ppo": "rollouts over actors", "hybrid": "candidates in parallel, rollouts over actors"}[m.method]
+    how = {"ppo": "rollouts over actors", "hybrid": "the candidates' rollouts over actors"}[m.method]
     return f"with {how} (not built yet): {fmt_duration(m.later_floor_s)}"
