@@ -53,6 +53,20 @@ whether it was returned) and its validation episodes are rows of the
 choice so far: the EA's best (by EA fitness) during the EA phase, then the best
 candidate by final validation return after each candidate.
 
+On a spread layout (``budget.layout.spread``: ``--backend ray --run-cores N``, N > 1) the EA phase's
+population evaluation goes to Ray actors (as the ea method's), and in ``each`` mode, when the EA phase
+stayed within its cap (then every candidate's budget is exactly P whatever the others cost), the
+candidates run as parallel Ray tasks, up to N at once, replayed in candidate order into the run's log
+and meter (:mod:`algorithms.hybrid_ray`): the record is the serial run's bit for bit.
+:func:`candidates_in_parallel` lists the conditions; otherwise they run one after another.
+
+Checkpoints (``Method(checkpoints=True)``): the run's state is saved at the EA phase's generation
+boundaries (``run_ea`` offers its own state through the scope ``ea`` of the run's checkpoint,
+:meth:`algorithms.checkpoint.Checkpoint.scoped`) and after each candidate (the selection, the rows
+and policies so far, the choice so far: :class:`_Progress`), so a killed run resumes mid-EA-phase or
+mid-candidates to the same numbers. A candidate's PPO offers nothing: a candidate interrupted midway
+starts again from its hand-off.
+
 The method's run-id version composes the versions of the methods it runs
 (``hybrid-<v>+ea-<v>+ppo-<v>``), and its resolved config embeds the fully
 resolved ``ea`` and ``ppo`` configs, so a change in either moves the hybrid's run
