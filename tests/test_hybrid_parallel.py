@@ -301,3 +301,35 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
     assert m.seconds(64) == m.seconds(10) == pytest.approx(ea(10) + 250.0)
     shared = model_run(spec(candidate_budget="shared"), rates, lay)
     assert shared.seconds(10) == pytest.approx(ea(10) + 1000.0)     # one after another
+
+
+HYBRID_EXPERIMENT = """
+name: ray-hybrid
+tasks: [thesis/walker2d]
+methods:
+  - method: hybrid
+    config: {n_candidates: 2, validation_episodes: 1, burn_in_iterations: 1,
+             ea: {population: 8, lockstep_batch: 8}, ppo: {traj_per_batch: 2, workers: 1}}
+seeds: [2]
+profiles:
+  smoke:
+    budget: {env_steps: 40000, eval_every: 20000, eval_episodes: 1}
+"""
+
+
+@pytest.mark.slow
+def test_a_walker2d_hybrid_spread_through_the_runner_gives_the_local_record(local_ray, tmp_path):
+    """`run --backend ray --run-cores 2` on a walker2d hybrid (its two candidates as parallel tasks): the
+    record's fingerprint equals the local run's."""
+    from bench.run import runner, store
+    from bench.run.merge import fingerprint
+
+    exp = tmp_path / "ray-hybrid.yaml"
+    exp.write_text(HYBRID_EXPERIMENT)
+    local = runner.run_matrix(exp, "smoke", results=tmp_path / "local", backend="local", jobs=1, progress=False)
+    spread = runner.run_matrix(exp, "smoke", results=tmp_path / "ray", backend="ray", jobs=1, progress=False,
+                               run_cores=2)
+    assert set(local.states.values()) == set(spread.states.values()) == {"done"}
+    (rid,) = spread.states
+    rds = [store.run_dir(tmp_path / r, "ray-hybrid", "smoke", rid) for r in ("local", "ray")]
+    assert fingerprint(rds[0]) == fingerprint(rds[1])
