@@ -26,6 +26,9 @@ from typing import Any, Iterator
 from algorithms.base import Budget, RunLog, StepMeter
 from algorithms.policies import NetworkPolicy
 
+#: CPUs a candidate's task asks Ray for; its PPO steps its vector env on that many processes unless the
+#: config names ``ppo.workers`` (the numbers do not depend on the number of workers)
+TASK_CPUS = 1
 #: step-stamped columns of the rows a task returns, shifted by the candidate's start on replay
 _STAMPED = ("env_steps",)
 _ROW_STAMPED = ("env_steps_start", "env_steps_end")
@@ -60,7 +63,9 @@ def _run_candidate(job: _Job, c: Any) -> dict:
     budget = Budget(env_steps=worst, eval_every=job.eval_every, eval_episodes=job.eval_episodes,
                     meter=StepMeter(worst)).bind(job.env_factory)
     log = RunLog(budget, job.evaluator)
-    run = _Candidates(job.task, budget, job.seed, job.cfg, p, log, job.spec, job.ea_used, job.n, job.val_seeds)
+    ppo_cfg = {**job.cfg["ppo"], "workers": job.cfg["ppo"].get("workers") or TASK_CPUS}
+    run = _Candidates(job.task, budget, job.seed, {**job.cfg, "ppo": ppo_cfg}, p, log, job.spec, job.ea_used, job.n,
+                      job.val_seeds)
     with torch_scope(threads=1, seed=job.seed):
         policy, final_val = run.run(c, alloc=p.ppo_budget)
     return {"policy": policy, "final_val": final_val, "rows": run.rows, "val_rows": run.val_rows,
@@ -118,7 +123,7 @@ def run_candidates(run: Any, cands: list[Any], cores: int) -> Iterator[tuple[Net
                            "harness's Ray backend starts")
     b = run.budget
     job = ray.put(make_job(run))
-    remote = ray.remote(num_cpus=1)(_run_candidate)   # a task lost with its node is retried: same numbers
+    remote = ray.remote(num_cpus=TASK_CPUS)(_run_candidate)   # a task lost with its node is retried: same numbers
     todo, pending = collections.deque(cands), collections.deque()
     while todo or pending:
         while todo and len(pending) < max(1, int(cores)):
