@@ -356,6 +356,7 @@ def _progress(task: Any, budget: Budget, seed: int, cfg: dict, p: Plan, log: Run
     state is ``{"candidates": _Progress}`` after a candidate, ``{"ea_start": n, "ea": state}`` during the EA
     phase (the EA resumes from its own state through the scoped view), or None (from scratch)."""
     saved = log.checkpoint.restore() or {}
+    log.checkpoint.due()   # the save schedule starts here: the first save at the first boundary after `every` steps
     if "candidates" in saved:
         return saved["candidates"]
     ea_start = int(saved.get("ea_start", budget.meter.count))
