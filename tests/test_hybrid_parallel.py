@@ -333,3 +333,48 @@ def test_a_walker2d_hybrid_spread_through_the_runner_gives_the_local_record(loca
     (rid,) = spread.states
     rds = [store.run_dir(tmp_path / r, "ray-hybrid", "smoke", rid) for r in ("local", "ray")]
     assert fingerprint(rds[0]) == fingerprint(rds[1])
+
+
+@pytest.mark.slow
+def test_a_hybrid_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_fingerprint(tmp_path):
+    """`locobench run` of a walker2d hybrid (checkpoints after each candidate), SIGKILLed at a random moment
+    after its first checkpoint: the same command again resumes from it and ends with the uninterrupted
+    run's fingerprint and weights."""
+    import json
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from algorithms.checkpoint import FILENAME
+    from bench.run import runner, store
+    from bench.run.merge import fingerprint
+
+    exp = tmp_path / "ray-hybrid.yaml"
+    exp.write_text(HYBRID_EXPERIMENT.replace("eval_episodes: 1}", "eval_episodes: 1, checkpoint_every: 1000}"))
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL="egl")
+
+    def cli(results):
+        cmd = [sys.executable, "-m", "bench.cli", "run", str(exp), "--profile", "smoke", "--results", str(results),
+               "--jobs", "1", "--no-progress"]
+        return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True)
+    (spec,) = runner.expand(exp, "smoke")
+    rd, ref_rd = (store.run_dir(tmp_path / r, spec.experiment, spec.profile, spec.run_id) for r in ("killed", "ref"))
+    p = cli(tmp_path / "killed")
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and p.poll() is None and not (rd / FILENAME).exists():
+        time.sleep(0.01)
+    time.sleep(random.Random(os.getpid()).uniform(0.0, 2.0))
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
+    resumed = cli(tmp_path / "killed")
+    assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
+    ref = cli(tmp_path / "ref")
+    assert ref.wait(timeout=300) == 0, ref.stderr.read().decode()
+    assert store.read_state(rd) == "done" and not (rd / FILENAME).exists()
+    assert fingerprint(rd) == fingerprint(ref_rd)
+    assert json.loads((rd / "provenance.json").read_text())["checkpoint"]["resumed_at_env_steps"] > 0
