@@ -121,7 +121,7 @@ class Checkpoint:
         return blob["method"]
 
     def scoped(self, name: str, restored: Mapping[str, Any] | None = None,
-               also: Mapping[str, Any] | None = None) -> "ScopedCheckpoint":
+               also: Mapping[str, Any] | None = None) -> ScopedCheckpoint:
         """A view of this checkpoint for a part of a method that restores and offers its own state, as
         ``run_ea`` does inside the hybrid's EA phase: the view's :meth:`~ScopedCheckpoint.offer` saves
         ``{**also, name: state()}`` as the method state; its :meth:`~ScopedCheckpoint.restore` gives

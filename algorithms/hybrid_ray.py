@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 from algorithms.base import Budget, RunLog, StepMeter
 from algorithms.policies import NetworkPolicy

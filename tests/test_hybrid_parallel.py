@@ -6,7 +6,6 @@ import dataclasses
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from algorithms import hybrid
@@ -278,9 +277,10 @@ def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path
 def test_the_planner_runs_each_budget_candidates_side_by_side():
     """bench.run.cluster's hybrid: the EA phase spread like the EA, then K candidates as parallel tasks
     (ceil(K / cores) after one another); 'shared' candidates stay serial."""
+    from types import SimpleNamespace
+
     from bench.run.cluster import HybridModel, LayoutTable, model_run
     from bench.run.plan import RateTable
-    from types import SimpleNamespace
 
     t = "thesis/walker2d"
     lay = LayoutTable(ea_serial_share={t: 0.1}, ea_steps_per_generation={t: 1000.0}, ea_population={t: 480.0},
@@ -294,7 +294,7 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
                                config={**cfg, **over})
     m = model_run(spec(), rates, lay)
     assert isinstance(m, HybridModel) and m.single_s == pytest.approx(2000.0)
-    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s   # noqa: E731 (EA phase: 1000 s, cap 10)
+    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s   # the EA phase: 1000 s, cap 10
     assert m.seconds(1) == pytest.approx(2000.0)
     assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0)          # 4 candidates of 250 s, two at a time
     assert m.seconds(4) == pytest.approx(ea(4) + 250.0)
