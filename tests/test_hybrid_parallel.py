@@ -118,6 +118,8 @@ def test_shared_budget_and_a_wall_clock_limit_keep_the_serial_path(local_ea, mon
     def refuse(*a):
         raise AssertionError("ran the candidates in parallel")
     monkeypatch.setattr(hybrid_ray, "run_candidates", refuse)
+    from algorithms import ppo_rollout_ray
+    monkeypatch.setattr(ppo_rollout_ray, "spread_rows", lambda ppo, fixed: None)   # PPO's rollouts here: no Ray
     small = {**CFG, "n_candidates": 2}
     _run(Layout("ray", cores=2), {**small, "candidate_budget": "shared"})
     _run(Layout("ray", cores=2), small, wall_s=1e6)
@@ -176,33 +178,19 @@ def test_a_hybrid_interrupted_after_a_candidate_resumes_to_the_same_record(tmp_p
         assert resumed == ref, k
 
 
-def test_a_hybrid_interrupted_in_its_ea_phase_resumes_through_the_ea_scope(tmp_path, monkeypatch):
-    """The EA phase's ``run_ea`` restores and offers its own state through ``log.checkpoint`` (the scope 'ea'
-    of the run's checkpoint). Here a stand-in offers the EA's result at the phase's end: interrupted right
-    after that save, the resumed run gets it back from the scope (the EA phase not rerun) and ends with the
-    uninterrupted record."""
-    from algorithms import ea as ea_mod
-    from algorithms.checkpoint import ScopedCheckpoint
+def test_a_hybrid_interrupted_in_its_ea_phase_resumes_through_the_ea_scope(tmp_path):
+    """The EA phase's ``run_ea`` restores and offers its generation state through ``log.checkpoint``, the scope
+    'ea' of the run's checkpoint: interrupted right after the first save (a generation boundary of the EA
+    phase), the resumed hybrid continues the EA phase there and ends with the uninterrupted record."""
+    import pickle
 
-    real, calls = ea_mod.run_ea, []
-
-    def run_ea(task, budget, seed, cfg, log):
-        assert isinstance(log.checkpoint, ScopedCheckpoint) and log.checkpoint.name == "ea"
-        saved = log.checkpoint.restore()
-        calls.append(saved is not None)
-        if saved is not None:
-            return saved
-        log.checkpoint.due()   # the phase's first boundary schedules the first save
-        res = real(task, budget, seed, cfg, log)
-        log.checkpoint.offer(lambda: res)
-        return res
-    monkeypatch.setattr(ea_mod, "run_ea", run_ea)
     ref = _record(*_run(Layout()))
     path = tmp_path / "ck.pkl"
     with pytest.raises(_Interrupted):
         _run_checkpointed(_checkpointed(path, after=1))
+    saved = pickle.loads(path.read_bytes())["method"]
+    assert set(saved) >= {"ea", "ea_start"} and "g" in saved["ea"]   # saved mid-EA-phase, by run_ea itself
     assert _record(*_run_checkpointed(_checkpointed(path))) == ref
-    assert calls == [False, False, True]
 
 
 def test_a_scoped_checkpoint_stores_its_part_next_to_the_owners_state(tmp_path):
