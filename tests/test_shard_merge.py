@@ -164,3 +164,17 @@ def test_cli_shard_and_merge(tmp_path):
     out = subprocess.run(cli + ["merge", str(tmp_path / "s0"), str(tmp_path / "s1"), "--into", str(tmp_path / "m")],
                          capture_output=True, text=True)
     assert out.returncode == 0 and "2 copied" in out.stdout
+
+
+def test_the_checkpoint_interval_is_not_a_number_of_the_record(tmp_path):
+    """Two records of one run id saved at other checkpoint intervals hold the same numbers: no conflict."""
+    import json
+
+    r = _runs(1)[0]
+    a, b = write_run(tmp_path / "a", r), write_run(tmp_path / "b", r)
+    spec = json.loads((b / "spec.json").read_text())
+    store.atomic_write_bytes(b / "spec.json", store.json_bytes({**spec, "checkpoint_every": 12345}))
+    assert fingerprint(a) == fingerprint(b)
+    spec["seed"] = 99
+    store.atomic_write_bytes(b / "spec.json", store.json_bytes(spec))
+    assert fingerprint(a) != fingerprint(b)   # another spec field does count

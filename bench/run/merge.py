@@ -35,6 +35,8 @@ from bench.run import store
 #: curve / scalar columns that record when something happened, not what (may differ between
 #: two executions of one run id on different machines)
 WALL_COLUMNS = ("wall_s",)
+#: spec.json fields that schedule a run's work, not its numbers (left out of the comparison)
+SPEC_SCHEDULE = ("checkpoint_every",)
 #: status.json fields compared between two ``done`` records of one run id
 STATUS_NUMBERS = ("state", "final_return_mean", "final_return_std", "final_validation_mean", "env_steps_used",
                   "stopped_by")
@@ -83,7 +85,10 @@ def fingerprint(rd: Path) -> str:
     h = hashlib.sha256()
     st = store.read_status(rd) or {}
     h.update(json.dumps({k: st.get(k) for k in STATUS_NUMBERS}, sort_keys=True).encode())
-    h.update(json.dumps(json.loads((rd / "spec.json").read_text()), sort_keys=True).encode())
+    spec = json.loads((rd / "spec.json").read_text())
+    for key in SPEC_SCHEDULE:
+        spec.pop(key, None)
+    h.update(json.dumps(spec, sort_keys=True).encode())
     for rel in sorted(st.get("files", [])):
         path = rd / rel
         if rel.endswith(".parquet"):
