@@ -1,8 +1,9 @@
 """``locobench perf cluster``: one run spread over simulated nodes against the same run on the local backend.
 
 On a ``ray.cluster_utils.Cluster`` of a head and ``--nodes`` worker nodes (one CPU each) on this
-machine, the same walker2d run is made twice through the runner: ``--backend local --jobs 1`` and
-``--backend ray --run-cores N`` (its parallel part on N actors of the worker nodes). Printed: both
+machine, the same walker2d run (``--method ea`` or ``ppo``) is made twice through the runner: ``--backend local --jobs 1`` and
+``--backend ray --run-cores N`` (its parallel part, the EA's population evaluation or PPO's
+rollouts, on N actors of the worker nodes). Printed: both
 wall times and rates, their ratio, whether the records agree (bench.run.merge.fingerprint), the
 checkpoint cost and size from the spread run's provenance, and the cluster's round trip and
 bandwidth (bench.perf.layout), from which the per-generation broadcast of the population follows.
@@ -21,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 #: the measured runs: a budget a few times the start-up costs, several checkpoints
-RUNS = {"ea": ("{population: 96, lockstep_batch: 16}", 150_000, 30_000)}
+RUNS = {"ea": ("{population: 96, lockstep_batch: 16}", 150_000, 30_000),
+        "ppo": ("{traj_per_batch: 32}", 120_000, 30_000)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -84,7 +86,8 @@ def measure(method: str, nodes: int) -> dict[str, Any]:
             "rate_ratio": round(provs[0]["wall_s"] / provs[1]["wall_s"], 3), "records_identical": same,
             "matrix_wall_s": {"local": round(local_s, 1), "ray": round(spread_s, 1)},
             "checkpoint": provs[1].get("checkpoint"), "generations": provs[1].get("method", {}).get("generations"),
-            "population_eval_s": provs[1].get("method", {}).get("population_eval_s"), **net}
+            "population_eval_s": provs[1].get("method", {}).get("population_eval_s"),
+            "method_meta": provs[1].get("method", {}), **net}
 
 
 def _model_seconds(exp: Path, cores: int) -> float:
