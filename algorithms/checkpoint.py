@@ -36,12 +36,16 @@ class Checkpoint:
 
     def __init__(self, path: str | Path | None = None, every: int | None = None, *, run_id: str = "",
                  write: Callable[[Path, bytes], None] | None = None,
-                 read: Callable[[Path], bytes | None] | None = None) -> None:
+                 read: Callable[[Path], bytes | None] | None = None, code: str = "") -> None:
         if every is not None and int(every) < 1:
             raise ValueError(f"checkpoint_every={every!r} must be a positive number of env steps")
         self.path = None if path is None else Path(path)
         self.every = None if every is None else int(every)
         self.run_id = str(run_id)
+        #: the code that writes it (the runner: the git commit); a checkpoint another code wrote is not resumed
+        self.code = str(code)
+        self.ignored: str | None = None   # why a checkpoint on disk was not resumed, if one was not
+        self.restored_elapsed = 0.0       # wall seconds of the attempts before this one (a resumed run)
         self._write = write
         self._read = read or _read_file   # the runner's Ray backend reads and writes through the head node
         self._next: int | None = None
@@ -85,7 +89,8 @@ class Checkpoint:
             return
         t0 = time.perf_counter()
         log, budget = self._log, self._log.budget
-        blob = {"format": FORMAT, "run_id": self.run_id, "method": method_state, "log": log.state_dict(),
+        blob = {"format": FORMAT, "run_id": self.run_id, "code": self.code, "method": method_state,
+                "log": log.state_dict(),
                 "meter": {"count": int(budget.meter.count), "closed": bool(budget.meter.closed)},
                 "elapsed": float(budget.elapsed()), "stopped_by": budget._stopped_by}
         data = pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL)
@@ -109,12 +114,17 @@ class Checkpoint:
             raise RuntimeError(f"checkpoint {self.path} does not load ({type(e).__name__}: {e}); delete it to "
                                "start the run over") from None
         if not isinstance(blob, dict) or blob.get("format") != FORMAT or blob.get("run_id") != self.run_id:
+            self.ignored = "another format or run id"
+            return None
+        if blob.get("code") != self.code:   # e.g. a failed run rerun after a fix: start over, not from its state
+            self.ignored = f"written by code {blob.get('code')!r}, this is {self.code!r}"
             return None
         log, budget = self._log, self._log.budget
         log.load_state_dict(blob["log"])
         budget.meter.count = int(blob["meter"]["count"])
         budget.meter.closed = bool(blob["meter"]["closed"])
         budget._t0 = time.monotonic() - float(blob["elapsed"])
+        self.restored_elapsed = float(blob["elapsed"])
         budget._stopped_by = blob["stopped_by"]
         self._schedule(budget.meter.count)
         self.resumed_at = int(budget.meter.count)
@@ -134,7 +144,8 @@ class Checkpoint:
         return {"checkpoint_every": self.every, "checkpoints_saved": self.saves,
                 "checkpoint_save_s": round(self.save_s, 4) if math.isfinite(self.save_s) else None,
                 "checkpoint_bytes": self.last_bytes,
-                "resumed_at_env_steps": self.resumed_at}
+                "resumed_at_env_steps": self.resumed_at, "checkpoint_ignored": self.ignored,
+                "wall_s_before_resume": round(self.restored_elapsed, 3)}
 
 
 class ScopedCheckpoint:

@@ -455,9 +455,10 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
 
 
 def run_id_config(cfg: dict) -> dict:
-    """``Method.run_id_config``: the resolved config without ``backward`` unless it is 'manual' -- 'auto'
-    and 'autograd' give autograd's numbers by construction, so they keep the run ids of before the key
-    existed; a forced 'manual' skips the self-check and may change numbers."""
+    """``Method.run_id_config``: the resolved config without ``backward`` unless it is 'manual'. 'autograd'
+    is the reference; 'auto' takes the hand-written path only where a start-up self-check found it equal to
+    autograd bit for bit (on a 130-sample batch; the path that ran is in provenance), so both keep the run
+    ids of before the key existed; a forced 'manual' skips the check and may change numbers."""
     return {k: v for k, v in cfg.items() if k != "backward" or v == "manual"}
 
 

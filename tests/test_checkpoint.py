@@ -183,3 +183,19 @@ def _wait_for_checkpoints(path: Path, p: subprocess.Popen, n: int, timeout: floa
         except FileNotFoundError:
             pass
         time.sleep(0.002)
+
+
+def test_a_checkpoint_written_by_other_code_is_not_resumed(tmp_path):
+    """A run rerun after a code change (say, a fix of what made it fail) starts over instead of continuing
+    from state the old code wrote; the reason is in the summary provenance records."""
+    budget = Budget(env_steps=1000)
+    log = RunLog(budget)
+    ck = Checkpoint(tmp_path / FILENAME, 100, run_id="r", write=store.atomic_write_bytes, code="old").attach(log)
+    budget.meter.add(150)
+    ck.save({"at": 150})
+    later = Checkpoint(tmp_path / FILENAME, 100, run_id="r", write=store.atomic_write_bytes, code="new")
+    fresh = RunLog(Budget(env_steps=1000))
+    assert later.attach(fresh).restore() is None and fresh.budget.meter.count == 0
+    assert "old" in later.summary()["checkpoint_ignored"]
+    same = Checkpoint(tmp_path / FILENAME, 100, run_id="r", write=store.atomic_write_bytes, code="old")
+    assert same.attach(RunLog(Budget(env_steps=1000))).restore() == {"at": 150}

@@ -156,7 +156,7 @@ def test_cli_shard_and_merge(tmp_path):
     assert out.returncode == 2 and "1..N" in out.stderr
     out = subprocess.run(cli + ["run", "thesis", "--profile", "quick", "--shard", "1/3", "--dry-run"],
                          capture_output=True, text=True)
-    assert out.returncode == 0 and "shard 1/3:" in out.stdout
+    assert out.returncode == 0 and "shard 1/3:" in out.stdout and "(split " in out.stdout
     n_runs = int(out.stdout.split("shard 1/3:")[1].split()[0])
     assert n_runs == len(select_shard(runner.expand(runner.load_experiment(THESIS), "quick"), 1, 3, load_rates()))
     for k, r in enumerate(_runs(2)):
@@ -178,3 +178,20 @@ def test_the_checkpoint_interval_is_not_a_number_of_the_record(tmp_path):
     spec["seed"] = 99
     store.atomic_write_bytes(b / "spec.json", store.json_bytes(spec))
     assert fingerprint(a) != fingerprint(b)   # another spec field does count
+
+
+def test_records_one_ulp_apart_in_a_small_column_conflict(tmp_path):
+    """Values near 1e-12 that differ in their last bit are different numbers (no rounded text comparison)."""
+    r0 = _runs(1)[0]
+    a, b = write_run(tmp_path / "a", r0), write_run(tmp_path / "b", r0)
+    curve = pd.read_parquet(b / "curve.parquet")
+    col = curve["return_std"].to_numpy().copy()
+    col[-1] = 1.2345678912345e-12
+    curve["return_std"] = col
+    store.atomic_write_bytes(b / "curve.parquet", curve.to_parquet())
+    curve_a = pd.read_parquet(a / "curve.parquet")
+    curve_a["return_std"] = np.nextafter(col, 1.0)   # one ulp above b's values
+    store.atomic_write_bytes(a / "curve.parquet", curve_a.to_parquet())
+    assert fingerprint(a) != fingerprint(b)
+    with pytest.raises(MergeError, match="different numbers"):
+        merge(tmp_path / "a", [tmp_path / "b"])

@@ -46,8 +46,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"locobench run: {e}", file=sys.stderr)
         return 2
     if shard is not None:
-        specs, (i, n) = shard
-        print(f"shard {i}/{n}: {len(specs)} runs", flush=True)
+        specs, (i, n), digest = shard
+        print(f"shard {i}/{n}: {len(specs)} runs (split {digest}: every shard of one split prints the same)",
+              flush=True)
     print(_plan_line(specs, args), flush=True)
     if args.dry_run:
         st = runner.states(specs, args.results)
@@ -82,19 +83,19 @@ def main(args: argparse.Namespace) -> int:
     return 1 if res.failed else 0
 
 
-def _shard(specs: list, text: str | None) -> tuple[list, tuple[int, int]] | None:
+def _shard(specs: list, text: str | None) -> tuple[list, tuple[int, int], str] | None:
     """``--shard I/N``: the shard's runs (bench.run.shard, balanced with the committed rate table)."""
     if text is None:
         return None
     from bench.run import plan
-    from bench.run.shard import parse_shard, select_shard
+    from bench.run.shard import assignment_digest, parse_shard, select_shard
 
     i, n = parse_shard(text)
     try:
         table = plan.load_rates()
     except plan.RateTableError:
-        table = None   # the same on every machine of one commit: the table is a committed file
-    return select_shard(specs, i, n, table), (i, n)
+        table = None   # weights from the budgets alone; the digest printed shows whether shards agree
+    return select_shard(specs, i, n, table), (i, n), assignment_digest(specs, n, table)
 
 
 def _plan_line(specs: list, args: argparse.Namespace) -> str:

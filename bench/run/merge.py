@@ -73,11 +73,15 @@ def run_folders(root: Path) -> dict[tuple[str, str, str], Path]:
 
 
 def _table_digest(path: Path) -> str:
+    """The exact content of a table without its wall-clock columns: column names, dtypes and every value's
+    bits (pandas' per-row hashes of the values, not a rounded text form)."""
     import pandas as pd
 
     df = pd.read_parquet(path)
     df = df.drop(columns=[c for c in df.columns if c in WALL_COLUMNS])
-    return hashlib.sha256(df.to_json(orient="split", double_precision=15).encode()).hexdigest()
+    h = hashlib.sha256(json.dumps([[str(c), str(t)] for c, t in df.dtypes.items()]).encode())
+    h.update(pd.util.hash_pandas_object(df, index=True).values.tobytes())
+    return h.hexdigest()
 
 
 def fingerprint(rd: Path) -> str:
@@ -148,6 +152,19 @@ def _copy_into(src: Path, dst: Path) -> None:
         shutil.rmtree(old)
 
 
+def _copy_locked(src: Path, dst: Path) -> bool:
+    """:func:`_copy_into` holding the destination run's lock (False: a runner holds it; nothing copied)."""
+    try:
+        lock = store.RunLock(dst).acquire()
+    except store.RunLocked:
+        return False
+    try:
+        _copy_into(src, dst)
+    finally:
+        lock.release()
+    return True
+
+
 def merge(dest: str | Path, sources: Iterable[str | Path]) -> MergeResult:
     """Merge every source results root into ``dest`` (module doc). Raises :class:`MergeError`, writing
     nothing, when a source is not a results root or two ``done`` records of one run id disagree."""
@@ -178,7 +195,8 @@ def merge(dest: str | Path, sources: Iterable[str | Path]) -> MergeResult:
             (result.identical if c.state == "done" else result.kept).append(key[2])
         elif state == "failed" and c.state == "failed":
             result.kept.append(key[2])
+        elif not _copy_locked(c.src, rd):
+            result.skipped[str(c.src)] = "a runner holds it in the destination"
         else:
-            _copy_into(c.src, rd)
             (result.copied if state == "pending" else result.replaced).append(key[2])
     return result

@@ -290,11 +290,14 @@ def _checkpoint(spec: RunSpec, method: Any, run_dir: str | None, io: Any = None)
 
     if run_dir is None or not getattr(method, "checkpoints", False) or not spec.checkpoint_every:
         return Checkpoint()
-    path = Path(run_dir) / FILENAME
+    from bench.run.provenance import git_state
+
+    path, git = Path(run_dir) / FILENAME, git_state()
+    code = f"{git.get('commit')}{'+dirty' if git.get('dirty') else ''}"   # a dirty tree's own state is unknown
     if io is None:
-        return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id, write=store.atomic_write_bytes)
+        return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id, write=store.atomic_write_bytes, code=code)
     import ray
-    return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id,
+    return Checkpoint(path, spec.checkpoint_every, run_id=spec.run_id, code=code,
                       write=lambda p, data: ray.get(io.write.remote(str(p), data)),
                       read=lambda p: ray.get(io.read.remote(str(p))))
 
@@ -360,7 +363,11 @@ def compute_record(spec_d: dict, run_dir: str | None = None, layout: dict | None
     if run.log is not None and run.log.meta:   # what the method reports about how it ran (e.g. PPO's learner)
         prov["method"] = dict(run.log.meta)
     if run.log is not None and run.log.checkpoint.enabled:
-        prov["checkpoint"] = run.log.checkpoint.summary()
+        prov["checkpoint"] = ck = run.log.checkpoint.summary()
+        if ck["resumed_at_env_steps"]:   # the run's wall time and rate over every attempt, not this one alone
+            prov["wall_s_this_attempt"] = prov["wall_s"]
+            prov["wall_s"] = prov["wall_s"] + ck["wall_s_before_resume"]
+            prov["steps_per_s"] = steps / prov["wall_s"] if prov["wall_s"] > 0 else None
     run.files["provenance.json"] = store.json_bytes(prov)
     return {"files": run.files, "status": status, "wall_s": clock.wall_s, "env_steps": steps}
 
@@ -634,7 +641,8 @@ def _run_ray(todo: list[RunSpec], jobs: int, drv: _Driver, address: str | None) 
     remote = ray.remote(num_cpus=1, max_calls=1, max_retries=RAY_NODE_RETRIES)(_ray_compute)
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
     here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
-    io = ray.remote(num_cpus=0)(_RecordIO).options(scheduling_strategy=here).remote()   # on this (the head) node
+    io = ray.remote(num_cpus=0, max_restarts=-1, max_task_retries=-1)(_RecordIO).options(
+        scheduling_strategy=here).remote()   # on this (the head) node; restarted if it dies
     queue = list(todo)
     inflight: dict[Any, RunSpec] = {}
     try:

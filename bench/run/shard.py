@@ -8,9 +8,10 @@ The split depends only on the expanded runs and the committed rate table: runs a
 weighted by their expected seconds (env-step budget / the table's rate for the cell; the
 budget itself where the table has no rate) and dealt longest first to the least loaded
 shard (the LPT rule, ties broken by run id), so the N shards are disjoint, cover the matrix
-and finish at about the same time. Every shard must therefore be started from the same
-commit (the run ids embed the code version, so a shard of another commit would run other
-ids anyway).
+and finish at about the same time -- when every shard is started from the same commit with the
+same rate table (``bench/experiments/rates.json``, which ``locobench perf rates`` rewrites). Each
+shard prints a digest of the whole split (:func:`assignment_digest`): equal digests on every shard
+mean one split.
 """
 from __future__ import annotations
 
@@ -80,3 +81,11 @@ def shard_loads(specs: Sequence[Any], n: int, table: Any | None = None) -> list[
     for rid, k in where.items():
         loads[k - 1] += weight[rid]
     return loads
+
+
+def assignment_digest(specs: Sequence[Any], n: int, table: Any | None = None) -> str:
+    """12 hex digits naming the whole split of ``specs`` into ``n`` shards (every shard prints it)."""
+    import hashlib
+
+    where = assign(specs, n, table)
+    return hashlib.sha256(repr(sorted(where.items())).encode()).hexdigest()[:12]
