@@ -15,7 +15,6 @@ has room. Only when no actor is left and none can be placed does :meth:`evaluate
 """
 from __future__ import annotations
 
-import collections
 import time
 from typing import Any
 
@@ -23,13 +22,12 @@ import numpy as np
 
 from algorithms.policies import PolicySpec
 from algorithms.population_eval import ChunkResult, LockstepRunner, job_order, job_totals
+from algorithms.ray_pool import ActorPool
 from tasks.base import Body
 
 #: chunks per actor and generation: more balance the load at the end of a generation, fewer cost
 #: fewer round trips (each chunk is one actor call)
 CHUNKS_PER_ACTOR = 4
-#: seconds to wait for an actor to start when none is running
-REPLACEMENT_TIMEOUT_S = 60.0
 
 
 class _Actor:
@@ -65,30 +63,19 @@ class RayPopulationEvaluator:
                  cpus_per_actor: float = 1.0) -> None:
         import ray
 
-        if int(actors) < 1:
-            raise ValueError(f"actors={actors!r} must be >= 1")
-        if not ray.is_initialized():
-            raise RuntimeError("RayPopulationEvaluator needs a running Ray instance (ray.init)")
         self._ray = ray
-        self.body, self.spec, self.horizon, self.batch = body, spec, int(horizon), int(batch)
         self.n_actors = int(actors)
-        self._cls = ray.remote(num_cpus=cpus_per_actor, max_restarts=0)(_Actor)
-        # actors join once they have started (a cluster without room for all of them leaves the work to
-        # those that did): their first call -> actor
-        self.actors: list[Any] = []
-        self._pending: dict[Any, Any] = {}
-        for _ in range(self.n_actors):
-            self._request()
-        self.lost = 0   # actors lost so far (their chunks were rerun elsewhere)
+        self.pool = ActorPool(_Actor, (body, spec, int(horizon), int(batch)), self.n_actors,
+                              "population evaluation", cpus_per_actor)
 
-    def _request(self) -> None:
-        """Ask the cluster for one more actor; it joins the evaluation once it has started."""
-        actor = self._cls.remote(self.body, self.spec, self.horizon, self.batch)
-        self._pending[actor.pid.remote()] = actor
+    @property
+    def lost(self) -> int:
+        """Actors lost so far (their chunks were rerun elsewhere)."""
+        return self.pool.lost
 
-    def _chunks(self, order: np.ndarray) -> collections.deque:
+    def _chunks(self, order: np.ndarray) -> list[np.ndarray]:
         size = max(1, -(-len(order) // (CHUNKS_PER_ACTOR * self.n_actors)))
-        return collections.deque(order[i:i + size] for i in range(0, len(order), size))
+        return [order[i:i + size] for i in range(0, len(order), size)]
 
     def evaluate(self, flats: np.ndarray, seeds: np.ndarray, record: tuple[int, int] | None = None,
                  priority: np.ndarray | None = None) -> ChunkResult:
@@ -98,72 +85,23 @@ class RayPopulationEvaluator:
         seeds = np.asarray(seeds, dtype=np.int64).reshape(P, -1)
         order = job_order(priority, P, seeds.shape[1])
         returns, lengths = np.zeros(seeds.size), np.zeros(seeds.size, dtype=np.int64)
-        queue = self._chunks(order)
         refs = (self._ray.put(flats), self._ray.put(seeds))
         rec: dict[int, np.ndarray] = {}
-        cpu = self._drain(queue, refs, record, returns, lengths, rec)
-        tot_r, tot_l = job_totals(returns, lengths, P)
-        obs = None if record is None else [rec[i] for i in range(P)]
-        return ChunkResult(tot_r, tot_l, obs, cpu)
+        cpu = [0.0]
 
-    def _drain(self, queue: collections.deque, refs: tuple, record: Any, returns: np.ndarray,
-               lengths: np.ndarray, rec: dict) -> float:
-        """Hand chunks to idle actors until every chunk is back; a lost actor's chunk is queued again."""
-        inflight: dict[Any, tuple[Any, np.ndarray]] = {}
-        idle = collections.deque(self.actors)
-        if not idle:
-            idle.extend(self._wait_for_replacement())
-        cpu = 0.0
-        while queue or inflight:
-            idle.extend(self._arrived())
-            while queue and idle:
-                actor, jobs = idle.popleft(), queue.popleft()
-                inflight[actor.run_chunk.remote(refs[0], refs[1], jobs, record)] = (actor, jobs)
-            if not inflight:
-                idle.extend(self._wait_for_replacement())
-                continue
-            (done,), _ = self._ray.wait(list(inflight), num_returns=1)
-            actor, jobs = inflight.pop(done)
-            try:
-                r, n, j, part, c = self._ray.get(done)
-            except self._ray.exceptions.RayActorError:
-                queue.appendleft(jobs)   # rerun elsewhere: the same episodes give the same numbers
-                self._lose(actor)
-                continue
+        def take(jobs: np.ndarray, result: tuple) -> None:
+            r, n, j, part, c = result
             returns[j], lengths[j] = r, n
             rec.update(part)
-            cpu += c
-            idle.append(actor)
-        return cpu
+            cpu[0] += c
 
-    def _lose(self, actor: Any) -> None:
-        """Forget a lost actor and request a replacement; it joins once it answers (a cluster without
-        room for it leaves the work to the survivors)."""
-        self.lost += 1
-        self.actors = [a for a in self.actors if a is not actor]
-        self._request()
-
-    def _arrived(self) -> list:
-        """Replacement actors that have started since the last look."""
-        if not self._pending:
-            return []
-        ready, _ = self._ray.wait(list(self._pending), num_returns=len(self._pending), timeout=0)
-        out = [self._pending.pop(r) for r in ready]
-        self.actors.extend(out)
-        return out
-
-    def _wait_for_replacement(self) -> list:
-        """No actor is running (none started yet, or every one was lost): wait for one to start."""
-        ready, _ = self._ray.wait(list(self._pending), num_returns=1, timeout=REPLACEMENT_TIMEOUT_S)
-        if not ready:
-            raise RuntimeError(f"population evaluation: no Ray actor started within {REPLACEMENT_TIMEOUT_S:.0f} s "
-                               f"({self.lost} lost so far); does the cluster have a free CPU?")
-        return self._arrived()
+        self.pool.drain(self._chunks(order), lambda actor, jobs: actor.run_chunk.remote(*refs, jobs, record), take)
+        tot_r, tot_l = job_totals(returns, lengths, P)
+        obs = None if record is None else [rec[i] for i in range(P)]
+        return ChunkResult(tot_r, tot_l, obs, cpu[0])
 
     def close(self) -> None:
-        for a in self.actors + list(self._pending.values()):
-            self._ray.kill(a)
-        self.actors, self._pending = [], {}
+        self.pool.close()
 
     def __enter__(self) -> "RayPopulationEvaluator":
         return self

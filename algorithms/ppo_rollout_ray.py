@@ -22,7 +22,6 @@ others, and a replacement actor joins once it has started, as in
 """
 from __future__ import annotations
 
-import collections
 import math
 import time
 import types
@@ -32,12 +31,11 @@ from typing import Any
 import numpy as np
 
 from algorithms.policies import PolicySpec
+from algorithms.ray_pool import ActorPool
 
 #: episode ranges per actor and batch: more balance the end of a batch (episodes differ in length),
 #: fewer keep more episodes in each actor's lockstep slots
 CHUNKS_PER_ACTOR = 2
-#: seconds to wait for an actor to start when none is running
-REPLACEMENT_TIMEOUT_S = 60.0
 #: seconds the first batch waits for an actor to start before it is collected locally
 FIRST_ACTOR_WAIT_S = 30.0
 
@@ -185,105 +183,54 @@ class RayRollout:
                  cpus_per_actor: float = 1.0) -> None:
         import ray
 
-        if int(actors) < 1:
-            raise ValueError(f"actors={actors!r} must be >= 1")
-        if not ray.is_initialized():
-            raise RuntimeError("RayRollout needs a running Ray instance (ray.init)")
         self._ray, self.horizon, self.n_actors = ray, int(horizon), int(actors)
-        self._args = (body, int(horizon), policy, int(slots))
-        self._cls = ray.remote(num_cpus=cpus_per_actor, max_restarts=0)(_RolloutActor)
-        self.actors: list[Any] = []
-        self._pending: dict[Any, Any] = {}   # actors not yet started: their first call -> actor
-        for _ in range(self.n_actors):
-            self._request()
-        self.lost = 0   # actors lost so far (their episodes were re-collected elsewhere)
-        self.broadcast_s = self.gather_s = self.cpu_s = 0.0   # sums over the batches (measurements)
+        self.pool = ActorPool(_RolloutActor, (body, int(horizon), policy, int(slots)), self.n_actors,
+                              "PPO rollouts", cpus_per_actor)
+        self.broadcast_s = self.cpu_s = 0.0   # sums over the batches (measurements)
         self.batches = 0
         self._waited = False   # ready() has waited for the first actor
 
-    def _request(self) -> None:
-        """Ask the cluster for one more actor; it joins once it has started."""
-        actor = self._cls.remote(*self._args)
-        self._pending[actor.pid.remote()] = actor
+    @property
+    def lost(self) -> int:
+        """Actors lost so far (their episodes were re-collected elsewhere)."""
+        return self.pool.lost
+
+    @property
+    def gather_s(self) -> float:
+        """Seconds spent fetching the actors' rows, over the batches."""
+        return self.pool.get_s
 
     def ready(self) -> bool:
         """Whether an actor is running. The first time, waits up to :data:`FIRST_ACTOR_WAIT_S` for one to
         start; later, a cluster without room for any (all lost, none replaced yet) makes the caller
         collect the batch itself rather than wait (the numbers are the same)."""
-        if not self.actors and self._pending and not self._waited:
+        pool = self.pool
+        if not pool.actors and pool.pending and not self._waited:
             self._waited = True
-            self._ray.wait(list(self._pending), num_returns=1, timeout=FIRST_ACTOR_WAIT_S)
-        return bool(self.actors or self._arrived())
+            self._ray.wait(list(pool.pending), num_returns=1, timeout=FIRST_ACTOR_WAIT_S)
+        return bool(pool.actors or pool.arrived())
 
     def collect(self, flat: np.ndarray, fixed: np.ndarray | None, b: int, T: int) -> tuple[tuple, int]:
         """Batch ``b``'s ``T`` episodes with these weights and sigma: (rows in episode order, env steps)."""
         t0 = time.perf_counter()
         ref = self._ray.put((np.asarray(flat), fixed))
         self.broadcast_s += time.perf_counter() - t0
-        queue = collections.deque(episode_ranges(T, CHUNKS_PER_ACTOR * self.n_actors))
         parts: dict[int, tuple] = {}
-        steps = self._drain(queue, ref, int(b), parts)
-        self.batches += 1
-        return concat_rows([parts[k] for k in sorted(parts)]), steps
+        steps = [0]
 
-    def _drain(self, queue: collections.deque, ref: Any, b: int, parts: dict) -> int:
-        """Hand episode ranges to idle actors until every range is back; a lost actor's range is queued again."""
-        inflight: dict[Any, tuple[Any, list[int]]] = {}
-        idle = collections.deque(self.actors) if self.actors else collections.deque(self._wait_for_replacement())
-        steps = 0
-        while queue or inflight:
-            idle.extend(self._arrived())
-            while queue and idle:
-                actor, eps = idle.popleft(), queue.popleft()
-                inflight[actor.collect.remote(ref, b, eps)] = (actor, eps)
-            if not inflight:
-                idle.extend(self._wait_for_replacement())
-                continue
-            (done,), _ = self._ray.wait(list(inflight), num_returns=1)
-            actor, eps = inflight.pop(done)
-            t0 = time.perf_counter()
-            try:
-                rows, n, cpu = self._ray.get(done)
-            except self._ray.exceptions.RayActorError:
-                queue.appendleft(eps)   # re-collected elsewhere: the same episodes give the same rows
-                self._lose(actor)
-                continue
-            self.gather_s += time.perf_counter() - t0
+        def take(eps: list[int], result: tuple) -> None:
+            rows, n, cpu = result
             parts[eps[0]] = rows
-            steps += int(n)
+            steps[0] += int(n)
             self.cpu_s += cpu
-            idle.append(actor)
-        return steps
 
-    def _lose(self, actor: Any) -> None:
-        """Forget a lost actor and request a replacement (it joins once it answers)."""
-        self.lost += 1
-        self.actors = [a for a in self.actors if a is not actor]
-        self._request()
-
-    def _arrived(self) -> list:
-        """Actors that have started since the last look."""
-        if not self._pending:
-            return []
-        ready, _ = self._ray.wait(list(self._pending), num_returns=len(self._pending), timeout=0)
-        out = [self._pending.pop(r) for r in ready]
-        self.actors.extend(out)
-        return out
-
-    def _wait_for_replacement(self) -> list:
-        """No actor is running (none started yet, or every one was lost): wait for one to start."""
-        ready, _ = self._ray.wait(list(self._pending), num_returns=1, timeout=REPLACEMENT_TIMEOUT_S)
-        if not ready:
-            raise RuntimeError(f"PPO rollouts: no Ray actor started within {REPLACEMENT_TIMEOUT_S:.0f} s "
-                               f"({self.lost} lost so far); does the cluster have a free CPU?")
-        return self._arrived()
+        self.pool.drain(episode_ranges(T, CHUNKS_PER_ACTOR * self.n_actors),
+                        lambda actor, eps: actor.collect.remote(ref, int(b), eps), take)
+        self.batches += 1
+        return concat_rows([parts[k] for k in sorted(parts)]), steps[0]
 
     def close(self) -> None:
-        if not self._ray.is_initialized():
-            return
-        for a in self.actors + list(self._pending.values()):
-            self._ray.kill(a)
-        self.actors, self._pending = [], {}
+        self.pool.close()
 
     def __enter__(self) -> "RayRollout":
         return self
@@ -397,7 +344,7 @@ def measure_rollout_actors(task: str, actors: int, batches: int = MEASURE_BATCHE
         t0 = time.perf_counter()
         for _ in range(batches):
             ref = rr._ray.put((flat, fixed))
-            rr._ray.get([a.receive.remote(ref) for a in rr.actors])
+            rr._ray.get([a.receive.remote(ref) for a in rr.pool.actors])
         broadcast = (time.perf_counter() - t0) / batches
         lost = rr.lost
     ppo.close()
