@@ -88,6 +88,20 @@ def test_default_interval_comes_from_the_committed_rates(tmp_path):
     assert spec.checkpoint_every == int(rate * runner.CHECKPOINT_WORK_S)
 
 
+def kill_after_marks(p: subprocess.Popen, mark: Path, want: int, delay: float, timeout: float = 240.0) -> None:
+    """SIGKILL ``p``'s whole process group ``delay`` seconds after ``mark`` holds ``want`` lines (one per
+    checkpoint saved by the resumable methods' marker); fails if ``p`` ended first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and p.poll() is None:
+        if mark.exists() and len(mark.read_text().split()) >= want:
+            time.sleep(delay)
+            break
+        time.sleep(0.005)
+    assert p.poll() is None, "the run ended before it could be killed: " + p.stderr.read().decode()[-2000:]
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+
+
 def _run(exp: Path, results: Path, env: dict) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "bench.cli", "run", str(exp), "--profile", "smoke", "--results", str(results),
            "--jobs", "1", "--no-progress"]
@@ -107,16 +121,7 @@ def test_a_run_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path):
     mark = tmp_path / "mark"
     env_k = dict(env, LOCOBENCH_TEST_MARK=str(mark))
     p = _run(exp, tmp_path / "killed", env_k)
-    want = rng.randint(1, 4)
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and p.poll() is None:
-        if mark.exists() and len(mark.read_text().split()) >= want:
-            time.sleep(rng.uniform(0.0, 0.05))
-            break
-        time.sleep(0.005)
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    kill_after_marks(p, mark, rng.randint(1, 4), rng.uniform(0.0, 0.05))
     rd = _run_dir(tmp_path / "killed", exp)
     assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
     resumed = _run(exp, tmp_path / "killed", env)

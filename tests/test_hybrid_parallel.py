@@ -240,21 +240,13 @@ def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path
     run again resumes from its checkpoint and ends with the uninterrupted run's record."""
     import pickle
     import random
-    import signal
-    import time
+
+    from tests.test_checkpoint import kill_after_marks
 
     rng = random.Random(os.getpid())
-    mark, want = tmp_path / "mark", rng.randint(1, 2)
+    mark = tmp_path / "mark"
     p = _start(tmp_path, "killed.pkl", mark)
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and p.poll() is None:
-        if mark.exists() and len(mark.read_text().split()) >= want:
-            time.sleep(rng.uniform(0.0, 0.5))
-            break
-        time.sleep(0.005)
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    kill_after_marks(p, mark, rng.randint(1, 2), rng.uniform(0.0, 0.5))
     assert (tmp_path / "ck.pkl").is_file() and not (tmp_path / "killed.pkl").exists()
     resumed = _start(tmp_path, "killed.pkl")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()

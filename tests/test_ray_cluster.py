@@ -8,12 +8,9 @@ whatever the number of actors, and still does when a worker node is removed mid-
 """
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -94,7 +91,7 @@ def test_a_ray_driver_killed_mid_run_resumes_from_its_checkpoint(cluster, tmp_pa
     through the head node); the same command again resumes there and ends with an uninterrupted run's record."""
     from bench.run import runner, store
     from bench.run.merge import fingerprint
-    from tests.test_checkpoint import _experiment
+    from tests.test_checkpoint import _experiment, kill_after_marks
 
     c, _, mark = cluster
     exp = _experiment(tmp_path)
@@ -104,12 +101,7 @@ def test_a_ray_driver_killed_mid_run_resumes_from_its_checkpoint(cluster, tmp_pa
     cmd = [sys.executable, "-m", "bench.cli", "run", str(exp), "--profile", "smoke", "--results", str(tmp_path / "ray"),
            "--backend", "ray", "--address", c.address, "--jobs", "1", "--no-progress"]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and p.poll() is None and not (mark.exists() and len(mark.read_text().split()) >= 2):
-        time.sleep(0.005)
-    assert p.poll() is None, "the run ended before it could be killed: " + p.stderr.read().decode()[-2000:]
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    kill_after_marks(p, mark, 2, 0.0)
     rd = store.run_dir(tmp_path / "ray", "ckpt-test", "smoke", rid)
     assert store.read_state(rd) == "pending" and (rd / "checkpoint.pkl").is_file()
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
