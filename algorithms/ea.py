@@ -518,6 +518,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     if saved is not None:
         X, M, labels, counts, off, state, niches, rng, g = (saved[k] for k in _LOOP_STATE)
     eval_s = 0.0 if saved is None else float(saved["eval_s"])
+    eval_calls, eval_rows = (0, 0) if saved is None else (int(saved["eval_calls"]), int(saved["eval_rows"]))
     with population_evaluator(budget.layout, body, spec, task.horizon, cfg["workers"],
                               int(cfg["lockstep_batch"])) as evaluator:
         while True:
@@ -544,9 +545,14 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
             g += 1
             log.checkpoint.offer(lambda: {"X": X, "M": M, "labels": labels, "counts": counts, "off": off,
                                           "state": state, "niches": niches, "rng": rng, "g": g,
-                                          "eval_s": eval_s + evaluator.seconds})
+                                          "eval_s": eval_s + evaluator.seconds,
+                                          "eval_calls": eval_calls + evaluator.calls,
+                                          "eval_rows": eval_rows + evaluator.rows})
         # the run's parallel part, for the cluster planner (bench.run.cluster): provenance.json "method"
-        log.meta.update(population_eval_s=round(eval_s + evaluator.seconds, 3), generations=g + 1)
+        # (its seconds, and its calls: each is one round trip to the actors of a spread run)
+        log.meta.update(population_eval_s=round(eval_s + evaluator.seconds, 3),
+                        population_eval_calls=eval_calls + evaluator.calls,
+                        population_eval_rows=eval_rows + evaluator.rows, generations=g + 1)
     return EAResult(best_policy(state), niche_elites(state, elitism=int(cfg["elitism"])), state, g + 1)
 
 

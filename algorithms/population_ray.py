@@ -125,19 +125,22 @@ def population_evaluator(layout: Any, body: Body, spec: PolicySpec, horizon: int
 
 
 class TimedEvaluator:
-    """An evaluator that also sums the wall seconds of its :meth:`evaluate` calls (``seconds``): the
-    parallel part of an EA run, which the cluster planner (bench.run.cluster) reads from provenance."""
+    """An evaluator that also sums the wall seconds of its :meth:`evaluate` calls (``seconds``), counts
+    them (``calls``: each is one round trip to the actors of a spread run) and the individuals evaluated
+    (``rows``): the parallel part of an EA run, which the cluster planner (bench.run.cluster) reads from
+    provenance."""
 
     def __init__(self, inner: Any) -> None:
-        self.inner, self.seconds, self.calls = inner, 0.0, 0
+        self.inner, self.seconds, self.calls, self.rows = inner, 0.0, 0, 0
 
-    def evaluate(self, *args: Any, **kwargs: Any) -> ChunkResult:
+    def evaluate(self, flats: np.ndarray, *args: Any, **kwargs: Any) -> ChunkResult:
         t0 = time.perf_counter()
         try:
-            return self.inner.evaluate(*args, **kwargs)
+            return self.inner.evaluate(flats, *args, **kwargs)
         finally:
             self.seconds += time.perf_counter() - t0
             self.calls += 1
+            self.rows += len(flats)
 
     def close(self) -> None:
         self.inner.close()

@@ -12,6 +12,7 @@ The functions take the :class:`algorithms.ppo.PPO` learner; its rollout methods 
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import numpy as np
@@ -287,8 +288,26 @@ def collect_episodes(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     b = ppo.n_batches
     ppo.n_batches += 1
     collector = _EpisodeCollector(ppo, pool, fixed, b, cap)
+    t0 = time.perf_counter()
     collector.run()
+    _time_local_batch(ppo, time.perf_counter() - t0, cap)
     return collector.rows_out()
+
+
+def _time_local_batch(ppo: Any, seconds: float, cap: int) -> None:
+    """Sums of the batches collected on this process, for the cluster planner (bench.run.cluster):
+    their seconds, and those of the batches a spread run would hand to rollout actors (the step cap
+    pays for the worst case, ``traj_per_batch x horizon``: :func:`algorithms.ppo_rollout_ray.spread_rows`)."""
+    log = getattr(ppo, "log", None)
+    if log is None:
+        return
+    m = log.meta.setdefault("ppo_rollout_local", {"batches": 0, "seconds": 0.0, "spreadable_batches": 0,
+                                                   "spreadable_s": 0.0})
+    m["batches"] += 1
+    m["seconds"] = round(m["seconds"] + seconds, 4)
+    if cap >= int(ppo.cfg["traj_per_batch"]) * int(getattr(ppo.task, "horizon", 0) or 0):
+        m["spreadable_batches"] += 1
+        m["spreadable_s"] = round(m["spreadable_s"] + seconds, 4)
 
 
 def ensure_env(ppo: Any) -> None:

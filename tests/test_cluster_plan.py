@@ -7,11 +7,12 @@ from types import SimpleNamespace
 
 import pytest
 
-from bench.run.cluster import LayoutTable, RunModel, list_schedule, model_run, plan_cluster
+from bench.run.cluster import LayoutTable, RunModel, list_schedule, model_from_run, model_run, plan_cluster, tail_calls
 from bench.run.plan import RateTable
 
 LAY = LayoutTable(ea_serial_share={"t": 0.1}, ea_steps_per_generation={"t": 1000.0}, ea_population={"t": 480.0},
-                  ppo_learner_share={"t": 0.25}, rtt_s=0.01, bandwidth_bytes_s=1e9, actor_start_s=1.0)
+                  ppo_learner_share={"t": 0.25}, rtt_s=0.01, bandwidth_bytes_s=1e9, actor_start_s=1.0, ea_call_s=0.02,
+                  ppo_call_s=0.03)
 
 
 def _model(**kw) -> RunModel:
@@ -28,6 +29,14 @@ def test_run_time_on_c_cores_by_hand():
     assert m.floor_s == pytest.approx(22.25)
     assert m.cores_for(34.0) == 4 and m.cores_for(100.0) == 1 and m.cores_for(20.0) is None
     assert _model(cap=1).seconds(64) == 100.0          # not spread
+    assert _model(start_s=2.5).seconds(4) == pytest.approx(10 + 90 / 4 + 10 * 0.1 + 2.5)   # the actors' start
+
+
+def test_tail_calls_by_hand():
+    # 4 individuals, worst case 10 steps, 5 taken: 40 left -> 4 fit (20 taken), 20 -> 2 (10), 10 -> 1 (5), 5: none
+    assert tail_calls(4, 10, 5.0) == 3
+    assert tail_calls(4, 10, 10.0) == 1                # every episode at its worst case: the one call of a generation
+    assert tail_calls(1, 10, 1.0) == 1
 
 
 def test_list_schedule_by_hand():
@@ -51,17 +60,20 @@ def test_ea_model_from_the_layout_numbers(monkeypatch):
 
     monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
     rates = RateTable(rates={"t": {"ea": 1000.0}}, machine={}, jobs=1)
+    monkeypatch.setattr(cl, "_horizon", lambda task: 100)
     m = model_run(_spec("e", "ea", 1_000_000), rates, LAY)
     assert m.single_s == 1000.0 and m.serial_s == pytest.approx(100.0)
     assert m.cap == 10                                 # population 480 / lockstep batch 48
-    assert m.syncs == pytest.approx(1000.0)            # 1M steps / 1000 steps per generation
-    assert m.sync_s == pytest.approx(0.01 + 480 * (8000 + 16) / 1e9)
+    # 1M steps / 1000 steps per generation, plus the budget's last rounds (480 x 100 worst, 1000 / 480 each)
+    assert m.syncs == pytest.approx(1000.0 + tail_calls(480, 100, 1000 / 480))
+    assert m.sync_s == pytest.approx(0.02 + 480 * (8000 + 16) / 1e9) and m.start_s == 1.0
 
 
 def test_the_floor_is_the_longest_run_at_its_cap_and_unspread_methods_keep_their_time(monkeypatch):
     import bench.run.cluster as cl
 
     monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
+    monkeypatch.setattr(cl, "_horizon", lambda task: 100)
     rates = RateTable(rates={"t": {"ea": 1000.0, "sb3_ppo": 100.0}}, machine={}, jobs=1)
     specs = [_spec(f"e{i}", "ea", 2_000_000) for i in range(4)] + [_spec("s", "sb3_ppo", 10_000)]
     cp = plan_cluster(specs, rates, LAY, nodes=4, cores_per_node=10)
@@ -84,3 +96,27 @@ def test_plan_cli_prints_estimate_critical_path_and_floor():
     bad = subprocess.run([sys.executable, "-m", "bench.cli", "plan", "thesis", "--profile", "thesis", "--nodes", "4"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "--cores-per-node" in bad.stderr
+
+
+def test_the_model_of_a_spread_run_from_its_one_core_numbers_by_hand(monkeypatch):
+    """What `locobench perf cluster` checks: the spread run predicted from the one-core run's provenance."""
+    import bench.run.cluster as cl
+
+    monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
+    ea = SimpleNamespace(run_id="e", task="thesis/walker2d", label="ea", method="ea", config={})
+    prov = {"wall_s": 10.0, "env_steps": 100_000,
+            "method": {"population_eval_s": 8.0, "population_eval_calls": 50, "population_eval_rows": 2000}}
+    m = model_from_run(ea, prov, 2, LAY)
+    # serial 2 s + 8 s / 2 + 50 x (20 ms + 40 rows x 8016 bytes / 1 GB/s) + 1 s start
+    assert m.seconds(2) == pytest.approx(2 + 4 + 50 * (0.02 + 40 * 8016 / 1e9) + 1.0)
+    ppo = SimpleNamespace(run_id="p", task="thesis/walker2d", label="ppo", method="ppo", config={})
+    prov = {"wall_s": 20.0, "env_steps": 120_000, "method": {"ppo_rollout_local": {
+        "batches": 30, "seconds": 9.0, "spreadable_batches": 12, "spreadable_s": 6.0}}}
+    from tasks.registry import get_task
+    task = get_task("thesis/walker2d")
+    row = (task.obs_dim + task.act_dim + 3) * 8
+    m = model_from_run(ppo, prov, 2, LAY)
+    # serial 14 s + 6 s / 2 + 12 x (30 ms + (4000 rows x row + 2 x 8000 weights) / 1 GB/s) + 1 s start
+    assert m.seconds(2) == pytest.approx(14 + 3 + 12 * (0.03 + (4000 * row + 2 * 8000) / 1e9) + 1.0)
+    with pytest.raises(ValueError, match="sb3_ppo"):
+        model_from_run(SimpleNamespace(**{**ppo.__dict__, "method": "sb3_ppo"}), prov, 2, LAY)

@@ -12,7 +12,8 @@ from tasks.registry import get_task
 
 TASK = "thesis/walker2d"
 LAY = LayoutTable(ea_serial_share={}, ea_steps_per_generation={}, ea_population={},
-                  ppo_learner_share={TASK: 0.25}, rtt_s=0.01, bandwidth_bytes_s=1e9, actor_start_s=1.0)
+                  ppo_learner_share={TASK: 0.25}, rtt_s=0.01, bandwidth_bytes_s=1e9, actor_start_s=1.0, ea_call_s=0.02,
+                  ppo_call_s=0.03)
 
 
 def _spec(task: str, config: dict) -> SimpleNamespace:
@@ -26,15 +27,18 @@ def test_a_thesis_ppo_run_spreads_its_rollouts_with_the_learner_serial(monkeypat
     monkeypatch.setattr(cl, "_n_params", lambda task: 1000)
     rates = RateTable(rates={TASK: {"ppo": 1000.0}}, machine={}, jobs=1)
     m = model_run(_spec(TASK, {"traj_per_batch": 32, "max_iterations": 1000}), rates, LAY)
-    assert m.single_s == 12_000.0 and m.serial_s == pytest.approx(3000.0)   # the learner's measured share
-    assert m.cap == 32 and m.syncs == 1000
+    # serial: the learner's measured share, and the last 32 x 2000 steps (collected locally) of the rest
+    local = 32 * 2000 / 12_000_000
+    assert m.single_s == 12_000.0 and m.serial_s == pytest.approx(3000.0 + 9000.0 * local)
+    assert m.cap == 32 and m.syncs == pytest.approx(1000 * (1 - local))
     task = get_task(TASK)
     row = (task.obs_dim + task.act_dim + 3) * 8   # obs, action, reward, flags; next obs only at episode ends
-    assert m.sync_s == pytest.approx(0.01 + (12_000 * row + 32 * 8000) / 1e9)
-    assert m.seconds(32) == pytest.approx(3000 + 9000 / 32 + 1000 * m.sync_s) and m.seconds(1) == 12_000.0
+    assert m.sync_s == pytest.approx(0.03 + (12_000 * row + 32 * 8000) / 1e9)
+    assert m.seconds(32) == pytest.approx(m.serial_s + (12_000 - m.serial_s) / 32 + m.syncs * m.sync_s + 1.0)
+    assert m.seconds(1) == 12_000.0
     # without max_iterations: the fewest iterations the budget allows (every episode at the horizon, 2000)
     fewest = model_run(_spec(TASK, {"traj_per_batch": 32}), rates, LAY)
-    assert fewest.syncs == pytest.approx(12_000_000 / (32 * 2000))
+    assert fewest.syncs == pytest.approx(12_000_000 / (32 * 2000) * (1 - local))
 
 
 def test_unmeasured_or_reference_ppo_runs_stay_serial():

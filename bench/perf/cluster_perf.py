@@ -1,16 +1,19 @@
 """``locobench perf cluster``: one run spread over simulated nodes against the same run on the local backend.
 
 On a ``ray.cluster_utils.Cluster`` of a head and ``--nodes`` worker nodes (one CPU each) on this
-machine, the same walker2d run (``--method ea`` or ``ppo``) is made twice through the runner: ``--backend local --jobs 1`` and
-``--backend ray --run-cores N`` (its parallel part, the EA's population evaluation or PPO's
-rollouts, on N actors of the worker nodes). Printed: both
-wall times and rates, their ratio, whether the records agree (bench.run.merge.fingerprint), the
-checkpoint cost and size from the spread run's provenance, and the cluster's round trip and
-bandwidth (bench.perf.layout), from which the per-generation broadcast of the population follows.
+machine, the same walker2d run (``--method ea`` or ``ppo``) is made three times through the runner:
+``--backend local --run-cores 1`` (one core), ``--backend local --run-cores N`` and ``--backend ray
+--run-cores N`` (its parallel part, the EA's population evaluation or PPO's rollouts, on N actors).
+Printed: the wall times and rates, the local-to-spread ratio, whether the three records agree
+(bench.run.merge.fingerprint), the spread run's checkpoint cost and size, the cluster's round trip,
+bandwidth, actor start and cost of one synchronisation (bench.perf.layout).
 
-The simulated nodes share this machine's cores, so the ratio says what the spread costs here (its
-overheads), not what a real cluster gains; the planner's model (bench.run.cluster) is compared with
-the measured spread run in the same output.
+And the check of the planner's model (bench.run.cluster): :func:`bench.run.cluster.model_from_run`
+predicts the spread run from the one-core run's own numbers (its wall time, the part it spent in
+what a spread run hands to actors, its synchronisations) and this cluster's probes; printed next to
+the measured spread run, with whether it is within 2x. The simulated nodes share this machine's
+cores with the driver and the raylets, so the spread part gains less than N here than on N real
+nodes: the model (which assumes a core per actor) is expected to be optimistic on this machine.
 """
 from __future__ import annotations
 
@@ -48,7 +51,7 @@ def _timed(fn: Any) -> tuple[Any, float]:
 
 
 def measure(method: str, nodes: int) -> dict[str, Any]:
-    """Both runs and the cluster's numbers (module doc)."""
+    """The three runs and the cluster's numbers (module doc)."""
     import ray
     from ray.cluster_utils import Cluster
 
@@ -59,44 +62,61 @@ def measure(method: str, nodes: int) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="locobench-perf-cluster-") as tmp:
         work = Path(tmp)
         exp = _experiment(work, method)
-        local, local_s = _timed(lambda: runner.run_matrix(exp, "smoke", results=work / "local", backend="local",
-                                                          jobs=1, progress=False))
+        for name, cores in (("one core", 1), ("local", nodes)):
+            runner.run_matrix(exp, "smoke", results=work / name, backend="local", jobs=1, progress=False,
+                              run_cores=cores)
         c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1})
         for _ in range(nodes):
             c.add_node(num_cpus=1, resources={"other": 1})
         ray.init(address=c.address, log_to_driver=False)
         try:
             c.wait_for_nodes()
-            spread, spread_s = _timed(lambda: runner.run_matrix(exp, "smoke", results=work / "ray", backend="ray",
-                                                                jobs=1, progress=False, run_cores=nodes))
-            net = _probe(ray)
+            runner.run_matrix(exp, "smoke", results=work / "ray", backend="ray", jobs=1, progress=False,
+                              run_cores=nodes)
+            net = _probe(ray, actors=nodes)
         finally:
             ray.shutdown()
             c.shutdown()
-        (rid,) = local.states
-        rds = [store.run_dir(work / r, exp.stem, "smoke", rid) for r in ("local", "ray")]
-        provs = [json.loads((rd / "provenance.json").read_text()) for rd in rds]
-        same = fingerprint(rds[0]) == fingerprint(rds[1])
-        model = _model_seconds(exp, nodes)
-    steps = int(provs[0]["env_steps"])
-    return {"model_spread_wall_s": round(model, 2), "model_over_measured": round(model / provs[1]["wall_s"], 3),"method": method, "task": "thesis/walker2d", "nodes": nodes, "env_steps": steps,
-            "local_wall_s": round(provs[0]["wall_s"], 2), "spread_wall_s": round(provs[1]["wall_s"], 2),
-            "local_steps_per_s": round(steps / provs[0]["wall_s"], 1),
-            "spread_steps_per_s": round(steps / provs[1]["wall_s"], 1),
-            "rate_ratio": round(provs[0]["wall_s"] / provs[1]["wall_s"], 3), "records_identical": same,
-            "matrix_wall_s": {"local": round(local_s, 1), "ray": round(spread_s, 1)},
-            "checkpoint": provs[1].get("checkpoint"), "generations": provs[1].get("method", {}).get("generations"),
-            "population_eval_s": provs[1].get("method", {}).get("population_eval_s"),
-            "method_meta": provs[1].get("method", {}), **net}
+        (spec,) = runner.expand(exp, "smoke")
+        rds = {r: store.run_dir(work / r, exp.stem, "smoke", spec.run_id) for r in ("one core", "local", "ray")}
+        provs = {r: json.loads((rd / "provenance.json").read_text()) for r, rd in rds.items()}
+        same = len({fingerprint(rd) for rd in rds.values()}) == 1
+    return _summary(method, nodes, spec, provs, net, same)
 
 
-def _model_seconds(exp: Path, cores: int) -> float:
-    """The cluster planner's time for the spread run (bench.run.cluster, committed rate and layout tables)."""
-    from bench.run import cluster, plan, runner
+def _summary(method: str, nodes: int, spec: Any, provs: dict, net: dict, same: bool) -> dict[str, Any]:
+    """The measured numbers, and the planner's model of the spread run (bench.run.cluster.model_from_run)
+    with its terms from the one-core run and this cluster's probes."""
+    import dataclasses
 
-    (spec,) = runner.expand(exp, "smoke")
-    m = cluster.model_run(spec, plan.load_rates(), cluster.load_layout())
-    return m.seconds(cores)
+    from bench.run import cluster
+
+    lay = dataclasses.replace(cluster.load_layout(), **{k: net[k] for k in ("rtt_s", "bandwidth_bytes_s",
+                                                                              "actor_start_s", "ea_call_s",
+                                                                              "ppo_call_s")})
+    m = cluster.model_from_run(spec, provs["one core"], nodes, lay)
+    model, measured = m.seconds(nodes), float(provs["ray"]["wall_s"])
+    steps = int(provs["local"]["env_steps"])
+    wall = {r: round(float(p["wall_s"]), 2) for r, p in provs.items()}
+    return {"method": method, "task": spec.task, "nodes": nodes, "env_steps": steps,
+            "one_core_wall_s": wall["one core"], "local_wall_s": wall["local"], "spread_wall_s": wall["ray"],
+            "local_steps_per_s": round(steps / wall["local"], 1), "spread_steps_per_s": round(steps / wall["ray"], 1),
+            "rate_ratio": round(wall["local"] / wall["ray"], 3), "records_identical": same,
+            "model_spread_wall_s": round(model, 2), "model_over_measured": round(model / measured, 3),
+            "model_within_2x": 0.5 <= model / measured <= 2.0,
+            "model_terms": {"serial_s": round(m.serial_s, 3), "parallel_s": round(m.single_s - m.serial_s, 3),
+                            "syncs": m.syncs, "sync_s": round(m.sync_s, 5), "start_s": m.start_s},
+            "checkpoint": provs["ray"].get("checkpoint"), "method_meta": provs["ray"].get("method", {}),
+            "one_core_meta": provs["one core"].get("method", {}), **net}
+
+
+def _model_note(out: dict) -> str:
+    t = out["model_terms"]
+    return (f"planner's model of the spread run (terms from the one-core run, {out['one_core_wall_s']} s): serial "
+            f"{t['serial_s']} s + parallel {t['parallel_s']} s / {out['nodes']} + {t['syncs']} syncs x "
+            f"{t['sync_s'] * 1e3:.1f} ms + actor start {t['start_s']} s = {out['model_spread_wall_s']} s, "
+            f"{out['model_over_measured']} x the measured {out['spread_wall_s']} s "
+            f"({'within' if out['model_within_2x'] else 'NOT within'} 2x)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -110,8 +130,8 @@ def main(args: argparse.Namespace) -> int:
           f"records identical: {out['records_identical']}")
     print(f"checkpoints: {ck.get('checkpoints_saved')} saved, {ck.get('checkpoint_save_s')} s in all, "
           f"{ck.get('checkpoint_bytes')} bytes each (last)")
-    print(f"planner's model for the spread run: {out['model_spread_wall_s']} s ({out['model_over_measured']} x the "
-          "measured time)")
+    print(_model_note(out))
     print(f"cluster: round trip {out['rtt_s'] * 1e3:.2f} ms, bandwidth {out['bandwidth_bytes_s'] / 1e6:.0f} MB/s, "
-          f"actor start {out['actor_start_s']} s")
-    return 0 if out["records_identical"] else 1
+          f"actor start {out['actor_start_s']} s; one synchronisation: EA {out['ea_call_s'] * 1e3:.1f} ms, "
+          f"PPO {out['ppo_call_s'] * 1e3:.1f} ms")
+    return 0 if out["records_identical"] and out["model_within_2x"] else 1

@@ -6,13 +6,19 @@ today) and from measured numbers in ``bench/experiments/layout.json`` (``locoben
 
 * the serial part: the share of an EA run's wall time outside its population evaluation (breeding,
   niches, the harness's evaluations), the share of a PPO run's time in its learner;
-* the cost of one synchronisation (a generation's or an iteration's round trip to the actors): a
-  round-trip latency plus the bytes moved (genomes out, returns back; weights out, trajectories back)
-  over the measured object-store bandwidth;
+* the cost of one synchronisation (one population evaluation of the EA, one rollout batch of PPO):
+  the measured fixed cost of such a call on actors (episodes of one step: hand-out, round trips,
+  gather) plus the bytes moved (genomes out, returns back; weights out, trajectories back) over the
+  measured object-store bandwidth. An EA run synchronises once per generation and, in the budget's
+  last generations, once per round of :func:`algorithms.ea.evaluate_within_budget` (:func:`tail_calls`);
+* what stays serial besides: the batches at the end of a PPO run that the budget no longer surely pays
+  for (the last ``traj_per_batch x horizon`` steps are collected locally), and the actors' start;
 * the most cores a run can use: the EA's population / lockstep batch, PPO's trajectories per batch.
 
-A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x sync_s`` (``c`` = 1: the
-single-slot time, no synchronisation). The hybrid's EA phase spreads like the EA; its candidates,
+A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x sync_s + start_s`` (``c`` =
+1: the single-slot time, no synchronisation). ``locobench perf cluster`` checks this formula against
+a spread run on simulated nodes, with its terms measured from the same run on one core
+(:func:`model_from_run`). The hybrid's EA phase spreads like the EA; its candidates,
 independent after the hand-off, run side by side as parallel tasks ('each' budgets), each as a PPO
 run (:class:`HybridModel`). Methods whose runs are not
 spread (SB3, plugins, and any part :data:`SPREADS` does not list) take their single-slot time
@@ -59,8 +65,11 @@ class LayoutTable:
     rtt_s: float
     bandwidth_bytes_s: float
     actor_start_s: float
+    ea_call_s: float     # one population evaluation's fixed cost on actors
+    ppo_call_s: float    # one rollout batch's fixed cost on actors
     source: str = ""
     machine: dict = dataclasses.field(default_factory=dict)
+    cluster_source: str = ""   # how the cluster's numbers were measured, when apart from the rest
 
 
 def load_layout(path: str | Path = LAYOUT) -> LayoutTable:
@@ -72,16 +81,17 @@ def load_layout(path: str | Path = LAYOUT) -> LayoutTable:
                            ea_population=dict(d["ea_population"]),
                            ppo_learner_share=dict(d["ppo_learner_share"]), rtt_s=float(d["rtt_s"]),
                            bandwidth_bytes_s=float(d["bandwidth_bytes_s"]), actor_start_s=float(d["actor_start_s"]),
-                           source=str(d.get("source", "")), machine=dict(d.get("machine", {})))
+                           ea_call_s=float(d["ea_call_s"]), ppo_call_s=float(d["ppo_call_s"]), source=str(d.get("source", "")), machine=dict(d.get("machine", {})))
     except FileNotFoundError:
         raise RateTableError(f"no layout table at {path}: measure one with `locobench perf layout`") from None
     except (ValueError, KeyError, TypeError) as e:
-        raise RateTableError(f"layout table {path} is unreadable ({type(e).__name__}: {e})") from None
+        raise RateTableError(f"layout table {path} is unreadable ({type(e).__name__}: {e}); measure it again "
+                             "with `locobench perf layout`") from None
 
 
 @dataclasses.dataclass(frozen=True)
 class RunModel:
-    """One run's time on ``c`` cores: ``serial + parallel / min(c, cap) + syncs * sync_s`` (c > 1)."""
+    """One run's time on ``c`` cores: ``serial + parallel / min(c, cap) + syncs * sync_s + start_s`` (c > 1)."""
 
     run_id: str
     task: str
@@ -94,12 +104,13 @@ class RunModel:
     sync_s: float       # seconds per synchronisation
     #: its floor once the parts :data:`NOT_YET` names are spread too (None: no estimate)
     later_floor_s: float | None = None
+    start_s: float = 0.0   # once per spread run: its actors' start
 
     def seconds(self, cores: int) -> float:
         c = max(1, min(int(cores), self.cap))
         if c == 1 or self.cap == 1:
             return self.single_s
-        return self.serial_s + (self.single_s - self.serial_s) / c + self.syncs * self.sync_s
+        return self.serial_s + (self.single_s - self.serial_s) / c + self.syncs * self.sync_s + self.start_s
 
     @property
     def floor_s(self) -> float:
@@ -121,29 +132,31 @@ class RunModel:
         return lo
 
 
-def _ppo_sync(task: Any, cfg: dict, steps: int, iterations: int, lay: LayoutTable) -> float:
-    """One PPO iteration's round trip: the weights out to every actor, the batch's rows back."""
-    per_iter = steps / max(1, iterations)
+def _ppo_sync(task: Any, actors: int, per_iter: float, lay: LayoutTable) -> float:
+    """One PPO iteration on ``actors`` actors: the call's fixed cost, the weights out to every actor and
+    the batch's ``per_iter`` rows back."""
     # rows back: obs, action, reward, flags as float64 (the next obs only at episode ends:
     # algorithms.ppo_rollout_ray.pack_rows)
     row = (int(task.obs_dim) + int(task.act_dim) + 3) * 8
-    actors = int(cfg.get("traj_per_batch", 32))
-    weights = actors * 8.0 * _n_params(task.name)
-    return lay.rtt_s + (per_iter * row + weights) / lay.bandwidth_bytes_s
+    weights = int(actors) * 8.0 * _n_params(task.name)
+    return lay.ppo_call_s + (per_iter * row + weights) / lay.bandwidth_bytes_s
 
 
 def _ppo_model(base: dict, task: Any, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
     """A thesis PPO run: its rollouts over up to ``traj_per_batch`` actors (:data:`SPREADS`), the learner
-    serial (its measured share); one synchronisation per iteration (``max_iterations``, else the fewest
-    the budget allows: every episode at the horizon). Reference tasks and unmeasured ones stay serial."""
+    serial (its measured share) and so are the last ``traj_per_batch x horizon`` steps (collected locally);
+    one synchronisation per spread iteration (``max_iterations``, else the fewest the budget allows: every
+    episode at the horizon). Reference tasks and unmeasured ones stay serial."""
     share = lay.ppo_learner_share.get(base["task"])
     if share is None or getattr(task, "kind", None) != "thesis":
         return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
     cap = max(1, int(cfg.get("traj_per_batch", 32)))
     iterations = cfg.get("max_iterations") or steps / (cap * max(1, int(task.horizon)))
     iterations = min(float(iterations), steps / cap)
-    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=iterations,
-                    sync_s=_ppo_sync(task, cfg, steps, int(iterations), lay))
+    local = min(1.0, cap * max(1, int(task.horizon)) / max(1, steps))   # share of the steps collected locally
+    serial = seconds * (share + (1.0 - share) * local)
+    return RunModel(**base, serial_s=serial, cap=cap, syncs=iterations * (1.0 - local),
+                    sync_s=_ppo_sync(task, cap, steps / max(1.0, iterations), lay), start_s=lay.actor_start_s)
 
 
 def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
@@ -178,8 +191,29 @@ def _ea_model(base: dict, task: str, cfg: dict, steps: int, seconds: float, lay:
         return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
     gens = steps / per_gen
     cap = max(1, int(pop // max(1, int(cfg.get("lockstep_batch", 48)))))
-    sync = lay.rtt_s + pop * (8.0 * _n_params(task) + 16) / lay.bandwidth_bytes_s   # genomes out, results back
-    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=gens, sync_s=sync)
+    worst = _horizon(task) * int(cfg.get("episodes_per_eval", 1))
+    syncs = gens + tail_calls(int(pop), worst, per_gen / pop)
+    sync = lay.ea_call_s + pop * (8.0 * _n_params(task) + 16) / lay.bandwidth_bytes_s   # genomes out, results back
+    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=syncs, sync_s=sync, start_s=lay.actor_start_s)
+
+
+def tail_calls(population: int, worst: int, mean_steps: float) -> int:
+    """Extra population evaluations at the end of an EA budget: once the budget left is below
+    ``population x worst`` (the worst case of a whole generation), :func:`algorithms.ea.evaluate_within_budget`
+    evaluates as many individuals as surely fit, again and again, each round one call; an individual
+    takes ``mean_steps`` on average. The rounds until not one more fits."""
+    left, calls = float(population) * worst, 0
+    mean = max(1.0, float(mean_steps))
+    while left >= worst and calls < 100_000:
+        left -= (left // worst) * mean
+        calls += 1
+    return calls
+
+
+def _horizon(task: str) -> int:
+    from tasks.registry import get_task
+
+    return int(get_task(task).horizon)
 
 
 def _n_params(task: str) -> int:
@@ -206,7 +240,7 @@ class HybridModel(RunModel):
         c = max(1, min(int(cores), self.cap))
         if c == 1:
             return self.single_s
-        ea = self.ea_serial_s + self.ea_parallel_s / min(c, self.ea_cap) + self.syncs * self.sync_s
+        ea = self.ea_serial_s + self.ea_parallel_s / min(c, self.ea_cap) + self.syncs * self.sync_s + self.start_s
         waves = -(-self.k // min(c, self.k))
         return ea + waves * self.candidate_s
 
@@ -230,7 +264,7 @@ def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, secon
     if share is not None:   # candidates side by side, each with its rollouts spread
         later = ea.floor_s + _spread_ppo(t_ppo * scale / n, share, int(cfg.get("ppo", {}).get("traj_per_batch", 32)))
     return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k), syncs=ea.syncs,
-                       sync_s=ea.sync_s, later_floor_s=later, ea_serial_s=ea.serial_s,
+                       sync_s=ea.sync_s, later_floor_s=later, start_s=ea.start_s, ea_serial_s=ea.serial_s,
                        ea_parallel_s=ea.single_s - ea.serial_s, ea_cap=ea.cap, candidate_s=cand, k=k)
 
 
@@ -314,8 +348,12 @@ def cluster_lines(cp: ClusterPlan, lay: LayoutTable) -> list[str]:
                      + (f"; {what}" if what else ""))
     if cp.missing:
         lines.append(f"no rate (left out): {cp.missing}")
-    lines.append(f"model: serial + parallel / cores + syncs x ({lay.rtt_s * 1e3:.1f} ms + bytes / "
-                 f"{lay.bandwidth_bytes_s / 1e6:.0f} MB/s); parameters: {lay.source or 'bench/experiments/layout.json'}")
+    lines.append(f"model: serial + parallel / cores + syncs x (call: EA {lay.ea_call_s * 1e3:.0f} ms, PPO "
+                 f"{lay.ppo_call_s * 1e3:.0f} ms; + bytes / {lay.bandwidth_bytes_s / 1e6:.0f} MB/s) + actor start "
+                 f"{lay.actor_start_s:.1f} s; parameters: {lay.source or 'bench/experiments/layout.json'}"
+                 + (f"; {lay.cluster_source}" if lay.cluster_source else ""))
+    lines.append("model checked by `locobench perf cluster` (a spread run on simulated nodes against the model "
+                 "of it from the same run on one core; docs/PERFORMANCE.md)")
     return lines
 
 
@@ -334,3 +372,29 @@ def what_if(m: RunModel, lay: LayoutTable) -> str:
         return ""
     how = {"ppo": "rollouts over actors", "hybrid": "the candidates' rollouts over actors"}[m.method]
     return f"with {how} (not built yet): {fmt_duration(m.later_floor_s)}"
+
+
+def model_from_run(spec: Any, prov: dict, cores: int, lay: LayoutTable) -> RunModel:
+    """The model of ``spec``'s run spread over ``cores`` actors, its terms taken from the same run measured
+    on one core (``prov``: its provenance): the wall time, the part a spread run hands to actors (the EA's
+    population evaluations; PPO's batches the budget surely pays for) and its synchronisations, counted
+    by the run; the per-call cost, the bandwidth and the actors' start from ``lay``. ``locobench perf
+    cluster`` compares it with the spread run it measures."""
+    from tasks.registry import get_task
+
+    meta, wall = prov.get("method", {}), float(prov["wall_s"])
+    base = dict(run_id=spec.run_id, task=spec.task, label=spec.label, method=spec.method, single_s=wall)
+    if spec.method == "ea":
+        calls = int(meta["population_eval_calls"])
+        rows_per_call = float(meta["population_eval_rows"]) / max(1, calls)
+        sync = lay.ea_call_s + rows_per_call * (8.0 * _n_params(spec.task) + 16) / lay.bandwidth_bytes_s
+        return RunModel(**base, serial_s=wall - float(meta["population_eval_s"]), cap=int(cores), syncs=calls,
+                        sync_s=sync, start_s=lay.actor_start_s)
+    if spec.method == "ppo":
+        loc = meta["ppo_rollout_local"]
+        n = int(loc["spreadable_batches"])
+        per_iter = float(prov["env_steps"]) / max(1, int(loc["batches"]))
+        sync = _ppo_sync(get_task(spec.task), int(cores), per_iter, lay)
+        return RunModel(**base, serial_s=wall - float(loc["spreadable_s"]), cap=int(cores), syncs=n, sync_s=sync,
+                        start_s=lay.actor_start_s)
+    raise ValueError(f"model_from_run: method {spec.method!r} is not spread; allowed: ['ea', 'ppo']")
