@@ -24,7 +24,7 @@ import dataclasses
 from collections.abc import Iterator
 from typing import Any
 
-from algorithms.base import Budget, RunLog, StepMeter
+from algorithms.base import Budget, Layout, RunLog, StepMeter
 from algorithms.policies import NetworkPolicy
 
 #: CPUs a candidate's task asks Ray for; its PPO steps its vector env on that many processes unless the
@@ -51,18 +51,21 @@ class _Job:
     val_seeds: list[int]
     eval_every: int
     eval_episodes: int
+    rollout_cores: int = 1   # > 1: the candidate's PPO spreads its rollouts over that many Ray actors
 
 
 def _run_candidate(job: _Job, c: Any) -> dict:
     """One candidate from hand-off to final validation on a budget of its own (meter at 0, limit its worst
-    case 2 x ``validation_one`` + P); what :func:`replay` needs."""
+    case 2 x ``validation_one`` + P), its PPO's rollouts on ``job.rollout_cores`` Ray actors when that is
+    more than one (:mod:`algorithms.ppo_rollout_ray`: the same rows); what :func:`replay` needs."""
     from algorithms.hybrid import _Candidates
     from algorithms.torch_private import torch_scope
 
     p = job.plan
     worst = 2 * p.validation_one + p.ppo_budget
+    layout = Layout("ray", cores=int(job.rollout_cores)) if job.rollout_cores > 1 else Layout()
     budget = Budget(env_steps=worst, eval_every=job.eval_every, eval_episodes=job.eval_episodes,
-                    meter=StepMeter(worst)).bind(job.env_factory)
+                    meter=StepMeter(worst), layout=layout).bind(job.env_factory)
     log = RunLog(budget, job.evaluator)
     ppo_cfg = {**job.cfg["ppo"], "workers": job.cfg["ppo"].get("workers") or TASK_CPUS}
     run = _Candidates(job.task, budget, job.seed, {**job.cfg, "ppo": ppo_cfg}, p, log, job.spec, job.ea_used, job.n,
@@ -107,27 +110,30 @@ def replay(run: Any, out: dict, wall0: float) -> tuple[NetworkPolicy, float]:
     return out["policy"], out["final_val"]
 
 
-def make_job(run: Any) -> _Job:
+def make_job(run: Any, rollout_cores: int = 1) -> _Job:
     """The part of the run (``run``: the driver's ``_Candidates``) that every candidate's task reads."""
     b = run.budget
     return _Job(run.task, b._env_factory, run.log.evaluator, run.seed, run.cfg, run.plan, run.spec, run.ea_used,
-                run.n, list(run.val_seeds), int(b.eval_every), int(b.eval_episodes))
+                run.n, list(run.val_seeds), int(b.eval_every), int(b.eval_episodes), int(rollout_cores))
 
 
 def run_candidates(run: Any, cands: list[Any], cores: int) -> Iterator[tuple[NetworkPolicy, float]]:
     """The candidates as Ray tasks, up to ``cores`` at once, replayed in candidate order (module doc); yields
-    each one's (policy, final validation) after its replay, as the serial loop does."""
+    each one's (policy, final validation) after its replay, as the serial loop does. With more cores than
+    candidates, each task spreads its PPO's rollouts over its share of them (``cores // tasks in flight``
+    rollout actors; the numbers are the same)."""
     import ray
 
     if not ray.is_initialized():
         raise RuntimeError("the hybrid's parallel candidates need a running Ray instance (ray.init), as the "
                            "harness's Ray backend starts")
     b = run.budget
-    job = ray.put(make_job(run))
+    in_flight = max(1, min(len(cands), int(cores)))
+    job = ray.put(make_job(run, rollout_cores=max(1, int(cores)) // in_flight))
     remote = ray.remote(num_cpus=TASK_CPUS)(_run_candidate)   # a task lost with its node is retried: same numbers
     todo, pending = collections.deque(cands), collections.deque()
     while todo or pending:
-        while todo and len(pending) < max(1, int(cores)):
+        while todo and len(pending) < in_flight:
             pending.append((remote.remote(job, todo.popleft()), float(b.elapsed())))
         ref, wall0 = pending.popleft()
         yield replay(run, ray.get(ref), wall0)

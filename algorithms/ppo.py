@@ -449,7 +449,10 @@ def train(task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> Ne
             if saved is not None:
                 ppo.load_state_dict(saved)
             ppo.checkpoint = log.checkpoint
-            return ppo.learn()
+            policy = ppo.learn()
+            # this attempt's local batches (a resumed run: those after its checkpoint), for perf cluster's check
+            log.meta["ppo_rollout_local"] = {k: round(v, 4) for k, v in getattr(ppo, "local_rollout", {}).items()}
+            return policy
         finally:
             ppo.close()
 

@@ -295,19 +295,17 @@ def collect_episodes(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
 
 
 def _time_local_batch(ppo: Any, seconds: float, cap: int) -> None:
-    """Sums of the batches collected on this process, for the cluster planner (bench.run.cluster):
-    their seconds, and those of the batches a spread run would hand to rollout actors (the step cap
-    pays for the worst case, ``traj_per_batch x horizon``: :func:`algorithms.ppo_rollout_ray.spread_rows`)."""
-    log = getattr(ppo, "log", None)
-    if log is None:
-        return
-    m = log.meta.setdefault("ppo_rollout_local", {"batches": 0, "seconds": 0.0, "spreadable_batches": 0,
-                                                   "spreadable_s": 0.0})
+    """Sums over the batches collected on this process (``ppo.local_rollout``; the PPO method writes them to
+    provenance, for the cluster planner's check, bench.run.cluster.model_from_run): their seconds, and those
+    of the batches a spread run would hand to rollout actors (the step cap pays for the worst case,
+    ``traj_per_batch x horizon``: :func:`algorithms.ppo_rollout_ray.spread_rows`)."""
+    m = ppo.__dict__.setdefault("local_rollout", {"batches": 0, "seconds": 0.0, "spreadable_batches": 0,
+                                                  "spreadable_s": 0.0})
     m["batches"] += 1
-    m["seconds"] = round(m["seconds"] + seconds, 4)
+    m["seconds"] += seconds
     if cap >= int(ppo.cfg["traj_per_batch"]) * int(getattr(ppo.task, "horizon", 0) or 0):
         m["spreadable_batches"] += 1
-        m["spreadable_s"] = round(m["spreadable_s"] + seconds, 4)
+        m["spreadable_s"] += seconds
 
 
 def ensure_env(ppo: Any) -> None:

@@ -60,7 +60,8 @@ def _record(policy, rows, log, b):
     def nowall(table):
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in table]
     return {"curve": nowall(log.curve), "scalars": nowall(log.scalar_rows), "extras": log.extras,
-            "meta": {k: v for k, v in log.meta.items() if not k.endswith("_s")},   # seconds: when, not what
+            # seconds say when, and ppo_rollout where the rollouts ran (actors), not what
+            "meta": {k: v for k, v in log.meta.items() if not k.endswith("_s") and k != "ppo_rollout"},
             "rows": rows, "meter": (b.meter.count, b.meter.closed), "policy": policy.flat.tolist(),
             "policy_meta": {k: v for k, v in policy.meta.items()},
             "candidates": {k: p.flat.tolist() for k, p in policy.extra_policies.items()},
@@ -108,6 +109,19 @@ def test_parallel_candidates_give_the_serial_record_bit_for_bit(local_ray, monke
         assert parallel[key] == serial[key], key
     two = _record(*_run(Layout("ray", cores=2)))   # fewer tasks in flight than candidates: the same record
     assert two == serial
+
+
+@pytest.mark.slow
+def test_a_lone_candidate_spreads_its_rollouts_over_the_runs_cores_with_the_serial_record(local_ray):
+    """More cores than candidates: a candidate's task spreads its PPO's rollouts over its share of them
+    (here one candidate, so 2 rollout actors beside its task on the 3-CPU instance); the serial record."""
+    one = {**CFG, "n_candidates": 1}
+    serial = _record(*_run(Layout(), one))
+    policy, rows, log, b = _run(Layout("ray", cores=2), one)
+    assert log.meta["ppo_rollout"]["actors"] == 2 and log.meta["ppo_rollout"]["spread_batches"] > 0
+    parallel = _record(policy, rows, log, b)
+    for key in serial:
+        assert parallel[key] == serial[key], key
 
 
 def test_shared_budget_and_a_wall_clock_limit_keep_the_serial_path(local_ea, monkeypatch):
@@ -256,15 +270,17 @@ def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path
 
 def test_the_planner_runs_each_budget_candidates_side_by_side():
     """bench.run.cluster's hybrid: the EA phase spread like the EA, then K candidates as parallel tasks
-    (ceil(K / cores) after one another); 'shared' candidates stay serial."""
+    (ceil(K / cores) waves), each a PPO run whose rollouts spread over its share of the cores; 'shared'
+    candidates run one after another in one task."""
     from types import SimpleNamespace
 
     from bench.run.cluster import HybridModel, LayoutTable, model_run
     from bench.run.plan import RateTable
 
-    t = "thesis/walker2d"
+    t = "thesis/walker2d"   # horizon 2000
     lay = LayoutTable(ea_serial_share={t: 0.1}, ea_steps_per_generation={t: 1000.0}, ea_population={t: 480.0},
-                      ppo_learner_share={t: 0.25}, rtt_s=0.0, bandwidth_bytes_s=1e12, actor_start_s=1.0)
+                      ppo_learner_share={t: 0.25}, rtt_s=0.0, bandwidth_bytes_s=1e12, actor_start_s=1.0,
+                      ea_call_s=0.0, ppo_call_s=0.0)
     rates = RateTable(rates={t: {"ea": 1000.0, "ppo": 1000.0, "hybrid": 1000.0}}, machine={}, jobs=1)
     cfg = {"ea_fraction": 0.5, "n_candidates": 4, "candidate_budget": "each",
            "ea": {"population": 480, "lockstep_batch": 48}, "ppo": {"traj_per_batch": 32}}
@@ -274,13 +290,18 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
                                config={**cfg, **over})
     m = model_run(spec(), rates, lay)
     assert isinstance(m, HybridModel) and m.single_s == pytest.approx(2000.0)
-    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s   # the EA phase: 1000 s, cap 10
-    assert m.seconds(1) == pytest.approx(2000.0)
-    assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0)          # 4 candidates of 250 s, two at a time
-    assert m.seconds(4) == pytest.approx(ea(4) + 250.0)
-    assert m.seconds(64) == m.seconds(10) == pytest.approx(ea(10) + 250.0)
+    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s + 1.0   # the EA phase: 1000 s, cap 10
+    # a candidate: 250k steps, 250 s; serial its learner (25%) and its last 32 x 2000 steps (25.6% of the rest)
+    serial = 250.0 * (0.25 + 0.75 * 64_000 / 250_000)
+    cand = lambda c: 250.0 if c == 1 else serial + (250.0 - serial) / min(c, 32) + 1.0   # sync bytes ~ 0
+    assert m.cap == 4 * 32 and m.seconds(1) == pytest.approx(2000.0)
+    assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0, abs=1e-3)    # 4 candidates, two at a time
+    assert m.seconds(4) == pytest.approx(ea(4) + 250.0, abs=1e-3)
+    assert m.seconds(64) == pytest.approx(ea(64) + cand(16), abs=1e-3)   # 4 at once, 16 cores each
+    assert m.seconds(1000) == m.seconds(128) == pytest.approx(ea(10) + cand(32), abs=1e-3)
     shared = model_run(spec(candidate_budget="shared"), rates, lay)
-    assert shared.seconds(10) == pytest.approx(ea(10) + 1000.0)     # one after another
+    serial = 1000.0 * (0.25 + 0.75 * 64_000 / 1_000_000)                # all four in one task: 1M steps
+    assert shared.seconds(10) == pytest.approx(ea(10) + serial + (1000.0 - serial) / 10 + 1.0, abs=1e-3)
 
 
 HYBRID_EXPERIMENT = """

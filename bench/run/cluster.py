@@ -43,12 +43,16 @@ LAYOUT = Path(__file__).resolve().parents[1] / "experiments" / "layout.json"
 
 #: the parts of a run the harness spreads over a run's cores today, per method
 SPREADS: dict[str, tuple[str, ...]] = {"ea": ("population evaluation",),
-                                       "hybrid": ("EA phase", "candidates as parallel tasks ('each' budgets)"),
+                                       "hybrid": ("EA phase", "candidates as parallel tasks ('each' budgets)",
+                                                  "each candidate's rollouts"),
                                        "ppo": ("whole-trajectory rollouts",)}
 #: parts that would move the floor once spread (named in the plan when they are the critical path)
-NOT_YET: dict[str, str] = {"ppo": "nothing more: the learner is serial (a faster learner, or fewer iterations)",
-                           "hybrid": "the candidates' PPO rollouts over actors (each candidate's learner stays "
-                                     "serial)",
+NOT_YET: dict[str, str] = {"ea": "more actors than population / lockstep_batch (each with fewer lockstep slots), "
+                                 "or a larger population: the cap assumes every actor keeps a full lockstep batch",
+                           "ppo": "nothing more: the learner is serial (a faster learner, or fewer iterations)",
+                           "hybrid": "its EA phase's cap (population / lockstep_batch actors, as the EA's) and each "
+                                     "candidate's serial learner; more EA actors with fewer slots each, or a faster "
+                                     "learner",
                            "sb3_ppo": "SB3's own rollouts (SubprocVecEnv) -- its learner stays serial",
                            "sb3_sac": "nothing: SAC updates after every step (serial by design)",
                            "sb3_td3": "nothing: TD3 updates after every step (serial by design)"}
@@ -102,8 +106,6 @@ class RunModel:
     cap: int            # the most cores its spread part can use
     syncs: float        # synchronisations of a spread run (generations, iterations)
     sync_s: float       # seconds per synchronisation
-    #: its floor once the parts :data:`NOT_YET` names are spread too (None: no estimate)
-    later_floor_s: float | None = None
     start_s: float = 0.0   # once per spread run: its actors' start
 
     def seconds(self, cores: int) -> float:
@@ -179,11 +181,6 @@ def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
     return RunModel(**base, serial_s=single, cap=1, syncs=0, sync_s=0.0)
 
 
-def _spread_ppo(seconds: float, learner_share: float, actors: int) -> float:
-    """A PPO run with its rollouts over ``actors`` actors and the learner serial (its measured share)."""
-    return seconds * (learner_share + (1.0 - learner_share) / max(1, actors))
-
-
 def _ea_model(base: dict, task: str, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
     share = lay.ea_serial_share.get(task)
     per_gen, pop = lay.ea_steps_per_generation.get(task), lay.ea_population.get(task)
@@ -226,29 +223,32 @@ def _n_params(task: str) -> int:
 @dataclasses.dataclass(frozen=True)
 class HybridModel(RunModel):
     """A hybrid run on ``c`` cores: the EA phase as an EA run (``ea_serial_s + ea_parallel_s / min(c,
-    ea_cap) + syncs x sync_s``), then its ``k`` candidates of ``candidate_s`` each as parallel tasks,
-    ``ceil(k / min(c, k))`` of them one after another (``k`` = 1 when they run serially, the 'shared'
-    budget). ``cap`` is the most cores either phase uses."""
+    ea_cap) + syncs x sync_s + start_s``), then its ``k`` candidate tasks, ``min(c, k)`` at a time, so
+    ``ceil(k / min(c, k))`` waves, each task a PPO run (``candidate``) with its rollouts over its share of
+    the cores, ``c // min(c, k)`` (``k`` = 1 when the candidates run one after another in one task, the
+    'shared' budget). ``cap`` is the most cores either phase uses."""
 
     ea_serial_s: float = 0.0
     ea_parallel_s: float = 0.0
     ea_cap: int = 1
-    candidate_s: float = 0.0
     k: int = 1
+    candidate: RunModel | None = None
 
     def seconds(self, cores: int) -> float:
         c = max(1, min(int(cores), self.cap))
         if c == 1:
             return self.single_s
         ea = self.ea_serial_s + self.ea_parallel_s / min(c, self.ea_cap) + self.syncs * self.sync_s + self.start_s
-        waves = -(-self.k // min(c, self.k))
-        return ea + waves * self.candidate_s
+        in_flight = min(c, self.k)
+        waves = -(-self.k // in_flight)
+        return ea + waves * self.candidate.seconds(c // in_flight)
 
 
 def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, seconds: float, rates: RateTable,
                   lay: LayoutTable) -> RunModel:
     """The EA phase spreads like the EA; with ``candidate_budget`` 'each' the candidates (each a PPO run of
-    P steps) run side by side as parallel tasks, else one after another (:data:`SPREADS`)."""
+    P steps) run side by side as parallel tasks, else one after another; either way each candidate's
+    rollouts spread as a PPO run's (:data:`SPREADS`)."""
     f = float(cfg.get("ea_fraction", 0.6))
     r_ea, r_ppo = rates.rate(spec.task, "ea", "ea"), rates.rate(spec.task, "ppo", "ppo")
     if not (r_ea and r_ppo):
@@ -258,14 +258,12 @@ def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, secon
     ea = _ea_model(dict(base, single_s=t_ea * scale), spec.task, cfg.get("ea", {}), int(f * steps), t_ea * scale, lay)
     n = max(1, int(cfg.get("n_candidates", 5)))
     k = n if cfg.get("candidate_budget", "each") == "each" else 1
-    cand = t_ppo * scale / k                    # one task's time: one candidate ('each'), all of them ('shared')
-    later = None
-    share = lay.ppo_learner_share.get(spec.task)
-    if share is not None:   # candidates side by side, each with its rollouts spread
-        later = ea.floor_s + _spread_ppo(t_ppo * scale / n, share, int(cfg.get("ppo", {}).get("traj_per_batch", 32)))
-    return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k), syncs=ea.syncs,
-                       sync_s=ea.sync_s, later_floor_s=later, start_s=ea.start_s, ea_serial_s=ea.serial_s,
-                       ea_parallel_s=ea.single_s - ea.serial_s, ea_cap=ea.cap, candidate_s=cand, k=k)
+    # one task: one candidate ('each'), all of them ('shared'), as a PPO run of that many steps
+    cand = _ppo_model(dict(base, single_s=t_ppo * scale / k), task, cfg.get("ppo", {}), int((1 - f) * steps / k),
+                      t_ppo * scale / k, lay)
+    return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k * cand.cap), syncs=ea.syncs,
+                       sync_s=ea.sync_s, start_s=ea.start_s, ea_serial_s=ea.serial_s,
+                       ea_parallel_s=ea.single_s - ea.serial_s, ea_cap=ea.cap, k=k, candidate=cand)
 
 
 @dataclasses.dataclass
@@ -342,10 +340,9 @@ def cluster_lines(cp: ClusterPlan, lay: LayoutTable) -> list[str]:
                  "runs start longest first as cores free up)")
     lines += ["", "slowest run of each method (on its cores here; floor = at the most cores it can use):"]
     for m in slowest_by_method(cp):
-        what = what_if(m, lay)
         lines.append(f"  {m.method:<8} {m.task:<24} {fmt_duration(m.seconds(cp.cores[m.run_id])):>10} "
-                     f"on {cp.cores[m.run_id]:>3} core(s), floor {fmt_duration(m.floor_s):>10}"
-                     + (f"; {what}" if what else ""))
+                     f"on {cp.cores[m.run_id]:>3} core(s), floor {fmt_duration(m.floor_s):>10} "
+                     f"(at {m.cap} core(s))")
     if cp.missing:
         lines.append(f"no rate (left out): {cp.missing}")
     lines.append(f"model: serial + parallel / cores + syncs x (call: EA {lay.ea_call_s * 1e3:.0f} ms, PPO "
@@ -364,14 +361,6 @@ def slowest_by_method(cp: ClusterPlan) -> list[RunModel]:
         if m.method not in out or m.seconds(cp.cores[m.run_id]) > out[m.method].seconds(cp.cores[out[m.method].run_id]):
             out[m.method] = m
     return sorted(out.values(), key=lambda m: -m.seconds(cp.cores[m.run_id]))
-
-
-def what_if(m: RunModel, lay: LayoutTable) -> str:
-    """The run's floor once the parts :data:`NOT_YET` names are spread, where measured numbers allow it."""
-    if m.later_floor_s is None:
-        return ""
-    how = {"ppo": "rollouts over actors", "hybrid": "the candidates' rollouts over actors"}[m.method]
-    return f"with {how} (not built yet): {fmt_duration(m.later_floor_s)}"
 
 
 def model_from_run(spec: Any, prov: dict, cores: int, lay: LayoutTable) -> RunModel:
