@@ -87,11 +87,36 @@ def _resolve(kind: str, task: Any, config: dict | None) -> dict:
 
 
 def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: RunLog) -> SB3Policy:
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import Logger
-    from stable_baselines3.common.vec_env import VecNormalize
 
     cfg = _resolve(kind, task, config)
+    saved = log.checkpoint.restore()   # a resumed run: its state at its last collection boundary
+    total = int(saved["total"]) if saved is not None else _planned_total(kind, cfg, budget)
+    venv, norm = _make_venv(kind, cfg, budget, seed)
+    model = _make_model(kind, cfg, venv, budget, seed)
+    # SB3's default logger (utils.configure_logger -> logger.configure(None, [""])) makes an empty
+    # tempdir/SB3-<date> folder per run; a Logger with no output formats keeps the values
+    # (name_to_value, read by _log_scalars) and writes nothing anywhere
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    if saved is not None:
+        _restore(model, venv, saved)
+    policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
+    offer = _checkpointer(kind, log, model, venv, total)
+    try:
+        # a resumed run continues SB3's own counters (reset_num_timesteps=False: no env reset, the same
+        # total_timesteps, so the same progress schedule) from the boundary its checkpoint saved
+        model.learn(total_timesteps=total - int(model.num_timesteps),
+                    callback=_hook(kind, cfg, budget, log, policy, offer, resumed=saved is not None),
+                    reset_num_timesteps=saved is None, progress_bar=False)
+        _log_scalars(model, log)
+    finally:
+        venv.close()
+    return policy.frozen()
+
+
+def _planned_total(kind: str, cfg: dict, budget: Budget) -> int:
+    """SB3's ``total_timesteps``: the whole rollouts (PPO) or steps of all envs (SAC/TD3) that fit in what
+    the budget leaves; a budget below one is refused before any compute."""
     n_envs = int(cfg["n_envs"])
     remaining = int(budget.env_steps) - budget.meter.count
     chunk = int(cfg["n_steps"]) * n_envs if kind == "ppo" else n_envs   # steps SB3 takes between budget checks
@@ -100,34 +125,51 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
         raise BudgetError(f"sb3_{kind}: budget 'env_steps'={budget.env_steps} leaves {remaining} steps, fewer than "
                           f"one {'rollout (n_steps x n_envs' if kind == 'ppo' else 'step of all envs (n_envs'} "
                           f"= {chunk})")
+    return total
 
-    # SB3's own DummyVecEnv / SubprocVecEnv (the reference baseline), not the batched thesis vector env
+
+def _make_venv(kind: str, cfg: dict, budget: Budget, seed: int) -> tuple[Any, Any]:
+    """The metered training envs (and PPO's VecNormalize, or None): SB3's own DummyVecEnv / SubprocVecEnv
+    (the reference baseline), not the batched thesis vector env."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
     venv = _planned_ends(budget.make_vec_env(int(cfg["n_envs"]), 1000 * int(seed),
                                              subprocess=cfg["subprocess_envs"], batched=False))
     norm = None
     if kind == "ppo" and cfg["normalize"]:
         venv = norm = VecNormalize(venv, gamma=float(cfg["gamma"]))
-    model = _make_model(kind, cfg, venv, budget, seed)
-    # SB3's default logger (utils.configure_logger -> logger.configure(None, [""])) makes an empty
-    # tempdir/SB3-<date> folder per run; a Logger with no output formats keeps the values
-    # (name_to_value, read by _log_scalars) and writes nothing anywhere
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    policy = SB3Policy(model, norm.obs_rms if norm is not None else None)
+    return venv, norm
 
+
+def _hook(kind: str, cfg: dict, budget: Budget, log: RunLog, policy: SB3Policy, offer: Any,
+          resumed: bool) -> Any:
+    """The SB3 callback of a run: evaluate after each update (PPO: at each rollout start; SAC/TD3: each step);
+    stop on the wall limit and (SAC/TD3) before a ``train_freq`` collection would pass the budget; offer a
+    checkpoint at each collection start (``offer``, None: off). A resumed run's first collection start is
+    the boundary its checkpoint saved, after that boundary's scalars and evaluation: it does nothing."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    n_envs = int(cfg["n_envs"])
     wall_over = budget.wall_over   # (remembers "wall_s" as the budget's stopped_by)
 
     class Hook(BaseCallback):
-        """Evaluate after each update (PPO: at each rollout start; SAC/TD3: each step); stop on the wall limit
-        and (SAC/TD3) before a ``train_freq`` collection would pass the budget."""
+        def __init__(self) -> None:
+            super().__init__()
+            self.resumed = resumed
 
         def _on_rollout_start(self) -> None:
+            if self.resumed:
+                self.resumed = False
+                return
             if kind == "ppo":
                 _log_scalars(self.model, log)   # the last train() call's losses (SB3 dumps them later)
                 log.maybe_evaluate(policy, iteration=int(self.model._n_updates // max(1, int(cfg["n_epochs"]))))
+            if offer is not None:
+                offer()
 
         def _on_step(self) -> bool:
             if kind != "ppo":
-                if self.num_timesteps % 1000 < int(cfg["n_envs"]):
+                if self.num_timesteps % 1000 < n_envs:
                     _log_scalars(self.model, log)
                 log.maybe_evaluate(policy)
             if wall_over():
@@ -137,13 +179,38 @@ def _train(kind: str, task: Any, budget: Budget, seed: int, config: dict, log: R
                 return int(self.locals.get("num_collected_steps", 0)) >= int(cfg["train_freq"])
             return True   # PPO: total_timesteps ends SB3's own loop on the last whole rollout that fits
 
+    return Hook()
+
+
+def _checkpointer(kind: str, log: RunLog, model: Any, venv: Any, total: int) -> Any:
+    """``offer()`` for the hook's boundaries: ``log.checkpoint.offer`` of the run's whole state
+    (:mod:`algorithms.sb3_checkpoint`). None when checkpoints are off, or when the envs' state cannot be
+    captured (SubprocVecEnv, an env of unknown parts): then the run saves none and its provenance says why
+    (``checkpoint_ignored``) instead of resuming to other numbers."""
+    from algorithms import sb3_checkpoint as ck
+
+    if not log.checkpoint.enabled:
+        return None
     try:
-        model.learn(total_timesteps=total, callback=Hook(),
-                    reset_num_timesteps=True, progress_bar=False)
-        _log_scalars(model, log)
-    finally:
-        venv.close()
-    return policy.frozen()
+        ck.vec_state(venv)
+    except ck.NotCapturable as e:
+        log.checkpoint.ignored = f"sb3_{kind} saves no checkpoints: {e}"
+        return None
+
+    def state() -> dict:
+        return {"total": int(total), "model": ck.model_state(model), "venv": ck.vec_state(venv),
+                "rng": ck.rng_state()}
+    return lambda: log.checkpoint.offer(state)
+
+
+def _restore(model: Any, venv: Any, saved: dict) -> None:
+    """Put a checkpoint's state into a model and envs built as the saved run built them; the process RNGs
+    last (building the model seeded them)."""
+    from algorithms import sb3_checkpoint as ck
+
+    ck.load_model_state(model, saved["model"])
+    ck.load_vec_state(venv, saved["venv"])
+    ck.load_rng_state(saved["rng"])
 
 
 def _make_model(kind: str, cfg: dict, venv: Any, budget: Budget, seed: int) -> Any:
@@ -198,7 +265,7 @@ def _method(kind: str, desc: str) -> Method:
             return _train(kind, task, budget, seed, config, log)
     train.__doc__ = desc
     return register(Method(name=f"sb3_{kind}", train=train, config_model=MODELS[kind], description=desc,
-                           version=VERSION))
+                           version=VERSION, checkpoints=True))
 
 
 SB3_PPO = _method("ppo", "Stable-Baselines3 PPO, RL Zoo MuJoCo defaults")
