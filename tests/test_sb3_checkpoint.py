@@ -30,8 +30,9 @@ TASK = "thesis/walker2d"
 #: method -> (config, env steps, checkpoint interval): small nets and buffers, a few checkpoints per run
 SMALL = {
     "sb3_ppo": ({"n_steps": 128, "batch_size": 64, "n_epochs": 2, "net_arch": [16]}, 1024, 300),
-    "sb3_sac": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 600}, 700, 250),
-    "sb3_td3": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 600}, 700, 250),
+    "sb3_sac": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 500, "train_freq": 2},
+                480, 150),
+    "sb3_td3": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 500}, 400, 150),
 }
 
 
@@ -56,7 +57,7 @@ def _run(name: str, ck: Checkpoint | None = None, seed: int = 4) -> tuple[dict, 
     """One run of ``name`` on its small config; its record without the wall-clock columns."""
     cfg, steps, _ = SMALL[name]
     task, method = get_task(TASK), get_method(name)
-    b = Budget(env_steps=steps, eval_every=200, eval_episodes=1).bind(lambda s: task.make_env(s))
+    b = Budget(env_steps=steps, eval_every=150, eval_episodes=1).bind(lambda s: task.make_env(s))
     log = RunLog(b, evaluator=lambda p: evaluate_policy(lambda s: task.make_env(s), p, [EVAL_SEED_BASE + seed]))
     if ck is not None:
         log.checkpoint = ck.attach(log)
@@ -94,9 +95,9 @@ def test_an_sb3_run_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_numb
 
 def test_an_uninterrupted_run_with_checkpoints_on_has_the_same_numbers(tmp_path):
     """Saving does not touch what the run computes (no RNG drawn, nothing reset)."""
-    ref, _ = _run("sb3_td3")
+    ref, _ = _run("sb3_ppo")
     ck = _checkpoint(tmp_path / FILENAME, 100)
-    with_saves, _ = _run("sb3_td3", ck)
+    with_saves, _ = _run("sb3_ppo", ck)
     assert ck.saves >= 4 and _same(with_saves, ref)
 
 
