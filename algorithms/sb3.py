@@ -17,6 +17,15 @@ end of every episode there (``budget_truncated``) is SB3's own end of ``learn`` 
 (:func:`algorithms.metering.strip_budget_ends`): SB3 sees the env exactly as before the meter enforced
 the budget, and its numbers are unchanged.
 
+Mid-run checkpoints (``checkpoints=True``): at the start of each SB3 collection (PPO: after a rollout and
+its train(); SAC/TD3: after every ``train_freq`` steps and their gradient steps), once ``checkpoint_every``
+env steps passed, the run's whole state is offered (:mod:`algorithms.sb3_checkpoint`: model, optimizers,
+replay buffer, counters, VecNormalize, every env mid-episode, the process RNGs). A resumed run rebuilds
+model and envs as before, puts the state back and continues ``learn`` with ``reset_num_timesteps=False``
+and the saved ``total_timesteps``, so it ends with an uninterrupted run's numbers bit for bit. Envs in
+subprocesses (``SubprocVecEnv``) are not captured: such a run saves no checkpoint (provenance's
+``checkpoint_ignored`` says why).
+
 Defaults are RL Zoo's MuJoCo hyper-parameters (rl-baselines3-zoo
 ``hyperparams/{ppo,sac,td3}.yml``, the generic MuJoCo entries): PPO n_steps
 2048, batch 64, 10 epochs, gae 0.95, gamma 0.99, lr 3e-4, clip 0.2, observation

@@ -74,14 +74,20 @@ def _rng_set(g: np.random.Generator | None, state: dict | None) -> np.random.Gen
 
 def _constant_types() -> tuple[type, ...]:
     """Objects an env layer may hold that training never changes (or whose state is kept elsewhere: the
-    meter is the harness's)."""
+    meter is the harness's; a renderer only draws ``MjData``)."""
     import gymnasium
     import mujoco
 
     from algorithms.base import StepMeter
     from tasks.base import Body
 
-    return (gymnasium.Env, gymnasium.envs.registration.EnvSpec, mujoco.MjModel, Body, StepMeter)
+    found = [gymnasium.Env, gymnasium.envs.registration.EnvSpec, mujoco.MjModel, Body, StepMeter]
+    try:   # Gymnasium MuJoCo envs' renderer (reference tasks gym/...): training never renders
+        from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+        found.append(MujocoRenderer)
+    except ImportError:
+        pass
+    return tuple(found)
 
 
 def _layer_state(obj: Any, skip: tuple[str, ...] = ()) -> dict[str, tuple[str, Any]]:
@@ -202,11 +208,12 @@ def _optimizers(model: Any) -> dict[str, Any]:
 
 def _replay_state(rb: Any) -> dict | None:
     """The filled part of every array of a replay buffer, with ``pos`` and ``full`` (a buffer not yet full
-    holds zeros past ``pos``; they are not stored)."""
+    holds zeros past ``pos``; they are not stored). The arrays are views, not copies (a full 1e6 buffer is
+    hundreds of MB): the checkpoint pickles the state as soon as it is made, before SB3 writes again."""
     if rb is None:
         return None
     n = rb.buffer_size if rb.full else rb.pos
-    arrays = {k: np.array(v[:n]) for k, v in vars(rb).items() if isinstance(v, np.ndarray)}
+    arrays = {k: v[:n] for k, v in vars(rb).items() if isinstance(v, np.ndarray)}
     return {"arrays": arrays, "pos": int(rb.pos), "full": bool(rb.full), "size": int(rb.buffer_size)}
 
 

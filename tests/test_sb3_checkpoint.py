@@ -53,10 +53,10 @@ def _checkpoint(path: Path, every: int, stop_after: int | None = None) -> Checkp
     return Checkpoint(path, every, run_id="sb3-test", write=write)
 
 
-def _run(name: str, ck: Checkpoint | None = None, seed: int = 4) -> tuple[dict, Budget]:
+def _run(name: str, ck: Checkpoint | None = None, seed: int = 4, task_name: str = TASK) -> tuple[dict, Budget]:
     """One run of ``name`` on its small config; its record without the wall-clock columns."""
     cfg, steps, _ = SMALL[name]
-    task, method = get_task(TASK), get_method(name)
+    task, method = get_task(task_name), get_method(name)
     b = Budget(env_steps=steps, eval_every=150, eval_episodes=1).bind(lambda s: task.make_env(s))
     log = RunLog(b, evaluator=lambda p: evaluate_policy(lambda s: task.make_env(s), p, [EVAL_SEED_BASE + seed]))
     if ck is not None:
@@ -91,6 +91,18 @@ def test_an_sb3_run_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_numb
     resumed, b = _run(name, ck)
     assert ck.resumed_at == saved["model"]["attrs"]["num_timesteps"] and ck.saves >= 1
     assert _same(resumed, ref)
+
+
+def test_a_reference_task_resumes_to_the_uninterrupted_numbers(tmp_path):
+    """A Gymnasium MuJoCo env (``gym/...``: TimeLimit, MujocoEnv with ``mj_step``) is captured the same way."""
+    task = "gym/InvertedDoublePendulum-v5"
+    ref, _ = _run("sb3_td3", task_name=task)
+    path = tmp_path / FILENAME
+    with pytest.raises(_Stopped):
+        _run("sb3_td3", _checkpoint(path, 150, stop_after=1), task_name=task)
+    ck = _checkpoint(path, 150)
+    resumed, _ = _run("sb3_td3", ck, task_name=task)
+    assert ck.resumed_at is not None and ck.resumed_at > 0 and _same(resumed, ref)
 
 
 def test_an_uninterrupted_run_with_checkpoints_on_has_the_same_numbers(tmp_path):
