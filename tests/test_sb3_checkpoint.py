@@ -32,7 +32,8 @@ SMALL = {
     "sb3_ppo": ({"n_steps": 128, "batch_size": 64, "n_epochs": 2, "net_arch": [16]}, 1024, 300),
     "sb3_sac": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 500, "train_freq": 2},
                 480, 150),
-    "sb3_td3": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 500}, 400, 150),
+    "sb3_td3": ({"learning_starts": 100, "batch_size": 32, "net_arch": [16], "buffer_size": 500, "n_envs": 2,
+                 "subprocess_envs": False}, 400, 150),   # two envs: VecEnv buffers, vectorized action noise
 }
 
 
@@ -86,7 +87,8 @@ def test_an_sb3_run_stopped_after_a_checkpoint_resumes_to_the_uninterrupted_numb
     assert body_env["_steps"] == ("plain", body_env["_steps"][1]) and body_env["_steps"][1] > 0   # mid-episode
     assert 0 < saved["model"]["attrs"]["num_timesteps"] < SMALL[name][1]
     if name != "sb3_ppo":
-        assert saved["model"]["replay"]["pos"] == saved["model"]["attrs"]["num_timesteps"]
+        n_envs = SMALL[name][0].get("n_envs", 1)
+        assert saved["model"]["replay"]["pos"] * n_envs == saved["model"]["attrs"]["num_timesteps"]
     ck = _checkpoint(path, every)
     resumed, b = _run(name, ck)
     assert ck.resumed_at == saved["model"]["attrs"]["num_timesteps"] and ck.saves >= 1
