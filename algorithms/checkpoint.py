@@ -45,6 +45,7 @@ class Checkpoint:
         #: the code that writes it (the runner: the git commit); a checkpoint another code wrote is not resumed
         self.code = str(code)
         self.ignored: str | None = None   # why a checkpoint on disk was not resumed, if one was not
+        self.unsupported: str | None = None   # why this run saves none although checkpoints are on (the method says)
         self.restored_elapsed = 0.0       # wall seconds of the attempts before this one (a resumed run)
         self._write = write
         self._read = read or _read_file   # the runner's Ray backend reads and writes through the head node
@@ -145,6 +146,7 @@ class Checkpoint:
                 "checkpoint_save_s": round(self.save_s, 4) if math.isfinite(self.save_s) else None,
                 "checkpoint_bytes": self.last_bytes,
                 "resumed_at_env_steps": self.resumed_at, "checkpoint_ignored": self.ignored,
+                "checkpoint_unsupported": self.unsupported,
                 "wall_s_before_resume": round(self.restored_elapsed, 3)}
 
 

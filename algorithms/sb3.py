@@ -24,7 +24,7 @@ replay buffer, counters, VecNormalize, every env mid-episode, the process RNGs).
 model and envs as before, puts the state back and continues ``learn`` with ``reset_num_timesteps=False``
 and the saved ``total_timesteps``, so it ends with an uninterrupted run's numbers bit for bit. Envs in
 subprocesses (``SubprocVecEnv``) are not captured: such a run saves no checkpoint (provenance's
-``checkpoint_ignored`` says why).
+``checkpoint_unsupported`` says why).
 
 Defaults are RL Zoo's MuJoCo hyper-parameters (rl-baselines3-zoo
 ``hyperparams/{ppo,sac,td3}.yml``, the generic MuJoCo entries): PPO n_steps
@@ -195,7 +195,7 @@ def _checkpointer(kind: str, log: RunLog, model: Any, venv: Any, total: int) -> 
     """``offer()`` for the hook's boundaries: ``log.checkpoint.offer`` of the run's whole state
     (:mod:`algorithms.sb3_checkpoint`). None when checkpoints are off, or when the envs' state cannot be
     captured (SubprocVecEnv, an env of unknown parts): then the run saves none and its provenance says why
-    (``checkpoint_ignored``) instead of resuming to other numbers."""
+    (``checkpoint_unsupported``) instead of resuming to other numbers."""
     from algorithms import sb3_checkpoint as ck
 
     if not log.checkpoint.enabled:
@@ -203,7 +203,7 @@ def _checkpointer(kind: str, log: RunLog, model: Any, venv: Any, total: int) -> 
     try:
         ck.vec_state(venv)
     except ck.NotCapturable as e:
-        log.checkpoint.ignored = f"sb3_{kind} saves no checkpoints: {e}"
+        log.checkpoint.unsupported = f"sb3_{kind} saves no checkpoints: {e}"
         return None
 
     def state() -> dict:

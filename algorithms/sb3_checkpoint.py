@@ -22,7 +22,7 @@ holds every env *mid-episode*:
 What cannot be captured is refused (:class:`NotCapturable`): envs in subprocesses (``SubprocVecEnv``)
 and env layers holding objects other than plain data, generators, MuJoCo data or known constants
 (dm_control environments, say). Such a run saves no checkpoints and says why
-(``checkpoint_ignored`` in its provenance) rather than resuming to other numbers.
+(``checkpoint_unsupported`` in its provenance) rather than resuming to other numbers.
 """
 from __future__ import annotations
 

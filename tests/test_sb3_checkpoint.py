@@ -117,7 +117,7 @@ def test_an_uninterrupted_run_with_checkpoints_on_has_the_same_numbers(tmp_path)
 
 def test_envs_in_subprocesses_save_no_checkpoint_and_say_why(tmp_path):
     """SubprocVecEnv envs' state lives in other processes: such a run checkpoints nothing (provenance's
-    ``checkpoint_ignored`` says why) rather than resume to other numbers."""
+    ``checkpoint_unsupported`` says why) rather than resume to other numbers."""
     task, method = get_task(TASK), get_method("sb3_ppo")
     b = Budget(env_steps=256, eval_every=10_000, eval_episodes=1).bind(lambda s: task.make_env(s))
     log = RunLog(b, evaluator=lambda p: evaluate_policy(lambda s: task.make_env(s), p, [EVAL_SEED_BASE]))
@@ -126,7 +126,7 @@ def test_envs_in_subprocesses_save_no_checkpoint_and_say_why(tmp_path):
     cfg = {**SMALL["sb3_ppo"][0], "n_steps": 64, "n_envs": 2, "subprocess_envs": True}
     method.train(task, b, 0, method.resolve_config(task, cfg), log)
     assert ck.saves == 0 and not (tmp_path / FILENAME).exists()
-    assert "SubprocVecEnv" in ck.summary()["checkpoint_ignored"]
+    assert "SubprocVecEnv" in ck.summary()["checkpoint_unsupported"]
 
 
 EXPERIMENT = """
