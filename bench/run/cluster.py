@@ -53,7 +53,10 @@ NOT_YET: dict[str, str] = {"ea": "more actors than population / lockstep_batch (
                            "hybrid": "its EA phase's cap (population / lockstep_batch actors, as the EA's) and each "
                                      "candidate's serial learner; more EA actors with fewer slots each, or a faster "
                                      "learner",
-                           "sb3_ppo": "SB3's own rollouts (SubprocVecEnv) -- its learner stays serial",
+                           "sb3_ppo": "nothing within its config: RL Zoo's n_envs 1 steps one env in one process; "
+                                      "more envs (n_envs > 1 in SubprocVecEnv) would be another run (its batch "
+                                      "changes) and leave SB3's learner serial; or a smaller sb3_ppo budget "
+                                      "(method_scale, as sb3_sac has)",
                            "sb3_sac": "nothing: SAC updates after every step (serial by design)",
                            "sb3_td3": "nothing: TD3 updates after every step (serial by design)"}
 
