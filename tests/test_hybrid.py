@@ -129,23 +129,6 @@ def test_bad_config_names_the_field(bad, field):
         hybrid.resolve_config(TASK, bad)
 
 
-@pytest.mark.slow
-def test_short_hybrid_run_ends_at_least_as_high_as_its_handoff():
-    """1.2M steps: EA (population 64) for 60%, then one candidate, 5 burn-in batches, PPO with sigma 0.1 -> 0.05.
-    (Issue 13: now 'shared', 1 validation episode; the EA phase is whole generations of 64 x 6000 steps.)
-
-    Measured (seed 2): hand-off 674.3, final 707.2, about 320 s on a busy 2-core machine. With seed 1 the same
-    setting ended below its hand-off (795.0 -> 751.3): at this budget PPO's refinement is within the noise.
-    """
-    b, log = _setup(1_200_000, eval_every=100_000, episodes=3)
-    cfg = hybrid.resolve_config(TASK, {"n_candidates": 1, "burn_in_iterations": 5, "ea_fraction": 0.6,
-                                       "candidate_budget": "shared", "validation_episodes": 1,
-                                       "burn_in_sigma": 0.1, "ea": {"population": 64},
-                                       "ppo": {"sigma_start": 0.1, "sigma_end": 0.05}})
-    _, rows = hybrid.run_hybrid(TASK, b, 2, cfg, log)
-    assert rows[0]["final_return"] >= rows[0]["handoff_return"], rows
-
-
 # -- issue 13: budget protocols, whole EA generations, validation-based choice, composed ids ----------------
 
 @dataclasses.dataclass(frozen=True)
@@ -280,6 +263,43 @@ def test_returned_policy_is_chosen_on_validation_seeds_the_score_never_sees():
 
 def pol_of(policy, row):
     return policy.extra_policies[f"candidate-{int(row['candidate'])}-niche-{int(row['niche_id'])}"].flat
+
+
+def test_the_best_final_validation_is_returned_even_below_every_hand_off(monkeypatch):
+    """What algorithm 3 guarantees about hand-off and end: each candidate is PPO-refined and the one best on
+    its *final* validation return is returned; no hand-off is kept as a fallback, so a run can end below its
+    hand-off (thesis 5.2, 6.4: the hybrid "can also perform worse"). This replaces a slow check that a
+    1.2M-step run ends at least as high as its hand-off on the evaluation seeds, which the method does not
+    promise: it failed at seed 2 (828.3 -> 612.4), as it had at seed 1 (795.0 -> 751.3).
+
+    Validation returns scripted (the episodes still run and are metered): candidate 0 hand-off 100, final 40;
+    candidate 1 hand-off 90, final 60. Both ended below their hand-off, and candidate 0 had the better
+    hand-off, yet candidate 1's PPO-trained policy is returned, with validation return 60."""
+    script = iter([100.0, 40.0, 90.0, 60.0])   # call order: c0 hand-off, c0 final, c1 hand-off, c1 final
+    validated = []
+    real = hybrid.validate
+
+    def scripted(policy, budget, seeds):
+        res = real(policy, budget, seeds)
+        validated.append(policy.flat.copy())
+        return EvalResult(np.full(len(seeds), next(script)), res.lengths)
+    monkeypatch.setattr(hybrid, "validate", scripted)
+    b, log, _, _ = _recording_setup(SHORT, 20_000, 5_000, 1)
+    pol, rows = hybrid.run_hybrid(SHORT, b, 0, TINY, log)
+    rows = pd.DataFrame(rows)
+    assert len(validated) == 4 and next(script, None) is None
+    assert list(rows["handoff_validation"]) == [100.0, 90.0] and list(rows["final_validation"]) == [40.0, 60.0]
+    assert (pol.meta["candidate"], pol.meta["validation_return"]) == (1, 60.0)
+    assert list(rows["selected"]) == [False, True]
+    np.testing.assert_array_equal(pol.flat, validated[3])           # candidate 1's final policy ...
+    np.testing.assert_array_equal(pol.flat, pol_of(pol, rows.iloc[1]))
+    assert not np.array_equal(pol.flat, validated[2])               # ... which PPO moved off its hand-off
+    assert not np.array_equal(pol.flat, validated[0])
+    # the main curve: the choice so far, scored by the harness on its own seeds (the same policy, the same
+    # episodes as the candidate's final point): candidate 0 after it, candidate 1 after both
+    main = pd.DataFrame(log.curve).query("curve == 'main'").set_index("phase")["return_mean"]
+    assert main["after-candidate-0"] == rows["final_return"][0]
+    assert main["after-candidate-1"] == rows["final_return"][1]
 
 
 @pytest.mark.parametrize("mode", hybrid.CANDIDATE_BUDGETS)
