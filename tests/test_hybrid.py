@@ -268,9 +268,10 @@ def pol_of(policy, row):
 def test_the_best_final_validation_is_returned_even_below_every_hand_off(monkeypatch):
     """What algorithm 3 guarantees about hand-off and end: each candidate is PPO-refined and the one best on
     its *final* validation return is returned; no hand-off is kept as a fallback, so a run can end below its
-    hand-off (thesis 5.2, 6.4: the hybrid "can also perform worse"). This replaces a slow check that a
-    1.2M-step run ends at least as high as its hand-off on the evaluation seeds, which the method does not
-    promise: it failed at seed 2 (828.3 -> 612.4), as it had at seed 1 (795.0 -> 751.3).
+    hand-off (thesis 6.4: the hybrid "can also perform worse"). This replaces a slow check that a 1.2M-step
+    run ends at least as high as its hand-off on 3 evaluation episodes, which the method does not promise:
+    at seed 2 its one candidate's curve went 828 (hand-off, and unchanged after burn-in) -> 657 after the
+    first updates, then wandered between 613 and 1094 and ended at 612 (at seed 1: 795.0 -> 751.3).
 
     Validation returns scripted (the episodes still run and are metered): candidate 0 hand-off 100, final 40;
     candidate 1 hand-off 90, final 60. Both ended below their hand-off, and candidate 0 had the better

@@ -315,24 +315,60 @@ def test_a_walker2d_hybrid_spread_through_the_runner_gives_the_local_record(loca
     assert fingerprint(rds[0]) == fingerprint(rds[1])
 
 
+#: The CLI kill test's hybrid: population 4 (a generation's worst case 4 x 2000 steps) gives G = 2 EA generations
+#: in 40k steps (S - R = 24000 - 8000), and checkpoint_every 1 saves at every boundary, however few steps the
+#: walkers' falls took: 3 checkpoints, after EA generation 0 and after each of the 2 candidates (the last just
+#: before the run ends; measured here under load: at 21, 26 and 31 s of a 33 s command).
+CKPT_EXPERIMENT = HYBRID_EXPERIMENT.replace("population: 8,", "population: 4,").replace(
+    "eval_episodes: 1}", "eval_episodes: 1, checkpoint_every: 1}")
+CKPT_SAVES = 3
+
+
+def _kill_after_checkpoint(p, path, want, delay, timeout=300.0):
+    """SIGKILL ``p``'s process group ``delay`` seconds after the checkpoint file ``path`` was written ``want``
+    times (each save replaces it atomically: a new (inode, mtime) each time); fails if ``p`` ended first."""
+    import signal
+    import time
+
+    def stamp():
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            return None
+        return st.st_ino, st.st_mtime_ns, st.st_size
+
+    seen, last = 0, None
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and p.poll() is None and seen < want:
+        now = stamp()
+        if now is not None and now != last:
+            seen, last = seen + 1, now
+        time.sleep(0.002)
+    time.sleep(delay)
+    assert p.poll() is None, "the run ended before it could be killed: " + p.stderr.read().decode()[-2000:]
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+
+
 @pytest.mark.slow
 def test_a_hybrid_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_fingerprint(tmp_path):
-    """`locobench run` of a walker2d hybrid (checkpoints after each candidate), SIGKILLed at a random moment
-    after its first checkpoint: the same command again resumes from it and ends with the uninterrupted
-    run's fingerprint and weights."""
+    """`locobench run` of a walker2d hybrid (checkpoints at its EA phase's generation boundary and after each
+    candidate), SIGKILLed within 50 ms of its first or second checkpoint: at least one more checkpoint's work
+    (an EA generation or a whole candidate) was still to come, so the kill lands mid-run whatever the
+    machine's speed, and the checkpoint left is the one it was killed after. The same command again resumes
+    from it and ends with the uninterrupted run's fingerprint."""
     import json
+    import pickle
     import random
-    import signal
     import subprocess
     import sys
-    import time
 
     from algorithms.checkpoint import FILENAME
     from bench.run import runner, store
     from bench.run.merge import fingerprint
 
     exp = tmp_path / "ray-hybrid.yaml"
-    exp.write_text(HYBRID_EXPERIMENT.replace("eval_episodes: 1}", "eval_episodes: 1, checkpoint_every: 1000}"))
+    exp.write_text(CKPT_EXPERIMENT)
     env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL="egl")
 
     def cli(results):
@@ -341,16 +377,18 @@ def test_a_hybrid_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_f
         return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 start_new_session=True)
     (spec,) = runner.expand(exp, "smoke")
+    split = hybrid.plan(get_task(spec.task), spec.config, spec.budget["env_steps"], spec.budget["eval_every"])
+    assert split.generations == 2 and spec.config["n_candidates"] == CKPT_SAVES - 1   # the 3 saves above
     rd, ref_rd = (store.run_dir(tmp_path / r, spec.experiment, spec.profile, spec.run_id) for r in ("killed", "ref"))
+    rng = random.Random(os.getpid())
+    k = rng.randint(1, CKPT_SAVES - 1)   # never the last save: the run ends right after it
     p = cli(tmp_path / "killed")
-    deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and p.poll() is None and not (rd / FILENAME).exists():
-        time.sleep(0.01)
-    time.sleep(random.Random(os.getpid()).uniform(0.0, 2.0))
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    _kill_after_checkpoint(p, rd / FILENAME, k, rng.uniform(0.0, 0.05))
     assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
+    left = pickle.loads((rd / FILENAME).read_bytes())["method"]
+    # the kill landed before the next save: checkpoint 1 is mid-EA-phase, checkpoint 2 after candidate 0
+    done = left["candidates"].done if "candidates" in left else None
+    assert ("ea" in left) if k == 1 else (done == 1), (k, sorted(left), done)
     resumed = cli(tmp_path / "killed")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
     ref = cli(tmp_path / "ref")
