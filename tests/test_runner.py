@@ -307,14 +307,20 @@ def test_real_methods_smoke_matrix(tmp_path):
     # (2 x 1 x 6000): K = 1, f = 0.8 (its config is checked against the budget, issue 13)
     hyb = {"n_candidates": 1, "validation_episodes": 1, "ea_fraction": 0.8, "ea": {"population": 2}}
     rows = [dict(r, config=hyb) if r["method"] == "hybrid" else r for r in rows]
+    # SB3 at its RL Zoo sizes spent most of this test (~100 s each of 130 s here) on updates: smaller
+    # rollouts, fewer epochs and nets keep the runner path, the budget planning and the curves under test
+    sb3_ppo = {"n_steps": 512, "n_epochs": 2}
+    rows = [dict(r, config=sb3_ppo) if r["method"] == "sb3_ppo" else r for r in rows]
     if "sb3_sac" in have:
-        rows.append({"method": "sb3_sac", "label": "sb3_sac", "config": {"learning_starts": 100}})
+        rows.append({"method": "sb3_sac", "label": "sb3_sac",
+                     "config": {"learning_starts": 100, "net_arch": [64, 64], "batch_size": 64}})
     if not rows:
         pytest.skip("no built-in methods registered yet")
     doc = {"name": "real", "tasks": ["thesis/double_pendulum"], "methods": rows, "seeds": 1,
            # 12000 = two double-pendulum episodes: the EA (hard budget) evaluates whole episodes only
            "profiles": {"smoke": {"budget": {"env_steps": 12_000, "eval_every": 6000, "eval_episodes": 1},
-                                  "method_scale": {"hybrid": 10.0, **({"sb3_sac": 0.1} if "sb3_sac" in have else {})}}}}
+                                  "method_scale": {"hybrid": 10.0, "sb3_ppo": 0.5,
+                                                   **({"sb3_sac": 0.1} if "sb3_sac" in have else {})}}}}
     exp = tmp_path / "real.yaml"
     exp.write_text(yaml.safe_dump(doc))
     res = runner.run_matrix(exp, "smoke", results=tmp_path / "r", jobs=2, progress=False)
