@@ -67,6 +67,20 @@ def _record(policy, rows, log, b):
             "state": {k: v for k, v in log.state_dict().items() if k in ("next_eval", "clock")}}
 
 
+@pytest.fixture(scope="module")
+def _serial_once():
+    return _record(*_run(Layout()))
+
+
+@pytest.fixture
+def serial_record(_serial_once):
+    """The serial run's record, ``_record(*_run(Layout()))``: run once per module (a few seconds), a copy
+    for each test that compares with it."""
+    import copy
+
+    return copy.deepcopy(_serial_once)
+
+
 @pytest.fixture
 def local_ea(monkeypatch):
     """The EA phase on local processes whatever the layout (the fast tests start no Ray instance)."""
@@ -76,12 +90,12 @@ def local_ea(monkeypatch):
     monkeypatch.setattr(ea_mod, "population_evaluator", lambda layout, *a: local_eval(Layout(), *a))
 
 
-def test_candidates_on_budgets_of_their_own_replay_to_the_serial_record(local_ea, monkeypatch):
+def test_candidates_on_budgets_of_their_own_replay_to_the_serial_record(local_ea, monkeypatch, serial_record):
     """The fast version (no Ray): each candidate's task run in this process on its own budget (meter at 0),
     replayed in order, gives the serial record bit for bit."""
     from algorithms import hybrid_ray
 
-    serial = _record(*_run(Layout()))
+    serial = serial_record
 
     def in_process(run, cands, cores):
         job = hybrid_ray.make_job(run)
@@ -94,10 +108,10 @@ def test_candidates_on_budgets_of_their_own_replay_to_the_serial_record(local_ea
 
 
 @pytest.mark.slow
-def test_parallel_candidates_give_the_serial_record_bit_for_bit(local_ray, monkeypatch):
+def test_parallel_candidates_give_the_serial_record_bit_for_bit(local_ray, monkeypatch, serial_record):
     from algorithms import hybrid_ray
 
-    serial = _record(*_run(Layout()))
+    serial = serial_record
     assert len(serial["rows"]) == 3 and len({r["niche_id"] for r in serial["rows"]}) == 3
     calls = []
     real = hybrid_ray.run_candidates
@@ -161,13 +175,13 @@ def _run_checkpointed(ck, cfg=CFG):
     return policy, rows, log, b
 
 
-def test_a_hybrid_interrupted_after_a_candidate_resumes_to_the_same_record(tmp_path):
+def test_a_hybrid_interrupted_after_a_candidate_resumes_to_the_same_record(tmp_path, serial_record):
     """Interrupted right after the k-th checkpoint (every candidate's end is a boundary here), a fresh run on
     the same checkpoint file resumes from it and ends with the uninterrupted record."""
     import random
 
     assert hybrid.METHOD.checkpoints
-    ref = _record(*_run(Layout()))
+    ref = serial_record
     for k in (random.Random(os.getpid()).randint(1, 2),):   # after the first or the second candidate
         path = tmp_path / f"ck{k}.pkl"
         with pytest.raises(_Interrupted):
@@ -178,13 +192,13 @@ def test_a_hybrid_interrupted_after_a_candidate_resumes_to_the_same_record(tmp_p
         assert resumed == ref, k
 
 
-def test_a_hybrid_interrupted_in_its_ea_phase_resumes_through_the_ea_scope(tmp_path):
+def test_a_hybrid_interrupted_in_its_ea_phase_resumes_through_the_ea_scope(tmp_path, serial_record):
     """The EA phase's ``run_ea`` restores and offers its generation state through ``log.checkpoint``, the scope
     'ea' of the run's checkpoint: interrupted right after the first save (a generation boundary of the EA
     phase), the resumed hybrid continues the EA phase there and ends with the uninterrupted record."""
     import pickle
 
-    ref = _record(*_run(Layout()))
+    ref = serial_record
     path = tmp_path / "ck.pkl"
     with pytest.raises(_Interrupted):
         _run_checkpointed(_checkpointed(path, after=1))
@@ -235,7 +249,7 @@ def _start(tmp_path, name, mark=None):
 
 
 @pytest.mark.slow
-def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path):
+def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path, serial_record):
     """SIGKILL to a hybrid run's process after a random number of checkpoints and a random delay; the same
     run again resumes from its checkpoint and ends with the uninterrupted run's record."""
     import pickle
@@ -250,7 +264,7 @@ def test_a_hybrid_killed_at_a_random_point_resumes_to_identical_numbers(tmp_path
     assert (tmp_path / "ck.pkl").is_file() and not (tmp_path / "killed.pkl").exists()
     resumed = _start(tmp_path, "killed.pkl")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
-    ref = _record(*_run(Layout()))
+    ref = serial_record
     assert pickle.loads((tmp_path / "killed.pkl").read_bytes()) == ref
 
 
