@@ -160,8 +160,9 @@ def test_a_real_method_killed_after_a_random_checkpoint_resumes_to_identical_num
     exp = tmp_path / f"ckpt-{method}.yaml"
     exp.write_text(REAL.format(method=method, config=config, steps=steps, every=every))
     env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL="egl")
-    ref = _run(exp, tmp_path / "ref", env)
-    assert ref.wait(timeout=300) == 0, ref.stderr.read().decode()
+    # the uninterrupted reference through the runner in this process (a worker process of the local backend,
+    # as the CLI's), which spares a CLI start-up
+    assert runner.run_matrix(exp, "smoke", results=tmp_path / "ref", backend="local", jobs=1, progress=False).ok
     rd = _run_dir(tmp_path / "killed", exp)
     rng = random.Random(os.getpid())
     p = _run(exp, tmp_path / "killed", env)
