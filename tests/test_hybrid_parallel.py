@@ -405,8 +405,8 @@ def test_a_hybrid_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_f
     assert ("ea" in left) if k == 1 else (done == 1), (k, sorted(left), done)
     resumed = cli(tmp_path / "killed")
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
-    ref = cli(tmp_path / "ref")
-    assert ref.wait(timeout=300) == 0, ref.stderr.read().decode()
+    # the uninterrupted reference through the runner in this process (as the CLI's local backend)
+    assert runner.run_matrix(exp, "smoke", results=tmp_path / "ref", backend="local", jobs=1, progress=False).ok
     assert store.read_state(rd) == "done" and not (rd / FILENAME).exists()
     assert fingerprint(rd) == fingerprint(ref_rd)
     assert json.loads((rd / "provenance.json").read_text())["checkpoint"]["resumed_at_env_steps"] > 0
