@@ -393,6 +393,14 @@ def evaluate_within_budget(evaluator: PopulationEvaluator, flats: np.ndarray, se
                              obs, float(sum(r.cpu_s for r in parts)))
 
 
+def _evaluation_totals(saved: dict | None) -> tuple[float, int, int]:
+    """The population evaluation's seconds, calls and individuals before a resumed run's restart (0 for a
+    new run, or a checkpoint from before calls and individuals were counted)."""
+    if saved is None:
+        return 0.0, 0, 0
+    return float(saved["eval_s"]), int(saved.get("eval_calls", 0)), int(saved.get("eval_rows", 0))
+
+
 def _refuse_below_one_evaluation(task: Any, env_steps: int, remaining: int, worst: int, episodes: int) -> None:
     """``BudgetError`` if ``remaining`` steps cannot pay for one individual's worst-case evaluation."""
     if remaining < worst:
@@ -517,8 +525,7 @@ def run_ea(task: Any, budget: Budget, seed: int, config: dict | None, log: RunLo
     saved = log.checkpoint.restore()   # a resumed run continues at the generation its checkpoint saved
     if saved is not None:
         X, M, labels, counts, off, state, niches, rng, g = (saved[k] for k in _LOOP_STATE)
-    eval_s = 0.0 if saved is None else float(saved["eval_s"])
-    eval_calls, eval_rows = (0, 0) if saved is None else (int(saved["eval_calls"]), int(saved["eval_rows"]))
+    eval_s, eval_calls, eval_rows = _evaluation_totals(saved)
     with population_evaluator(budget.layout, body, spec, task.horizon, cfg["workers"],
                               int(cfg["lockstep_batch"])) as evaluator:
         while True:

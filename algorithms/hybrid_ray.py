@@ -81,6 +81,15 @@ def _shift(row: dict, cols: tuple[str, ...], by: int) -> dict:
     return {**row, **{k: int(row[k]) + by for k in cols if k in row}}
 
 
+def _merge_meta(meta: dict, theirs: dict) -> None:
+    """A candidate's provenance notes into the run's: its spread-rollout counts added to the earlier
+    candidates' (``ppo_rollout``), anything else as the serial path leaves it (the later value)."""
+    for k, v in theirs.items():
+        if k == "ppo_rollout" and k in meta:
+            v = {**v, **{n: meta[k].get(n, 0) + v.get(n, 0) for n in ("spread_batches", "lost_actors")}}
+        meta[k] = v
+
+
 def replay(run: Any, out: dict, wall0: float) -> tuple[NetworkPolicy, float]:
     """Append a task's result to the run (``run``: the driver's ``_Candidates``) as if it had run there now:
     its step stamps shifted by the run's meter count, its wall times by ``wall0`` (the driver's elapsed
@@ -96,7 +105,7 @@ def replay(run: Any, out: dict, wall0: float) -> tuple[NetworkPolicy, float]:
                            for r in st["scalar_rows"])
     for name, rows in st["extras"].items():
         log.extra(name, [_shift(r, _STAMPED, off) for r in rows])
-    log.meta.update(st["meta"])
+    _merge_meta(log.meta, st["meta"])
     for curve, (origin, every, column) in st["clock"].items():
         log._clock[curve] = (int(origin) + off, every, column)
     for curve, nxt in st["next_eval"].items():
@@ -117,11 +126,17 @@ def make_job(run: Any, rollout_cores: int = 1) -> _Job:
                 run.n, list(run.val_seeds), int(b.eval_every), int(b.eval_episodes), int(rollout_cores))
 
 
+def rollout_share(cores: int, in_flight: int) -> int:
+    """Rollout actors per candidate task when ``in_flight`` tasks share ``cores``: each task's own core (its
+    learner) counted, the rest split evenly; 1 (rollouts in the task itself) when no core is left over."""
+    return max(1, (int(cores) - int(in_flight)) // max(1, int(in_flight)))
+
+
 def run_candidates(run: Any, cands: list[Any], cores: int) -> Iterator[tuple[NetworkPolicy, float]]:
     """The candidates as Ray tasks, up to ``cores`` at once, replayed in candidate order (module doc); yields
     each one's (policy, final validation) after its replay, as the serial loop does. With more cores than
-    candidates, each task spreads its PPO's rollouts over its share of them (``cores // tasks in flight``
-    rollout actors; the numbers are the same)."""
+    candidates, each task spreads its PPO's rollouts over its share of them (:func:`rollout_share`; the
+    numbers are the same)."""
     import ray
 
     if not ray.is_initialized():
@@ -129,7 +144,7 @@ def run_candidates(run: Any, cands: list[Any], cores: int) -> Iterator[tuple[Net
                            "harness's Ray backend starts")
     b = run.budget
     in_flight = max(1, min(len(cands), int(cores)))
-    job = ray.put(make_job(run, rollout_cores=max(1, int(cores)) // in_flight))
+    job = ray.put(make_job(run, rollout_cores=rollout_share(int(cores), in_flight)))
     remote = ray.remote(num_cpus=TASK_CPUS)(_run_candidate)   # a task lost with its node is retried: same numbers
     todo, pending = collections.deque(cands), collections.deque()
     while todo or pending:

@@ -282,7 +282,8 @@ def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     if not hasattr(ppo, "_ray_rollout"):
         if ppo._step_cap() < T * int(getattr(ppo.task, "horizon", 0) or 0):
             return None   # the task's horizon (>= the env's) already says this batch is local: no actors yet
-        ppo._ray_rollout = make_rollout(ppo, int(ppo.budget.layout.cores))
+        # at most one actor per episode of a batch: more would idle
+        ppo._ray_rollout = make_rollout(ppo, min(int(ppo.budget.layout.cores), T))
         if ppo._ray_rollout is not None:
             weakref.finalize(ppo, ppo._ray_rollout.close)   # the actors end with the learner
     rr = ppo._ray_rollout

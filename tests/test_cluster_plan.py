@@ -30,6 +30,8 @@ def test_run_time_on_c_cores_by_hand():
     assert m.cores_for(34.0) == 4 and m.cores_for(100.0) == 1 and m.cores_for(20.0) is None
     assert _model(cap=1).seconds(64) == 100.0          # not spread
     assert _model(start_s=2.5).seconds(4) == pytest.approx(10 + 90 / 4 + 10 * 0.1 + 2.5)   # the actors' start
+    # what goes out to every actor: 10 syncs x 4 actors x 0.05 s more
+    assert _model(sync_per_core_s=0.05).seconds(4) == pytest.approx(10 + 90 / 4 + 10 * (0.1 + 4 * 0.05))
 
 
 def test_tail_calls_by_hand():
@@ -66,7 +68,9 @@ def test_ea_model_from_the_layout_numbers(monkeypatch):
     assert m.cap == 10                                 # population 480 / lockstep batch 48
     # 1M steps / 1000 steps per generation, plus the budget's last rounds (480 x 100 worst, 1000 / 480 each)
     assert m.syncs == pytest.approx(1000.0 + tail_calls(480, 100, 1000 / 480))
-    assert m.sync_s == pytest.approx(0.02 + 480 * (8000 + 16) / 1e9) and m.start_s == 1.0
+    # results back once (16 bytes each), the genomes (8 bytes x 1000 parameters each) out to every actor
+    assert m.sync_s == pytest.approx(0.02 + 480 * 16 / 1e9) and m.sync_per_core_s == pytest.approx(480 * 8000 / 1e9)
+    assert m.start_s == 1.0
 
 
 def test_the_floor_is_the_longest_run_at_its_cap_and_unspread_methods_keep_their_time(monkeypatch):
@@ -107,8 +111,8 @@ def test_the_model_of_a_spread_run_from_its_one_core_numbers_by_hand(monkeypatch
     prov = {"wall_s": 10.0, "env_steps": 100_000,
             "method": {"population_eval_s": 8.0, "population_eval_calls": 50, "population_eval_rows": 2000}}
     m = model_from_run(ea, prov, 2, LAY)
-    # serial 2 s + 8 s / 2 + 50 x (20 ms + 40 rows x 8016 bytes / 1 GB/s) + 1 s start
-    assert m.seconds(2) == pytest.approx(2 + 4 + 50 * (0.02 + 40 * 8016 / 1e9) + 1.0)
+    # serial 2 s + 8 s / 2 + 50 x (20 ms + 40 rows x (16 bytes back + 2 actors x 8000 out) / 1 GB/s) + 1 s start
+    assert m.seconds(2) == pytest.approx(2 + 4 + 50 * (0.02 + 40 * (16 + 2 * 8000) / 1e9) + 1.0)
     ppo = SimpleNamespace(run_id="p", task="thesis/walker2d", label="ppo", method="ppo", config={})
     prov = {"wall_s": 20.0, "env_steps": 120_000, "method": {"ppo_rollout_local": {
         "batches": 30, "seconds": 9.0, "spreadable_batches": 12, "spreadable_s": 6.0}}}

@@ -33,8 +33,10 @@ def test_a_thesis_ppo_run_spreads_its_rollouts_with_the_learner_serial(monkeypat
     assert m.cap == 32 and m.syncs == pytest.approx(1000 * (1 - local))
     task = get_task(TASK)
     row = (task.obs_dim + task.act_dim + 3) * 8   # obs, action, reward, flags; next obs only at episode ends
-    assert m.sync_s == pytest.approx(0.03 + (12_000 * row + 32 * 8000) / 1e9)
-    assert m.seconds(32) == pytest.approx(m.serial_s + (12_000 - m.serial_s) / 32 + m.syncs * m.sync_s + 1.0)
+    # the call and the rows back once, the weights (8 bytes x 1000 parameters) out to every actor
+    assert m.sync_s == pytest.approx(0.03 + 12_000 * row / 1e9) and m.sync_per_core_s == pytest.approx(8000 / 1e9)
+    assert m.seconds(32) == pytest.approx(m.serial_s + (12_000 - m.serial_s) / 32
+                                          + m.syncs * (0.03 + (12_000 * row + 32 * 8000) / 1e9) + 1.0)
     assert m.seconds(1) == 12_000.0
     # without max_iterations: the fewest iterations the budget allows (every episode at the horizon, 2000)
     fewest = model_run(_spec(TASK, {"traj_per_batch": 32}), rates, LAY)

@@ -131,7 +131,7 @@ def test_a_lone_candidate_spreads_its_rollouts_over_the_runs_cores_with_the_seri
     (here one candidate, so 2 rollout actors beside its task on the 3-CPU instance); the serial record."""
     one = {**CFG, "n_candidates": 1}
     serial = _record(*_run(Layout(), one))
-    policy, rows, log, b = _run(Layout("ray", cores=2), one)
+    policy, rows, log, b = _run(Layout("ray", cores=3), one)   # its task and 2 rollout actors
     assert log.meta["ppo_rollout"]["actors"] == 2 and log.meta["ppo_rollout"]["spread_batches"] > 0
     parallel = _record(policy, rows, log, b)
     for key in serial:
@@ -304,18 +304,18 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
                                config={**cfg, **over})
     m = model_run(spec(), rates, lay)
     assert isinstance(m, HybridModel) and m.single_s == pytest.approx(2000.0)
-    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_s + 1.0   # the EA phase: 1000 s, cap 10
+    ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_at(min(c, 10)) + 1.0   # the EA phase: 1000 s, cap 10
     # a candidate: 250k steps, 250 s; serial its learner (25%) and its last 32 x 2000 steps (25.6% of the rest)
     serial = 250.0 * (0.25 + 0.75 * 64_000 / 250_000)
     cand = lambda c: 250.0 if c == 1 else serial + (250.0 - serial) / min(c, 32) + 1.0   # sync bytes ~ 0
-    assert m.cap == 4 * 32 and m.seconds(1) == pytest.approx(2000.0)
+    assert m.cap == 4 * (32 + 1) and m.seconds(1) == pytest.approx(2000.0)   # 4 tasks, 32 rollout actors each
     assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0, abs=1e-3)    # 4 candidates, two at a time
     assert m.seconds(4) == pytest.approx(ea(4) + 250.0, abs=1e-3)
-    assert m.seconds(64) == pytest.approx(ea(64) + cand(16), abs=1e-3)   # 4 at once, 16 cores each
-    assert m.seconds(1000) == m.seconds(128) == pytest.approx(ea(10) + cand(32), abs=1e-3)
+    assert m.seconds(64) == pytest.approx(ea(64) + cand(15), abs=1e-3)   # 4 at once, each its task + 15 actors
+    assert m.seconds(1000) == m.seconds(132) == pytest.approx(ea(10) + cand(32), abs=1e-3)
     shared = model_run(spec(candidate_budget="shared"), rates, lay)
     serial = 1000.0 * (0.25 + 0.75 * 64_000 / 1_000_000)                # all four in one task: 1M steps
-    assert shared.seconds(10) == pytest.approx(ea(10) + serial + (1000.0 - serial) / 10 + 1.0, abs=1e-3)
+    assert shared.seconds(10) == pytest.approx(ea(10) + serial + (1000.0 - serial) / 9 + 1.0, abs=1e-3)   # 1 + 9
 
 
 HYBRID_EXPERIMENT = """

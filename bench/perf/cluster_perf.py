@@ -24,9 +24,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: the measured runs: a budget a few times the start-up costs, several checkpoints
-RUNS = {"ea": ("{population: 96, lockstep_batch: 16}", 150_000, 30_000),
-        "ppo": ("{traj_per_batch: 32}", 120_000, 30_000)}
+#: the measured runs: budgets at which the spread part dominates (the EA's end-of-budget rounds start at
+#: population x horizon = 96k steps, PPO's local tail is traj_per_batch x horizon = 64k), several checkpoints
+RUNS = {"ea": ("{population: 96, lockstep_batch: 16}", 600_000, 150_000),
+        "ppo": ("{traj_per_batch: 32}", 400_000, 100_000)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -96,6 +97,8 @@ def _summary(method: str, nodes: int, spec: Any, provs: dict, net: dict, same: b
                                                                               "ppo_call_s")})
     m = cluster.model_from_run(spec, provs["one core"], nodes, lay)
     model, measured = m.seconds(nodes), float(provs["ray"]["wall_s"])
+    from bench.run import plan
+    planner = cluster.model_run(spec, plan.load_rates(), cluster.load_layout())   # the committed tables' terms
     steps = int(provs["local"]["env_steps"])
     wall = {r: round(float(p["wall_s"]), 2) for r, p in provs.items()}
     return {"method": method, "task": spec.task, "nodes": nodes, "env_steps": steps,
@@ -104,6 +107,11 @@ def _summary(method: str, nodes: int, spec: Any, provs: dict, net: dict, same: b
             "rate_ratio": round(wall["local"] / wall["ray"], 3), "records_identical": same,
             "model_spread_wall_s": round(model, 2), "model_over_measured": round(model / measured, 3),
             "model_within_2x": 0.5 <= model / measured <= 2.0,
+            # the no-speedup guess (the one-core time) against the same measurement, for scale
+            "no_speedup_over_measured": round(wall["one core"] / measured, 3),
+            # the planner's own terms (committed rate and layout tables): its speedup against the measured one
+            "planner_speedup": round(planner.seconds(1) / planner.seconds(nodes), 3),
+            "measured_speedup": round(wall["one core"] / measured, 3),
             "model_terms": {"serial_s": round(m.serial_s, 3), "parallel_s": round(m.single_s - m.serial_s, 3),
                             "syncs": m.syncs, "sync_s": round(m.sync_s, 5), "start_s": m.start_s},
             "checkpoint": provs["ray"].get("checkpoint"), "method_meta": provs["ray"].get("method", {}),
@@ -116,7 +124,9 @@ def _model_note(out: dict) -> str:
             f"{t['serial_s']} s + parallel {t['parallel_s']} s / {out['nodes']} + {t['syncs']} syncs x "
             f"{t['sync_s'] * 1e3:.1f} ms + actor start {t['start_s']} s = {out['model_spread_wall_s']} s, "
             f"{out['model_over_measured']} x the measured {out['spread_wall_s']} s "
-            f"({'within' if out['model_within_2x'] else 'NOT within'} 2x)")
+            f"({'within' if out['model_within_2x'] else 'NOT within'} 2x; the one-core time as a no-speedup guess: "
+            f"{out['no_speedup_over_measured']} x). The planner's own terms (committed tables) predict a speedup of "
+            f"{out['planner_speedup']} over one core; measured: {out['measured_speedup']}")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -15,8 +15,9 @@ today) and from measured numbers in ``bench/experiments/layout.json`` (``locoben
   for (the last ``traj_per_batch x horizon`` steps are collected locally), and the actors' start;
 * the most cores a run can use: the EA's population / lockstep batch, PPO's trajectories per batch.
 
-A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x sync_s + start_s`` (``c`` =
-1: the single-slot time, no synchronisation). ``locobench perf cluster`` checks this formula against
+A run on ``c`` cores then takes ``serial + parallel / min(c, cap) + syncs x (sync_s + c x
+sync_per_core_s) + start_s`` (``c`` = 1: the single-slot time, no synchronisation; what goes out, the
+genomes or the weights, goes to every actor). ``locobench perf cluster`` checks this formula against
 a spread run on simulated nodes, with its terms measured from the same run on one core
 (:func:`model_from_run`). The hybrid's EA phase spreads like the EA; its candidates,
 independent after the hand-off, run side by side as parallel tasks ('each' budgets), each as a PPO
@@ -88,7 +89,9 @@ def load_layout(path: str | Path = LAYOUT) -> LayoutTable:
                            ea_population=dict(d["ea_population"]),
                            ppo_learner_share=dict(d["ppo_learner_share"]), rtt_s=float(d["rtt_s"]),
                            bandwidth_bytes_s=float(d["bandwidth_bytes_s"]), actor_start_s=float(d["actor_start_s"]),
-                           ea_call_s=float(d["ea_call_s"]), ppo_call_s=float(d["ppo_call_s"]), source=str(d.get("source", "")), machine=dict(d.get("machine", {})))
+                           ea_call_s=float(d["ea_call_s"]), ppo_call_s=float(d["ppo_call_s"]),
+                           source=str(d.get("source", "")), machine=dict(d.get("machine", {})),
+                           cluster_source=str(d.get("cluster_source", "")))
     except FileNotFoundError:
         raise RateTableError(f"no layout table at {path}: measure one with `locobench perf layout`") from None
     except (ValueError, KeyError, TypeError) as e:
@@ -98,7 +101,8 @@ def load_layout(path: str | Path = LAYOUT) -> LayoutTable:
 
 @dataclasses.dataclass(frozen=True)
 class RunModel:
-    """One run's time on ``c`` cores: ``serial + parallel / min(c, cap) + syncs * sync_s + start_s`` (c > 1)."""
+    """One run's time on ``c`` cores (c > 1): ``serial + parallel / min(c, cap) + syncs * (sync_s + c *
+    sync_per_core_s) + start_s``."""
 
     run_id: str
     task: str
@@ -108,14 +112,20 @@ class RunModel:
     serial_s: float
     cap: int            # the most cores its spread part can use
     syncs: float        # synchronisations of a spread run (generations, iterations)
-    sync_s: float       # seconds per synchronisation
+    sync_s: float       # seconds per synchronisation: its fixed cost and what comes back
     start_s: float = 0.0   # once per spread run: its actors' start
+    sync_per_core_s: float = 0.0   # and per actor: what goes out to each (genomes, weights)
 
     def seconds(self, cores: int) -> float:
         c = max(1, min(int(cores), self.cap))
         if c == 1 or self.cap == 1:
             return self.single_s
-        return self.serial_s + (self.single_s - self.serial_s) / c + self.syncs * self.sync_s + self.start_s
+        return (self.serial_s + (self.single_s - self.serial_s) / c + self.syncs * self.sync_at(c)
+                + self.start_s)
+
+    def sync_at(self, c: int) -> float:
+        """One synchronisation's seconds with ``c`` actors."""
+        return self.sync_s + c * self.sync_per_core_s
 
     @property
     def floor_s(self) -> float:
@@ -137,21 +147,22 @@ class RunModel:
         return lo
 
 
-def _ppo_sync(task: Any, actors: int, per_iter: float, lay: LayoutTable) -> float:
-    """One PPO iteration on ``actors`` actors: the call's fixed cost, the weights out to every actor and
-    the batch's ``per_iter`` rows back."""
+def _ppo_sync(task: Any, per_iter: float, lay: LayoutTable) -> tuple[float, float]:
+    """One PPO iteration on actors: (the call's fixed cost and the batch's ``per_iter`` rows back, the
+    weights out to each actor)."""
     # rows back: obs, action, reward, flags as float64 (the next obs only at episode ends:
     # algorithms.ppo_rollout_ray.pack_rows)
     row = (int(task.obs_dim) + int(task.act_dim) + 3) * 8
-    weights = int(actors) * 8.0 * _n_params(task.name)
-    return lay.ppo_call_s + (per_iter * row + weights) / lay.bandwidth_bytes_s
+    return lay.ppo_call_s + per_iter * row / lay.bandwidth_bytes_s, 8.0 * _n_params(task.name) / lay.bandwidth_bytes_s
 
 
 def _ppo_model(base: dict, task: Any, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
     """A thesis PPO run: its rollouts over up to ``traj_per_batch`` actors (:data:`SPREADS`), the learner
     serial (its measured share) and so are the last ``traj_per_batch x horizon`` steps (collected locally);
-    one synchronisation per spread iteration (``max_iterations``, else the fewest the budget allows: every
-    episode at the horizon). Reference tasks and unmeasured ones stay serial."""
+    one synchronisation per spread iteration: ``max_iterations`` (exact at appendix-B budgets, which are
+    ``max_iterations x traj_per_batch x horizon``; an upper bound below them, where the budget ends the run
+    first), else the fewest the budget allows (every episode at the horizon). Reference tasks and
+    unmeasured ones stay serial."""
     share = lay.ppo_learner_share.get(base["task"])
     if share is None or getattr(task, "kind", None) != "thesis":
         return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
@@ -160,8 +171,9 @@ def _ppo_model(base: dict, task: Any, cfg: dict, steps: int, seconds: float, lay
     iterations = min(float(iterations), steps / cap)
     local = min(1.0, cap * max(1, int(task.horizon)) / max(1, steps))   # share of the steps collected locally
     serial = seconds * (share + (1.0 - share) * local)
-    return RunModel(**base, serial_s=serial, cap=cap, syncs=iterations * (1.0 - local),
-                    sync_s=_ppo_sync(task, cap, steps / max(1.0, iterations), lay), start_s=lay.actor_start_s)
+    back, out = _ppo_sync(task, steps / max(1.0, iterations), lay)
+    return RunModel(**base, serial_s=serial, cap=cap, syncs=iterations * (1.0 - local), sync_s=back,
+                    sync_per_core_s=out, start_s=lay.actor_start_s)
 
 
 def model_run(spec: Any, rates: RateTable, lay: LayoutTable) -> RunModel | None:
@@ -193,8 +205,10 @@ def _ea_model(base: dict, task: str, cfg: dict, steps: int, seconds: float, lay:
     cap = max(1, int(pop // max(1, int(cfg.get("lockstep_batch", 48)))))
     worst = _horizon(task) * int(cfg.get("episodes_per_eval", 1))
     syncs = gens + tail_calls(int(pop), worst, per_gen / pop)
-    sync = lay.ea_call_s + pop * (8.0 * _n_params(task) + 16) / lay.bandwidth_bytes_s   # genomes out, results back
-    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=syncs, sync_s=sync, start_s=lay.actor_start_s)
+    # results back once; the genomes go to every actor's node
+    return RunModel(**base, serial_s=share * seconds, cap=cap, syncs=syncs,
+                    sync_s=lay.ea_call_s + pop * 16 / lay.bandwidth_bytes_s,
+                    sync_per_core_s=pop * 8.0 * _n_params(task) / lay.bandwidth_bytes_s, start_s=lay.actor_start_s)
 
 
 def tail_calls(population: int, worst: int, mean_steps: float) -> int:
@@ -226,10 +240,11 @@ def _n_params(task: str) -> int:
 @dataclasses.dataclass(frozen=True)
 class HybridModel(RunModel):
     """A hybrid run on ``c`` cores: the EA phase as an EA run (``ea_serial_s + ea_parallel_s / min(c,
-    ea_cap) + syncs x sync_s + start_s``), then its ``k`` candidate tasks, ``min(c, k)`` at a time, so
+    ea_cap) + syncs x sync_at(...) + start_s``), then its ``k`` candidate tasks, ``min(c, k)`` at a time, so
     ``ceil(k / min(c, k))`` waves, each task a PPO run (``candidate``) with its rollouts over its share of
-    the cores, ``c // min(c, k)`` (``k`` = 1 when the candidates run one after another in one task, the
-    'shared' budget). ``cap`` is the most cores either phase uses."""
+    the cores besides the tasks' own (:func:`algorithms.hybrid_ray.rollout_share`); ``k`` = 1 when the
+    candidates run one after another in one task (the 'shared' budget). ``cap`` is the most cores either
+    phase uses."""
 
     ea_serial_s: float = 0.0
     ea_parallel_s: float = 0.0
@@ -241,10 +256,13 @@ class HybridModel(RunModel):
         c = max(1, min(int(cores), self.cap))
         if c == 1:
             return self.single_s
-        ea = self.ea_serial_s + self.ea_parallel_s / min(c, self.ea_cap) + self.syncs * self.sync_s + self.start_s
+        from algorithms.hybrid_ray import rollout_share
+
+        e = min(c, self.ea_cap)
+        ea = self.ea_serial_s + self.ea_parallel_s / e + self.syncs * self.sync_at(e) + self.start_s
         in_flight = min(c, self.k)
         waves = -(-self.k // in_flight)
-        return ea + waves * self.candidate.seconds(c // in_flight)
+        return ea + waves * self.candidate.seconds(rollout_share(c, in_flight))
 
 
 def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, seconds: float, rates: RateTable,
@@ -264,8 +282,9 @@ def _hybrid_model(base: dict, spec: Any, task: Any, cfg: dict, steps: int, secon
     # one task: one candidate ('each'), all of them ('shared'), as a PPO run of that many steps
     cand = _ppo_model(dict(base, single_s=t_ppo * scale / k), task, cfg.get("ppo", {}), int((1 - f) * steps / k),
                       t_ppo * scale / k, lay)
-    return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k * cand.cap), syncs=ea.syncs,
-                       sync_s=ea.sync_s, start_s=ea.start_s, ea_serial_s=ea.serial_s,
+    return HybridModel(**base, serial_s=ea.serial_s + t_ppo * scale, cap=max(ea.cap, k * (cand.cap + 1)),
+                       syncs=ea.syncs, sync_s=ea.sync_s, sync_per_core_s=ea.sync_per_core_s, start_s=ea.start_s,
+                       ea_serial_s=ea.serial_s,
                        ea_parallel_s=ea.single_s - ea.serial_s, ea_cap=ea.cap, k=k, candidate=cand)
 
 
@@ -378,15 +397,16 @@ def model_from_run(spec: Any, prov: dict, cores: int, lay: LayoutTable) -> RunMo
     base = dict(run_id=spec.run_id, task=spec.task, label=spec.label, method=spec.method, single_s=wall)
     if spec.method == "ea":
         calls = int(meta["population_eval_calls"])
-        rows_per_call = float(meta["population_eval_rows"]) / max(1, calls)
-        sync = lay.ea_call_s + rows_per_call * (8.0 * _n_params(spec.task) + 16) / lay.bandwidth_bytes_s
+        rows = float(meta["population_eval_rows"]) / max(1, calls)   # per call
         return RunModel(**base, serial_s=wall - float(meta["population_eval_s"]), cap=int(cores), syncs=calls,
-                        sync_s=sync, start_s=lay.actor_start_s)
+                        sync_s=lay.ea_call_s + rows * 16 / lay.bandwidth_bytes_s,
+                        sync_per_core_s=rows * 8.0 * _n_params(spec.task) / lay.bandwidth_bytes_s,
+                        start_s=lay.actor_start_s)
     if spec.method == "ppo":
         loc = meta["ppo_rollout_local"]
         n = int(loc["spreadable_batches"])
         per_iter = float(prov["env_steps"]) / max(1, int(loc["batches"]))
-        sync = _ppo_sync(get_task(spec.task), int(cores), per_iter, lay)
-        return RunModel(**base, serial_s=wall - float(loc["spreadable_s"]), cap=int(cores), syncs=n, sync_s=sync,
-                        start_s=lay.actor_start_s)
+        back, out = _ppo_sync(get_task(spec.task), per_iter, lay)
+        return RunModel(**base, serial_s=wall - float(loc["spreadable_s"]), cap=int(cores), syncs=n, sync_s=back,
+                        sync_per_core_s=out, start_s=lay.actor_start_s)
     raise ValueError(f"model_from_run: method {spec.method!r} is not spread; allowed: ['ea', 'ppo']")
