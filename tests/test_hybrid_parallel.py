@@ -46,8 +46,8 @@ def local_ray():
         ray.shutdown()
 
 
-def _run(layout, cfg=CFG, **budget):
-    b = Budget(env_steps=STEPS, eval_every=EVAL_EVERY, eval_episodes=1, layout=layout, **budget)
+def _run(layout, cfg=CFG, steps=STEPS, **budget):
+    b = Budget(env_steps=steps, eval_every=EVAL_EVERY, eval_episodes=1, layout=layout, **budget)
     b.bind(lambda s: SHORT.make_env(s))
     log = RunLog(b, evaluator=lambda p: evaluate_policy(lambda s: SHORT.make_env(s), p, [EVAL_SEED_BASE]))
     with torch_scope(threads=1, seed=3):
@@ -134,10 +134,11 @@ def test_shared_budget_and_a_wall_clock_limit_keep_the_serial_path(local_ea, mon
     monkeypatch.setattr(hybrid_ray, "run_candidates", refuse)
     from algorithms import ppo_rollout_ray
     monkeypatch.setattr(ppo_rollout_ray, "spread_rows", lambda ppo, fixed: None)   # PPO's rollouts here: no Ray
+    # 12k steps: P = 2400, S = 7200, R = 1600, one EA generation (3200): the candidates' phase is reached
     small = {**CFG, "n_candidates": 2}
-    _run(Layout("ray", cores=2), {**small, "candidate_budget": "shared"})
-    _run(Layout("ray", cores=2), small, wall_s=1e6)
-    _run(Layout("ray", cores=1), small)   # one core: nothing to spread
+    _run(Layout("ray", cores=2), {**small, "candidate_budget": "shared"}, steps=12_000)
+    _run(Layout("ray", cores=2), small, steps=12_000, wall_s=1e6)
+    _run(Layout("ray", cores=1), small, steps=12_000)   # one core: nothing to spread
 
 
 # -- checkpoints: a hybrid interrupted after any of its checkpoints resumes to the uninterrupted record ---------
