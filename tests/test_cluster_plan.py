@@ -113,6 +113,9 @@ def test_the_model_of_a_spread_run_from_its_one_core_numbers_by_hand(monkeypatch
     m = model_from_run(ea, prov, 2, LAY)
     # serial 2 s + 8 s / 2 + 50 x (20 ms + 40 rows x (16 bytes back + 2 actors x 8000 out) / 1 GB/s) + 1 s start
     assert m.seconds(2) == pytest.approx(2 + 4 + 50 * (0.02 + 40 * (16 + 2 * 8000) / 1e9) + 1.0)
+    # two checkpoints of 0.5 GB go to the head node once more: 1 s at 1 GB/s
+    saved = model_from_run(ea, {**prov, "checkpoint": {"checkpoints_saved": 2, "checkpoint_bytes": 500_000_000}}, 2, LAY)
+    assert saved.seconds(2) == pytest.approx(m.seconds(2) + 1.0)
     ppo = SimpleNamespace(run_id="p", task="thesis/walker2d", label="ppo", method="ppo", config={})
     prov = {"wall_s": 20.0, "env_steps": 120_000, "method": {"ppo_rollout_local": {
         "batches": 30, "seconds": 9.0, "spreadable_batches": 12, "spreadable_s": 6.0}}}

@@ -389,24 +389,28 @@ def model_from_run(spec: Any, prov: dict, cores: int, lay: LayoutTable) -> RunMo
     """The model of ``spec``'s run spread over ``cores`` actors, its terms taken from the same run measured
     on one core (``prov``: its provenance): the wall time, the part a spread run hands to actors (the EA's
     population evaluations; PPO's batches the budget surely pays for) and its synchronisations, counted
-    by the run; the per-call cost, the bandwidth and the actors' start from ``lay``. ``locobench perf
-    cluster`` compares it with the spread run it measures."""
+    by the run; the per-call cost, the bandwidth and the actors' start from ``lay``; and its checkpoints'
+    bytes once more over the bandwidth (a spread run sends them to the head node), in ``start_s``.
+    ``locobench perf cluster`` compares it with the spread run it measures."""
     from tasks.registry import get_task
 
     meta, wall = prov.get("method", {}), float(prov["wall_s"])
     base = dict(run_id=spec.run_id, task=spec.task, label=spec.label, method=spec.method, single_s=wall)
+    # a spread run sends its checkpoints to the head node (bench.run.runner): each save's bytes once more
+    ck = prov.get("checkpoint") or {}
+    saved = int(ck.get("checkpoints_saved") or 0) * int(ck.get("checkpoint_bytes") or 0)
+    start = lay.actor_start_s + saved / lay.bandwidth_bytes_s
     if spec.method == "ea":
         calls = int(meta["population_eval_calls"])
         rows = float(meta["population_eval_rows"]) / max(1, calls)   # per call
         return RunModel(**base, serial_s=wall - float(meta["population_eval_s"]), cap=int(cores), syncs=calls,
                         sync_s=lay.ea_call_s + rows * 16 / lay.bandwidth_bytes_s,
-                        sync_per_core_s=rows * 8.0 * _n_params(spec.task) / lay.bandwidth_bytes_s,
-                        start_s=lay.actor_start_s)
+                        sync_per_core_s=rows * 8.0 * _n_params(spec.task) / lay.bandwidth_bytes_s, start_s=start)
     if spec.method == "ppo":
         loc = meta["ppo_rollout_local"]
         n = int(loc["spreadable_batches"])
         per_iter = float(prov["env_steps"]) / max(1, int(loc["batches"]))
         back, out = _ppo_sync(get_task(spec.task), per_iter, lay)
         return RunModel(**base, serial_s=wall - float(loc["spreadable_s"]), cap=int(cores), syncs=n, sync_s=back,
-                        sync_per_core_s=out, start_s=lay.actor_start_s)
+                        sync_per_core_s=out, start_s=start)
     raise ValueError(f"model_from_run: method {spec.method!r} is not spread; allowed: ['ea', 'ppo']")
