@@ -30,13 +30,19 @@ def test_a_thesis_ppo_run_spreads_its_rollouts_with_the_learner_serial(monkeypat
     # serial: the learner's measured share, and the last 32 x 2000 steps (collected locally) of the rest
     local = 32 * 2000 / 12_000_000
     assert m.single_s == 12_000.0 and m.serial_s == pytest.approx(3000.0 + 9000.0 * local)
-    assert m.cap == 32 and m.syncs == pytest.approx(1000 * (1 - local))
+    # the budget pays for 12M / (32 x 2000) = 187.5 iterations of horizon-long episodes, fewer than 1000
+    assert m.cap == 32 and m.syncs == pytest.approx(187.5 * (1 - local))
     task = get_task(TASK)
     row = (task.obs_dim + task.act_dim + 3) * 8   # obs, action, reward, flags; next obs only at episode ends
     # the call and the rows back once, the weights (8 bytes x 1000 parameters) out to every actor
-    assert m.sync_s == pytest.approx(0.03 + 12_000 * row / 1e9) and m.sync_per_core_s == pytest.approx(8000 / 1e9)
+    assert m.sync_s == pytest.approx(0.03 + 12_000_000 / 187.5 * row / 1e9) and m.sync_per_core_s == pytest.approx(8000 / 1e9)
+    per_iter = 12_000_000 / 187.5
     assert m.seconds(32) == pytest.approx(m.serial_s + (12_000 - m.serial_s) / 32
-                                          + m.syncs * (0.03 + (12_000 * row + 32 * 8000) / 1e9) + 1.0)
+                                          + m.syncs * (0.03 + (per_iter * row + 32 * 8000) / 1e9) + 1.0)
+    # episodes of the EA's measured mean length (20,000 steps / 100 individuals = 200): max_iterations binds
+    short = LayoutTable(**{**LAY.__dict__, "ea_steps_per_generation": {TASK: 20_000.0}, "ea_population": {TASK: 100.0}})
+    assert model_run(_spec(TASK, {"traj_per_batch": 32, "max_iterations": 1000}), rates, short).syncs == \
+        pytest.approx(1000 * (1 - local))
     assert m.seconds(1) == 12_000.0
     # without max_iterations: the fewest iterations the budget allows (every episode at the horizon, 2000)
     fewest = model_run(_spec(TASK, {"traj_per_batch": 32}), rates, LAY)

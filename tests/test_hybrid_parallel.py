@@ -308,7 +308,8 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
     ea = lambda c: 100.0 + 900.0 / min(c, 10) + m.syncs * m.sync_at(min(c, 10)) + 1.0   # the EA phase: 1000 s, cap 10
     # a candidate: 250k steps, 250 s; serial its learner (25%) and its last 32 x 2000 steps (25.6% of the rest)
     serial = 250.0 * (0.25 + 0.75 * 64_000 / 250_000)
-    cand = lambda c: 250.0 if c == 1 else serial + (250.0 - serial) / min(c, 32) + 1.0   # sync bytes ~ 0
+    sync = lambda c: m.candidate.syncs * m.candidate.sync_at(min(c, 32))
+    cand = lambda c: 250.0 if c == 1 else serial + (250.0 - serial) / min(c, 32) + sync(c) + 1.0
     assert m.cap == 4 * (32 + 1) and m.seconds(1) == pytest.approx(2000.0)   # 4 tasks, 32 rollout actors each
     assert m.seconds(2) == pytest.approx(ea(2) + 2 * 250.0, abs=1e-3)    # 4 candidates, two at a time
     assert m.seconds(4) == pytest.approx(ea(4) + 250.0, abs=1e-3)
@@ -316,7 +317,8 @@ def test_the_planner_runs_each_budget_candidates_side_by_side():
     assert m.seconds(1000) == m.seconds(132) == pytest.approx(ea(10) + cand(32), abs=1e-3)
     shared = model_run(spec(candidate_budget="shared"), rates, lay)
     serial = 1000.0 * (0.25 + 0.75 * 64_000 / 1_000_000)                # all four in one task: 1M steps
-    assert shared.seconds(10) == pytest.approx(ea(10) + serial + (1000.0 - serial) / 9 + 1.0, abs=1e-3)   # 1 + 9
+    assert shared.seconds(10) == pytest.approx(ea(10) + serial + (1000.0 - serial) / 9 + 1.0
+                                               + shared.candidate.syncs * shared.candidate.sync_at(9), abs=1e-3)   # 1 + 9
 
 
 HYBRID_EXPERIMENT = """

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import heapq
+import math
 import json
 from pathlib import Path
 from typing import Any
@@ -159,16 +160,18 @@ def _ppo_sync(task: Any, per_iter: float, lay: LayoutTable) -> tuple[float, floa
 def _ppo_model(base: dict, task: Any, cfg: dict, steps: int, seconds: float, lay: LayoutTable) -> RunModel:
     """A thesis PPO run: its rollouts over up to ``traj_per_batch`` actors (:data:`SPREADS`), the learner
     serial (its measured share) and so are the last ``traj_per_batch x horizon`` steps (collected locally);
-    one synchronisation per spread iteration: ``max_iterations`` (exact at appendix-B budgets, which are
-    ``max_iterations x traj_per_batch x horizon``; an upper bound below them, where the budget ends the run
-    first), else the fewest the budget allows (every episode at the horizon). Reference tasks and
-    unmeasured ones stay serial."""
+    one synchronisation per spread iteration: ``max_iterations`` or, if fewer, the iterations the budget
+    pays for with episodes of the mean length the EA measured on the task (early, near-random policies),
+    or at the horizon where that is not measured. At appendix-B budgets (``max_iterations x traj_per_batch
+    x horizon``) that is ``max_iterations``. Reference tasks and unmeasured ones stay serial."""
     share = lay.ppo_learner_share.get(base["task"])
     if share is None or getattr(task, "kind", None) != "thesis":
         return RunModel(**base, serial_s=seconds, cap=1, syncs=0, sync_s=0.0)
     cap = max(1, int(cfg.get("traj_per_batch", 32)))
-    iterations = cfg.get("max_iterations") or steps / (cap * max(1, int(task.horizon)))
-    iterations = min(float(iterations), steps / cap)
+    # episodes of the EA's measured mean length (near-random policies: a short budget) or at the horizon
+    per_gen, pop = lay.ea_steps_per_generation.get(base["task"]), lay.ea_population.get(base["task"])
+    length = per_gen / pop if per_gen and pop else max(1, int(task.horizon))
+    iterations = min(float(cfg.get("max_iterations") or math.inf), steps / (cap * length))
     local = min(1.0, cap * max(1, int(task.horizon)) / max(1, steps))   # share of the steps collected locally
     serial = seconds * (share + (1.0 - share) * local)
     back, out = _ppo_sync(task, steps / max(1.0, iterations), lay)
@@ -371,8 +374,9 @@ def cluster_lines(cp: ClusterPlan, lay: LayoutTable) -> list[str]:
                  f"{lay.ppo_call_s * 1e3:.0f} ms; + bytes / {lay.bandwidth_bytes_s / 1e6:.0f} MB/s) + actor start "
                  f"{lay.actor_start_s:.1f} s; parameters: {lay.source or 'bench/experiments/layout.json'}"
                  + (f"; {lay.cluster_source}" if lay.cluster_source else ""))
-    lines.append("model checked by `locobench perf cluster` (a spread run on simulated nodes against the model "
-                 "of it from the same run on one core; docs/PERFORMANCE.md)")
+    lines.append("the formula is checked by `locobench perf cluster` (a spread run on simulated nodes against the "
+                 "formula with terms counted from the same run on one core); the shares, caps and rates above come "
+                 "from short runs and are not checked at thesis budgets (docs/PERFORMANCE.md)")
     return lines
 
 
