@@ -127,3 +127,37 @@ def test_the_model_of_a_spread_run_from_its_one_core_numbers_by_hand(monkeypatch
     assert m.seconds(2) == pytest.approx(14 + 3 + 12 * (0.03 + (4000 * row + 2 * 8000) / 1e9) + 1.0)
     with pytest.raises(ValueError, match="sb3_ppo"):
         model_from_run(SimpleNamespace(**{**ppo.__dict__, "method": "sb3_ppo"}), prov, 2, LAY)
+
+
+def test_real_runs_write_the_counters_the_check_reads(tmp_path, monkeypatch):
+    """model_from_run reads what a run writes: an EA run's evaluate calls and individuals (counted here by
+    wrapping the evaluator), a PPO run's local batches (one per iteration) and which of them a spread run
+    would hand to actors (those the budget surely pays for: all but the last traj_per_batch x horizon steps)."""
+    import json
+
+    from algorithms import population_ray
+    from bench.run import runner, store
+
+    calls, rows = [], []
+    real = population_ray.TimedEvaluator.evaluate
+    monkeypatch.setattr(population_ray.TimedEvaluator, "evaluate",
+                        lambda self, flats, *a, **k: calls.append(1) or rows.append(len(flats)) or real(self, flats, *a, **k))
+    exp = tmp_path / "counters.yaml"
+    exp.write_text("name: counters\ntasks: [thesis/double_pendulum]\nmethods:\n  - method: ea\n    config: {population: 4}\n"
+                   "  - method: ppo\n    config: {traj_per_batch: 2}\nseeds: [0]\nprofiles:\n  smoke:\n"
+                   "    budget: {env_steps: 16000, eval_every: 16000, eval_episodes: 1}\n")
+    metas = {}
+    for spec in runner.expand(exp, "smoke"):
+        rec = runner.compute_record(spec.to_dict())
+        assert rec["status"]["state"] == "done", rec["status"].get("error")
+        metas[spec.method] = json.loads(rec["files"]["provenance.json"])["method"]
+        if spec.method == "ppo":
+            import io
+
+            import pandas as pd
+            iterations = len(pd.read_parquet(io.BytesIO(rec["files"]["scalars.parquet"])))
+    ea = metas["ea"]
+    assert ea["population_eval_calls"] == len(calls) > ea["generations"] and ea["population_eval_rows"] == sum(rows)
+    loc = metas["ppo"]["ppo_rollout_local"]
+    assert loc["batches"] == iterations > loc["spreadable_batches"] > 0
+    assert "ppo_rollout" not in metas["ppo"]   # not spread: nothing ran on actors

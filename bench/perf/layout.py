@@ -137,7 +137,10 @@ def call_costs(actors: int, task: str = "thesis/walker2d", calls: int = CALL_PRO
     """The fixed cost of one synchronisation of a spread run on the running Ray instance: one population
     evaluation (the EA's generation: genomes out in chunks, returns back) and one PPO rollout batch
     (weights out, rows back), on ``actors`` actors, with episodes cut to one step (horizon 1) so that
-    what is timed is the hand-out, the round trips and the gather, not the physics. Medians of ``calls``."""
+    what is timed is the hand-out, the round trips and the gather, not the physics. The episodes still
+    reset their envs (work a real call also does, inside its parallel part), and the cost is measured at
+    ``actors`` actors but applied at any number: an upper bound of the fixed part, at this count. Medians
+    of ``calls``."""
     from algorithms import ea
     from algorithms.base import Budget, RunLog
     from algorithms.population_eval import episode_seed
