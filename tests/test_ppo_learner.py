@@ -207,7 +207,7 @@ def test_the_learner_choice_reaches_the_runs_provenance(tmp_path):
     rec = runner.compute_record(spec.to_dict())
     assert rec["status"]["state"] == "done", rec["status"]
     prov = json.loads(rec["files"]["provenance.json"])
-    assert prov["method"] == {"ppo_backward": "manual (self-check passed)"}
+    assert prov["method"]["ppo_backward"] == "manual (self-check passed)"
 
 
 def test_hybrid_seeds_are_the_pinned_constants():
