@@ -164,19 +164,23 @@ def test_a_real_method_killed_after_a_random_checkpoint_resumes_to_identical_num
     # as the CLI's), which spares a CLI start-up
     assert runner.run_matrix(exp, "smoke", results=tmp_path / "ref", backend="local", jobs=1, progress=False).ok
     rd = _run_dir(tmp_path / "killed", exp)
-    rng = random.Random(os.getpid())
-    p = _run(exp, tmp_path / "killed", env)
-    _wait_for_checkpoints(rd / FILENAME, p, rng.randint(1, 2))
-    time.sleep(rng.uniform(0.0, 0.05))
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
-    assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
+    kill_after_checkpoints(_run(exp, tmp_path / "killed", env), rd / FILENAME, random.Random(os.getpid()))
     resumed = _run(exp, tmp_path / "killed", env)
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
     assert fingerprint(rd) == fingerprint(_run_dir(tmp_path / "ref", exp))
     import json
     assert json.loads((rd / "provenance.json").read_text())["checkpoint"]["resumed_at_env_steps"] > 0
+
+
+def kill_after_checkpoints(p: subprocess.Popen, path: Path, rng: random.Random) -> None:
+    """SIGKILL ``p``'s process group a random 0-50 ms after its 1st or 2nd checkpoint save to ``path``; the
+    checkpoint is left and the run's record still pending."""
+    _wait_for_checkpoints(path, p, rng.randint(1, 2))
+    time.sleep(rng.uniform(0.0, 0.05))
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    assert path.is_file() and store.read_state(path.parent) == "pending"
 
 
 def _wait_for_checkpoints(path: Path, p: subprocess.Popen, n: int, timeout: float = 240.0) -> None:

@@ -11,10 +11,6 @@ import json
 import os
 import pickle
 import random
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -149,7 +145,7 @@ def test_an_sb3_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_fin
     run's fingerprint and weights."""
     from bench.run import runner, store
     from bench.run.merge import fingerprint
-    from tests.test_checkpoint import _run as cli, _wait_for_checkpoints
+    from tests.test_checkpoint import _run as cli, kill_after_checkpoints
 
     exp = tmp_path / "ckpt-sb3.yaml"
     exp.write_text(EXPERIMENT)
@@ -158,14 +154,7 @@ def test_an_sb3_run_of_the_cli_killed_after_a_checkpoint_resumes_to_the_same_fin
     rd, ref_rd = (store.run_dir(tmp_path / r, spec.experiment, spec.profile, spec.run_id) for r in ("killed", "ref"))
     ref = cli(exp, tmp_path / "ref", env)
     assert ref.wait(timeout=300) == 0, ref.stderr.read().decode()
-    rng = random.Random(os.getpid())
-    p = cli(exp, tmp_path / "killed", env)
-    _wait_for_checkpoints(rd / FILENAME, p, rng.randint(1, 2))
-    time.sleep(rng.uniform(0.0, 0.05))
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
-    assert (rd / FILENAME).is_file() and store.read_state(rd) == "pending"
+    kill_after_checkpoints(cli(exp, tmp_path / "killed", env), rd / FILENAME, random.Random(os.getpid()))
     resumed = cli(exp, tmp_path / "killed", env)
     assert resumed.wait(timeout=300) == 0, resumed.stderr.read().decode()
     assert store.read_state(rd) == "done" and not (rd / FILENAME).exists()
