@@ -113,7 +113,7 @@ def _summary(method: str, nodes: int, spec: Any, provs: dict, net: dict, same: b
             "planner_speedup": round(planner.seconds(1) / planner.seconds(nodes), 3),
             "measured_speedup": round(wall["one core"] / measured, 3),
             "model_terms": {"serial_s": round(m.serial_s, 3), "parallel_s": round(m.single_s - m.serial_s, 3),
-                            "syncs": m.syncs, "sync_s": round(m.sync_s, 5), "start_s": m.start_s},
+                            "syncs": m.syncs, "sync_s": round(m.sync_at(nodes), 5), "start_s": round(m.start_s, 3)},
             "checkpoint": provs["ray"].get("checkpoint"), "method_meta": provs["ray"].get("method", {}),
             "one_core_meta": provs["one core"].get("method", {}), **net}
 
