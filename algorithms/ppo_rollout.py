@@ -303,7 +303,9 @@ def _time_local_batch(ppo: Any, seconds: float, cap: int) -> None:
                                                   "spreadable_s": 0.0})
     m["batches"] += 1
     m["seconds"] += seconds
-    if cap >= int(ppo.cfg["traj_per_batch"]) * int(getattr(ppo.task, "horizon", 0) or 0):
+    from algorithms.ppo_rollout_ray import pays_for_batch
+
+    if pays_for_batch(ppo, cap, int(getattr(ppo.task, "horizon", 0) or 0)):
         m["spreadable_batches"] += 1
         m["spreadable_s"] += seconds
 

@@ -272,6 +272,12 @@ def close(ppo: Any) -> None:
         del ppo._ray_rollout
 
 
+def pays_for_batch(ppo: Any, cap: int, horizon: int) -> bool:
+    """Whether a step cap of ``cap`` surely pays for a whole batch: its worst case, ``traj_per_batch`` episodes
+    at ``horizon``. Only such batches go to rollout actors (:func:`spread_rows`)."""
+    return int(cap) >= int(ppo.cfg["traj_per_batch"]) * int(horizon)
+
+
 def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
     """A thesis batch's rows from the rollout actors when the run is spread over Ray and the step cap
     pays for the batch's worst case (module doc); None: collect it locally. The actors' env steps are
@@ -280,14 +286,14 @@ def spread_rows(ppo: Any, fixed: np.ndarray | None) -> tuple | None:
         return None
     T = int(ppo.cfg["traj_per_batch"])
     if not hasattr(ppo, "_ray_rollout"):
-        if ppo._step_cap() < T * int(getattr(ppo.task, "horizon", 0) or 0):
+        if not pays_for_batch(ppo, ppo._step_cap(), int(getattr(ppo.task, "horizon", 0) or 0)):
             return None   # the task's horizon (>= the env's) already says this batch is local: no actors yet
         # at most one actor per episode of a batch: more would idle
         ppo._ray_rollout = make_rollout(ppo, min(int(ppo.budget.layout.cores), T))
         if ppo._ray_rollout is not None:
             weakref.finalize(ppo, ppo._ray_rollout.close)   # the actors end with the learner
     rr = ppo._ray_rollout
-    if rr is not None and ppo._step_cap() < T * rr.horizon:
+    if rr is not None and not pays_for_batch(ppo, ppo._step_cap(), rr.horizon):
         close(ppo)   # the budget's last batches are local: the actors' CPUs go back to the cluster now
         return None
     if rr is None or not rr.ready():

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -43,12 +42,6 @@ def _experiment(work: Path, method: str) -> Path:
                    f"    config: {config}\nseeds: [0]\nprofiles:\n  smoke:\n    budget: {{env_steps: {steps}, "
                    f"eval_every: {steps}, eval_episodes: 1, checkpoint_every: {every}}}\n")
     return exp
-
-
-def _timed(fn: Any) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
 
 
 def measure(method: str, nodes: int) -> dict[str, Any]:
@@ -90,14 +83,13 @@ def _summary(method: str, nodes: int, spec: Any, provs: dict, net: dict, same: b
     with its terms from the one-core run and this cluster's probes."""
     import dataclasses
 
-    from bench.run import cluster
+    from bench.run import cluster, plan
 
     lay = dataclasses.replace(cluster.load_layout(), **{k: net[k] for k in ("rtt_s", "bandwidth_bytes_s",
                                                                               "actor_start_s", "ea_call_s",
                                                                               "ppo_call_s")})
     m = cluster.model_from_run(spec, provs["one core"], nodes, lay)
     model, measured = m.seconds(nodes), float(provs["ray"]["wall_s"])
-    from bench.run import plan
     planner = cluster.model_run(spec, plan.load_rates(), cluster.load_layout())   # the committed tables' terms
     steps = int(provs["local"]["env_steps"])
     wall = {r: round(float(p["wall_s"]), 2) for r, p in provs.items()}
